@@ -1,0 +1,8 @@
+"""csl-fem: the Confinement-Shear Lattice (CSL) model of Cusatis, Bažant & Cedolin (2005) coupled to elastic FEniCSx regions.
+
+Units everywhere: N, mm, s, tonne (stress in MPa, density in tonne/mm³).
+
+Data flows one way: geometry (sieve, placement, tessellation) → lattice (kinematics, constitutive law,
+forces) → fe (elastic regions, condensation, master–slave) → solver (integrator, BCs, loading) → io.
+"""
+__version__ = "0.1.0"

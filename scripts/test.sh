@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# README command 2: install what is missing, then run the test suite (slow validation runs excluded).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+exec .venv/bin/python -m pytest -q "$@"
