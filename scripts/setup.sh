@@ -17,7 +17,8 @@ if [ ! -x .venv/bin/python ]; then
   echo "[setup] creating .venv (system site packages)"
   /usr/bin/python3 -m venv --system-site-packages .venv
 fi
-if ! .venv/bin/python -c "import csl_fem, sys; sys.exit(0 if csl_fem.__file__.startswith('$(pwd)') else 1)" 2>/dev/null; then
+here=$(pwd)
+if ! (cd / && "$here/.venv/bin/python" -c "import csl_fem, sys; sys.exit(0 if csl_fem.__file__.startswith('$here/') else 1)") 2>/dev/null; then
   echo "[setup] installing csl-fem (editable)"
   .venv/bin/python -m pip install -q --no-deps --no-build-isolation -e .
 fi

@@ -10,7 +10,7 @@ A shape answers the few questions the geometry pipeline asks (Section 2 of the p
   corners first, then edges, then faces;
 * ``tets_in_void(P)``: which Delaunay tetrahedra of the convex hull lie (partly) in a void (a notch), so
   they are removed and no strut crosses a notch;
-* ``classify(centroids, normals)``: which named face (physical group) a boundary triangle belongs to.
+* ``classify(tri)``: which named face (physical group) each boundary triangle (vertices (nb,3,3)) lies on.
 
 Adding a shape means implementing these four methods; nothing else in the pipeline changes. Shapes are
 registered by name in :data:`SHAPES` for the CLI.
@@ -64,7 +64,8 @@ class Shape:
         """P: (nt, 4, 3) vertex coordinates. Returns a bool mask of tetrahedra overlapping a void."""
         return np.zeros(len(P), dtype=bool)
 
-    def classify(self, centroids: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    def classify(self, tri: np.ndarray) -> np.ndarray:
+        """tri: (nb, 3, 3) boundary triangle vertices → face tag per triangle (−1 if on no face)."""
         raise NotImplementedError
 
     def params(self) -> dict:
@@ -335,14 +336,15 @@ class BoxWithSlots(Shape):
             mask |= ~separated
         return mask
 
-    def classify(self, centroids, normals):
-        tags = np.full(len(centroids), -1, dtype=np.int64)
+    def classify(self, tri):
+        tags = np.full(len(tri), -1, dtype=np.int64)
+        c = tri.mean(axis=1)
+        tol = 1e-6 * max(1.0, float(self.size.max()))
         for a, coord, lo2, hi2, sign, tag in self.rects:
-            b, c = [x for x in range(3) if x != a]
-            on = (np.abs(centroids[:, a] - coord) < 1e-6 * max(1.0, float(self.size.max()))) & \
-                 (np.abs(np.abs(normals[:, a]) - 1) < 1e-6) & \
-                 (centroids[:, b] >= lo2[0] - 1e-9) & (centroids[:, b] <= hi2[0] + 1e-9) & \
-                 (centroids[:, c] >= lo2[1] - 1e-9) & (centroids[:, c] <= hi2[1] + 1e-9)
+            b, cc = [x for x in range(3) if x != a]
+            on = np.all(np.abs(tri[:, :, a] - coord) < tol, axis=1) & \
+                (c[:, b] >= lo2[0] - tol) & (c[:, b] <= hi2[0] + tol) & \
+                (c[:, cc] >= lo2[1] - tol) & (c[:, cc] <= hi2[1] + tol)
             tags[on & (tags < 0)] = tag
         return tags
 
@@ -507,15 +509,14 @@ class Cylinder(Shape):
                 Feature("face", math.pi * R ** 2, 1, self._annulus(0.0, R, H)),
                 Feature("face", 2 * math.pi * R * H, 2, self._lateral(R, 0.0, H))]
 
-    def classify(self, centroids, normals):
-        tags = np.full(len(centroids), -1, dtype=np.int64)
+    def classify(self, tri):
+        tags = np.full(len(tri), -1, dtype=np.int64)
         tol = 1e-6 * self.H
-        axial = np.abs(np.abs(normals[:, 2]) - 1) < 1e-6
-        tags[axial & (np.abs(centroids[:, 2]) < tol)] = 0
-        tags[axial & (np.abs(centroids[:, 2] - self.H) < tol)] = 1
-        radial = np.abs(normals[:, 2]) < 1e-6
-        r = np.hypot(centroids[:, 0], centroids[:, 1])
-        tags[radial & (r > 0.8 * self.R) & (tags < 0)] = 2
+        z = tri[:, :, 2]
+        r = np.hypot(tri[:, :, 0], tri[:, :, 1])
+        tags[np.all(np.abs(z) < tol, axis=1)] = 0
+        tags[np.all(np.abs(z - self.H) < tol, axis=1)] = 1
+        tags[np.all(np.abs(r - self.R) < tol, axis=1) & (tags < 0)] = 2
         return tags
 
     def params(self):
@@ -567,15 +568,16 @@ class NotchedCylinder(Cylinder):
         R, H, nd, nw = self.R, self.H, self.nd, self.nw
         r0 = R - nd
         z0, z1 = H / 2 - nw / 2, H / 2 + nw / 2
-        edge = lambda rad, z: Feature("edge", 2 * math.pi * rad, -1, self._circle(rad, z))
-        return [edge(R, 0.0), edge(R, H), edge(R, z0), edge(R, z1), edge(r0, z0), edge(r0, z1),
+        sn = min(spacing, nw)  # a groove narrower than the spacing needs nodes one width apart
+        edge = lambda rad, z, sp=None: Feature("edge", 2 * math.pi * rad, -1, self._circle(rad, z), spacing=sp)
+        return [edge(R, 0.0), edge(R, H), edge(R, z0, sn), edge(R, z1, sn), edge(r0, z0, sn), edge(r0, z1, sn),
                 Feature("face", math.pi * R ** 2, 0, self._annulus(0.0, R, 0.0)),
                 Feature("face", math.pi * R ** 2, 1, self._annulus(0.0, R, H)),
                 Feature("face", 2 * math.pi * R * z0, 2, self._lateral(R, 0.0, z0)),
                 Feature("face", 2 * math.pi * R * (H - z1), 2, self._lateral(R, z1, H)),
-                Feature("face", math.pi * (R ** 2 - r0 ** 2), 3, self._annulus(r0, R, z0)),
-                Feature("face", math.pi * (R ** 2 - r0 ** 2), 3, self._annulus(r0, R, z1)),
-                Feature("face", 2 * math.pi * r0 * nw, 3, self._lateral(r0, z0, z1))]
+                Feature("face", math.pi * (R ** 2 - r0 ** 2), 3, self._annulus(r0, R, z0), spacing=sn),
+                Feature("face", math.pi * (R ** 2 - r0 ** 2), 3, self._annulus(r0, R, z1), spacing=sn),
+                Feature("face", 2 * math.pi * r0 * nw, 3, self._lateral(r0, z0, z1), spacing=sn)]
 
     def tets_in_void(self, P, tol):
         """Sample each tetrahedron (centroid, face centroids, edge points) against the groove."""
@@ -594,16 +596,18 @@ class NotchedCylinder(Cylinder):
         d = self._groove_distance(pts).reshape(len(P), len(W))
         return np.any(d < -tol, axis=1)
 
-    def classify(self, centroids, normals):
-        tags = super().classify(centroids, normals)
-        r = np.hypot(centroids[:, 0], centroids[:, 1])
+    def classify(self, tri):
+        tags = super().classify(tri)
+        tol = 1e-6 * self.H
+        z = tri[:, :, 2]
+        r = np.hypot(tri[:, :, 0], tri[:, :, 1])
         zc = self.H / 2
-        in_band = np.abs(centroids[:, 2] - zc) <= self.nw / 2 + 1e-6
-        axial = np.abs(np.abs(normals[:, 2]) - 1) < 1e-6
-        radial = np.abs(normals[:, 2]) < 1e-6
-        groove_faces = axial & (np.abs(np.abs(centroids[:, 2] - zc) - self.nw / 2) < 1e-6) & (r > self.R - self.nd - 1e-6)
-        inner = radial & in_band & (r < self.R - self.nd + 0.2 * self.nd)
-        tags[groove_faces | inner] = 3
+        r0 = self.R - self.nd
+        on_ring = np.all((np.abs(np.abs(z - zc) - self.nw / 2) < tol) & (r >= r0 - tol), axis=1)
+        on_inner = np.all((np.abs(r - r0) < tol) & (np.abs(z - zc) <= self.nw / 2 + tol), axis=1)
+        # a ring triangle may touch both ring faces' circles; all vertices in the groove band
+        on_band = np.all((np.abs(z - zc) <= self.nw / 2 + tol) & (r >= r0 - tol), axis=1) & (tags < 0)
+        tags[on_ring | on_inner | on_band] = 3
         return tags
 
     def params(self):
@@ -660,8 +664,8 @@ class SubRegion(Shape):
     def tets_in_void(self, P, tol):
         return self.base.tets_in_void(P - self.offset, tol)
 
-    def classify(self, centroids, normals):
-        return self.base.classify(centroids - self.offset, normals)
+    def classify(self, tri):
+        return self.base.classify(tri - self.offset)
 
     def params(self):
         return {"shape": "subregion", "base": self.base.params(), "interfaces": list(self.interfaces),

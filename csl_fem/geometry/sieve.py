@@ -92,6 +92,11 @@ class MixDesign:
                 raise ValueError(
                     f"fractions = {fr} sum to {sum(fr):.4f}, but the coarse fraction of the Fuller curve "
                     f"F(d_a) - F(d_0) = {target:.4f} (n = {self.fuller_exponent}); they must agree within 0.01")
+        if self.aggregate_density is None and not (1500 * KG_M3 <= self.rho_a <= 3500 * KG_M3):
+            raise ValueError(
+                f"the derived aggregate density ρ_a = {self.rho_a / KG_M3:.0f} kg/m³ (from c/ρ_c + w/ρ_w + a/ρ_a + "
+                "air = 1) is implausible (valid: 1500–3500 kg/m³): check aggregate_cement_ratio, "
+                "water_cement_ratio and air_content, or give aggregate_density")
         if self.volume_fraction_target_total >= 0.55:
             raise ValueError(
                 f"the aggregate volume fraction {self.volume_fraction_target_total:.3f} implied by the mix is "

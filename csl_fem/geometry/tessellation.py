@@ -433,10 +433,7 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
     else:
         _, first, cnt = np.unique(fk, return_index=True, return_counts=True)
     bfaces = faces[np.sort(first[cnt == 1])]
-    Pb = X[bfaces]
-    bn = np.cross(Pb[:, 1] - Pb[:, 0], Pb[:, 2] - Pb[:, 0])
-    bn /= np.linalg.norm(bn, axis=1, keepdims=True)
-    btag = shape.classify(Pb.mean(axis=1), bn)
+    btag = shape.classify(X[bfaces])
 
     arrays = dict(
         tets=tets, tet_volume=vol, struts=struts, length=length, normal=normal, l_dir=l_dir, m_dir=m_dir,

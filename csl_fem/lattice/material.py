@@ -1,0 +1,448 @@
+"""CSL meso-scale material parameters and per-strut constants (Cusatis, Bažant & Cedolin 2005, §4 and §6).
+
+Units everywhere: N, mm, s, tonne.  Stresses and moduli in MPa (N/mm²), fracture energies in N/mm,
+lengths in mm, densities in tonne/mm³, strains dimensionless, angles in rad.
+
+Contents
+--------
+``CSLMaterial``
+    Frozen dataclass of the meso-level parameters with the paper's Section 6 defaults (Ballatore
+    concrete), full input validation and the derived quantities: the strength function σ_0(ω), the
+    branch angle ω_0, the characteristic lengths ℓ_t^cr, ℓ_s^cr and the slopes K_t, K_s, n_t of eq. (13).
+``strut_constants(mat, length, l_a, l_m)``
+    The (n_struts, NP) float64 array of per-strut constants read by the Numba kernel
+    (``csl_fem.lattice.constitutive``); column indices are the module constants ``P_*``.
+``global_constants(mat)``
+    The 1D float64 array of material constants read by the kernel; indices ``G_*``.
+``snapback_report(P)``
+    How many struts the snap-back guard treated, and their length range.
+
+Reconstructed parts (see docs/constitutive.md): σ_0(ω) hyperbola + elliptical cap (the paper only
+describes it in words), the snap-back guard, and the reading of K(ω) of eq. (11) as a slope in the
+Euclidean (ε_N, ε_T) plane (the plane in which eq. (13) is energy-consistent).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from scipy.optimize import brentq
+
+__all__ = [
+    "CSLMaterial", "strut_constants", "global_constants", "snapback_report", "series_modulus",
+    "STRENGTH_FUNCTIONS", "DEFAULT_LCR_RATIO_MIN",
+    "P_E", "P_INV_E", "P_LEN", "P_KT", "P_KS", "P_NT", "P_SCALE", "P_ST", "P_SS", "NP",
+    "G_ALPHA", "G_INV_ALPHA", "G_SIGT", "G_SIGS", "G_SIGS2", "G_HB", "G_MU2", "G_SIGC", "G_CAPA",
+    "G_BETA", "G_MU", "G_KC", "G_NC", "G_LAM0", "G_INV_LAM0", "G_W0", "G_SW0", "G_IW0T", "G_IW0C",
+    "G_MODEL", "NG",
+]
+
+HALF_PI = 0.5 * math.pi
+
+#: Accepted values of ``CSLMaterial.strength_function`` (index = value stored in ``G_MODEL``).
+STRENGTH_FUNCTIONS = ("hyperbola_cap", "ldpm_parabola")
+
+#: Snap-back guard: every strut is given ℓ^cr ≥ DEFAULT_LCR_RATIO_MIN · ℓ (tension and shear).
+DEFAULT_LCR_RATIO_MIN = 2.0
+
+# ---------------------------------------------------------------------------------------------
+# Column indices of the per-strut constants array P (shape (n_struts, NP), float64, C order)
+# ---------------------------------------------------------------------------------------------
+P_E = 0        #: series-coupled normal modulus E = ℓ/(ℓ_a/E_a + ℓ_m/E_m)  [MPa]
+P_INV_E = 1    #: 1/E  [1/MPa]
+P_LEN = 2      #: strut length ℓ  [mm]
+P_KT = 3       #: K_t of eq. (13) (with this strut's E, ℓ and strength)  [MPa]
+P_KS = 4       #: K_s of eq. (13)  [MPa]
+P_NT = 5       #: n_t of eq. (13)  [-]
+P_SCALE = 6    #: strength scale s ≤ 1 of the snap-back guard: σ_0 of this strut = s·σ_0(ω)  [-]
+P_ST = 7       #: tensile strength of this strut s·σ_t  [MPa] (information; the kernel uses P_SCALE)
+P_SS = 8       #: shear strength of this strut s·σ_s  [MPa] (information)
+NP = 9
+
+# ---------------------------------------------------------------------------------------------
+# Indices of the global constants array g (shape (NG,), float64)
+# ---------------------------------------------------------------------------------------------
+G_ALPHA = 0      #: α  [-]
+G_INV_ALPHA = 1  #: 1/α
+G_SIGT = 2       #: σ_t  [MPa]
+G_SIGS = 3       #: σ_s  [MPa]
+G_SIGS2 = 4      #: σ_s²  [MPa²]
+G_HB = 5         #: hyperbola coefficient b0 = (μ_h² σ_t² + σ_s²)/σ_t = 2 μ_h² σ_a  [MPa]
+G_MU2 = 6        #: μ_h² used in σ_0: μ² for "hyperbola_cap", 0 for "ldpm_parabola"
+G_SIGC = 7       #: σ_c  [MPa]
+G_CAPA = 8       #: α/β² (elliptical cap)
+G_BETA = 9       #: β  [-]
+G_MU = 10        #: μ  [-] (information)
+G_KC = 11        #: K_c  [MPa]
+G_NC = 12        #: n_c  [-]
+G_LAM0 = 13      #: λ_0  [-]
+G_INV_LAM0 = 14  #: 1/λ_0
+G_W0 = 15        #: ω_0  [rad]
+G_SW0 = 16       #: sin ω_0 (branch test without atan: ω > ω_0  ⇔  sin ω > sin ω_0)
+G_IW0T = 17      #: 1/(π/2 − ω_0)
+G_IW0C = 18      #: 1/(ω_0 + π/2)
+G_MODEL = 19     #: index of strength_function in STRENGTH_FUNCTIONS
+NG = 20
+
+
+def _bad(name, value, valid):
+    return ValueError(f"CSLMaterial: {name} = {value!r} is invalid; valid range: {valid}")
+
+
+@dataclass(frozen=True)
+class CSLMaterial:
+    """Meso-level CSL parameters (paper §4, values of §6). Units: N, mm, s, tonne; stresses in MPa.
+
+    Parameters (defaults = Section 6, Ballatore concrete)
+    -----------------------------------------------------
+    E_m : float
+        Matrix modulus, the paper's "E_c = 37 GPa" [MPa]. Must be > 0.
+    E_a : float
+        Aggregate modulus, E_a = 3 E_c [MPa]. Must be > 0.
+    alpha : float
+        Normal–shear coupling α (E_T = αE), 0 < α ≤ 1.
+    sigma_t : float
+        Meso tensile strength σ_t [MPa] > 0.
+    sigma_s : float
+        Meso shear strength (cohesion) σ_s = 3σ_t [MPa] > 0; must exceed μσ_t (hyperbola) and be
+        below βσ_c (so that ω_0 < 0 exists).
+    G_t : float
+        Mode-I meso fracture energy [N/mm] > 0.
+    G_s : float
+        Mode-II meso fracture energy G_s = 16 G_t [N/mm] > 0.
+    lambda0 : float
+        Characteristic confinement strain λ_0 of eq. (12) > 0.
+    sigma_c : float
+        Meso compressive strength σ_c = 40σ_t [MPa] > 0.
+    K_c : float
+        Initial compressive hardening modulus K_c = 0.26 E_c of eq. (11) [MPa] ≥ 0.
+    beta : float
+        Aspect ratio β of the elliptical cap > 0.
+    mu : float
+        Slope μ of the hyperbola asymptote ≥ 0.
+    n_c : float
+        Exponent n_c of eq. (11) > 0.
+    density : float
+        Mass density [tonne/mm³] > 0 (concrete ≈ 2.4e-9).
+    strength_function : str
+        "hyperbola_cap" (default, spec reconstruction) or "ldpm_parabola"
+        (σ_0 = 2σ_t/(sin ω + √(sin²ω + 4α cos²ω/r_st²)), r_st = σ_s/σ_t — LDPM 2011; μ is then not
+        used by σ_0). Both use the elliptical cap for ω ≤ ω_0.
+    """
+
+    E_m: float = 37000.0
+    E_a: float = 3.0 * 37000.0
+    alpha: float = 0.25
+    sigma_t: float = 2.2
+    sigma_s: float = 3.0 * 2.2
+    G_t: float = 0.03
+    G_s: float = 16.0 * 0.03
+    lambda0: float = 1.0e-3
+    sigma_c: float = 40.0 * 2.2
+    K_c: float = 0.26 * 37000.0
+    beta: float = 1.0
+    mu: float = 0.2
+    n_c: float = 2.0
+    density: float = 2.4e-9
+    strength_function: str = "hyperbola_cap"
+
+    # ------------------------------------------------------------------ construction helpers
+    @classmethod
+    def paper_section6(cls) -> "CSLMaterial":
+        """The parameter set of the paper's Section 6 (Ballatore concrete); the dataclass defaults."""
+        return cls()
+
+    def replace(self, **kw) -> "CSLMaterial":
+        """A copy with some fields changed (validated again). Derived defaults such as σ_s = 3σ_t are
+        NOT re-derived: pass every field you want changed."""
+        return dataclasses.replace(self, **kw)
+
+    # ------------------------------------------------------------------ validation
+    def __post_init__(self):
+        def num(name):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise _bad(name, v, "a real number")
+            v = float(v)
+            if not math.isfinite(v):
+                raise _bad(name, v, "a finite real number")
+            object.__setattr__(self, name, v)
+            return v
+
+        for name in ("E_m", "E_a", "sigma_t", "sigma_s", "G_t", "G_s", "lambda0", "sigma_c",
+                     "beta", "n_c", "density"):
+            if not num(name) > 0.0:
+                raise _bad(name, getattr(self, name), "> 0")
+        a = num("alpha")
+        if not (0.0 < a <= 1.0):
+            raise _bad("alpha", a, "(0, 1]")
+        if not num("mu") >= 0.0:
+            raise _bad("mu", self.mu, ">= 0")
+        if not num("K_c") >= 0.0:
+            raise _bad("K_c", self.K_c, ">= 0")
+        if self.strength_function not in STRENGTH_FUNCTIONS:
+            raise _bad("strength_function", self.strength_function, f"one of {STRENGTH_FUNCTIONS}")
+        if self.strength_function == "hyperbola_cap" and not self.sigma_s > self.mu * self.sigma_t:
+            raise _bad("sigma_s", self.sigma_s,
+                       f"> mu*sigma_t = {self.mu * self.sigma_t!r} (hyperbola through (sigma_t,0) and "
+                       "(0,sigma_s) with asymptote slope mu needs sigma_s > mu*sigma_t)")
+        if not self.sigma_s < self.beta * self.sigma_c:
+            raise _bad("sigma_s", self.sigma_s,
+                       f"< beta*sigma_c = {self.beta * self.sigma_c!r} (otherwise the cap lies below the "
+                       "shear strength and no omega_0 < 0 exists)")
+        # ω_0 must exist: computing it raises ValueError (naming sigma_c/beta) if not.
+        _ = self.omega_0
+
+    # ------------------------------------------------------------------ strength function σ_0(ω)
+    @property
+    def mu_h2(self) -> float:
+        """μ² as used in σ_0: μ² for "hyperbola_cap", 0 for "ldpm_parabola" (the LDPM parabola is the
+        μ → 0 limit of the hyperbola through (σ_t, 0) and (0, σ_s))."""
+        return self.mu ** 2 if self.strength_function == "hyperbola_cap" else 0.0
+
+    @property
+    def sigma_a(self) -> float:
+        """Centre of the hyperbola σ_a = (σ_t² + σ_s²/μ²)/(2σ_t) [MPa] (inf when μ_h = 0)."""
+        m2 = self.mu_h2
+        return math.inf if m2 == 0.0 else (self.sigma_t ** 2 + self.sigma_s ** 2 / m2) / (2 * self.sigma_t)
+
+    @property
+    def _hb(self) -> float:
+        # b0 = 2 μ² σ_a written without dividing by μ (finite for μ = 0)
+        return (self.mu_h2 * self.sigma_t ** 2 + self.sigma_s ** 2) / self.sigma_t
+
+    def sigma0_tension_branch(self, omega):
+        """Hyperbola (or LDPM parabola) branch of σ_0(ω) in effective stress [MPa], eq. (10) notation.
+
+        Positive root of A σ² + B σ − σ_s² = 0, A = α cos²ω − μ² sin²ω, B = 2μ²σ_a sin ω, written as
+        σ = 2σ_s²/(B + √(B² + 4Aσ_s²)) (no cancellation, finite at A = 0). Valid for ω > −atan(√α/μ);
+        NaN/inf below (where the ray misses the branch)."""
+        w = np.asarray(omega, dtype=float)
+        s, c = np.sin(w), np.cos(w)
+        A = self.alpha * c * c - self.mu_h2 * s * s
+        B = self._hb * s
+        with np.errstate(invalid="ignore", divide="ignore"):
+            den = B + np.sqrt(np.maximum(B * B + 4.0 * A * self.sigma_s ** 2, 0.0))
+            out = np.where(den > 0.0, 2.0 * self.sigma_s ** 2 / np.where(den > 0, den, 1.0), np.inf)
+        return out if out.ndim else float(out)
+
+    def sigma0_cap(self, omega):
+        """Elliptical cap σ_N²/σ_c² + σ_T²/(βσ_c)² = 1 in effective stress: σ_c/√(sin²ω + α cos²ω/β²) [MPa]."""
+        w = np.asarray(omega, dtype=float)
+        out = self.sigma_c / np.sqrt(np.sin(w) ** 2 + self.alpha * np.cos(w) ** 2 / self.beta ** 2)
+        return out if out.ndim else float(out)
+
+    def sigma0(self, omega):
+        """Initial effective strength σ_0(ω) [MPa] of eq. (10): hyperbola (or parabola) for ω > ω_0,
+        elliptical cap for ω ≤ ω_0. ω in [−π/2, π/2] rad; accepts scalars or arrays."""
+        w = np.asarray(omega, dtype=float)
+        out = np.where(w > self.omega_0, self.sigma0_tension_branch(w), self.sigma0_cap(w))
+        return out if out.ndim else float(out)
+
+    @cached_property
+    def omega_0(self) -> float:
+        """ω_0 < 0 [rad]: the angle where the tension/shear branch meets the elliptical cap.
+
+        The branch is finite on (ω_A, 0], ω_A = −atan2(√α, μ_h) (ray parallel to the asymptote), and
+        → +∞ at ω_A; the cap is finite. Among the crossings in (ω_A, 0) we take the largest (so that the
+        branch lies below the cap on (ω_0, 0]), bracketed by a grid scan and refined with brentq."""
+        wA = -math.atan2(math.sqrt(self.alpha), math.sqrt(self.mu_h2))
+        f = lambda w: float(self.sigma0_tension_branch(w)) - float(self.sigma0_cap(w))  # noqa: E731
+        lo = wA + 1e-12 * max(1.0, abs(wA))
+        grid = np.linspace(0.0, lo, 4001)
+        vals = np.array([f(w) for w in grid])
+        if not vals[0] < 0.0:
+            raise _bad("sigma_c", self.sigma_c, f"> sigma_s/beta = {self.sigma_s / self.beta!r} (no omega_0)")
+        idx = np.nonzero(~(vals < 0.0))[0]
+        if idx.size == 0:  # pragma: no cover - branch → inf at ω_A guarantees a crossing
+            raise _bad("beta", self.beta, "a value for which the cap meets the hyperbola (no omega_0 found)")
+        k = idx[0]
+        b_hi, b_lo = grid[k - 1], grid[k]
+        if not math.isfinite(vals[k]):
+            b_lo = grid[k]
+            # refine the bracket next to the singularity
+            while not math.isfinite(f(b_lo)):
+                b_lo = 0.5 * (b_lo + b_hi)
+        return float(brentq(f, b_lo, b_hi, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200))
+
+    @property
+    def sigma0_at_omega0(self) -> float:
+        """σ_0(ω_0) [MPa] (continuity point of the two branches)."""
+        return float(self.sigma0_cap(self.omega_0))
+
+    # ------------------------------------------------------------------ fracture constants, eq. (13)
+    def lt_cr(self, E=None):
+        """ℓ_t^cr = 2 E G_t / σ_t² [mm] (eq. 13); E defaults to E_m (=E_c). Array-friendly."""
+        E = self.E_m if E is None else np.asarray(E, dtype=float)
+        return 2.0 * E * self.G_t / self.sigma_t ** 2
+
+    def ls_cr(self, E=None):
+        """ℓ_s^cr = 2 α E G_s / σ_s² [mm] (eq. 13); E defaults to E_m (=E_c). Array-friendly."""
+        E = self.E_m if E is None else np.asarray(E, dtype=float)
+        return 2.0 * self.alpha * E * self.G_s / self.sigma_s ** 2
+
+    def K_t(self, length, E=None):
+        """K_t = 2E/(ℓ_t^cr/ℓ − 1) [MPa] of eq. (13) (no snap-back guard; see strut_constants)."""
+        E = self.E_m if E is None else np.asarray(E, dtype=float)
+        return 2.0 * E / (self.lt_cr(E) / np.asarray(length, dtype=float) - 1.0)
+
+    def K_s(self, length, E=None):
+        """K_s = 2αE/(ℓ_s^cr/ℓ − 1) [MPa] of eq. (13) (no snap-back guard)."""
+        E = self.E_m if E is None else np.asarray(E, dtype=float)
+        return 2.0 * self.alpha * E / (self.ls_cr(E) / np.asarray(length, dtype=float) - 1.0)
+
+    def n_t(self, length, E=None):
+        """n_t = ln[K_t/(K_t − K_s)] / ln(1 − 2ω_0/π) of eq. (13) [-] (no snap-back guard).
+        Raises ValueError where it is undefined (K_s ≥ K_t or ℓ ≥ ℓ^cr)."""
+        kt, ks = self.K_t(length, E), self.K_s(length, E)
+        kt, ks = np.broadcast_arrays(np.asarray(kt, float), np.asarray(ks, float))
+        bad = ~((kt > 0) & (ks > 0) & (ks < kt))
+        if np.any(bad):
+            raise ValueError(f"n_t of eq. (13) undefined for length(s) {np.asarray(length)[bad]!r} mm: "
+                             "needs 0 < K_s < K_t, i.e. l < l_t^cr, l < l_s^cr and K_s < K_t")
+        out = np.log(kt / (kt - ks)) / math.log(1.0 - 2.0 * self.omega_0 / math.pi)
+        return out if out.ndim else float(out)
+
+
+def series_modulus(mat: CSLMaterial, length, l_a, l_m):
+    """Series-coupled normal modulus E = ℓ/(ℓ_a/E_a + ℓ_m/E_m) [MPa] (paper §4). Lengths in mm."""
+    length = np.asarray(length, dtype=float)
+    return length / (np.asarray(l_a, float) / mat.E_a + np.asarray(l_m, float) / mat.E_m)
+
+
+def strut_constants(mat: CSLMaterial, length, l_a, l_m, *, lcr_ratio_min: float = DEFAULT_LCR_RATIO_MIN,
+                    return_report: bool = False):
+    """Per-strut constants for the kernel: array (n_struts, NP) float64, columns P_*.
+
+    Parameters
+    ----------
+    mat : CSLMaterial
+    length, l_a, l_m : array_like (n_struts,)
+        Strut length ℓ, aggregate part ℓ_a = R_i + R_j and matrix part ℓ_m = ℓ − ℓ_a [mm].
+        ℓ > 0, ℓ_a ≥ 0, ℓ_m ≥ 0 and ℓ_a + ℓ_m = ℓ (relative tolerance 1e-6; tiny negative ℓ_m
+        from round-off, ≥ −1e-9 ℓ, is clipped to 0).
+    lcr_ratio_min : float > 1
+        Snap-back guard. A strut whose ℓ_t^cr/ℓ or ℓ_s^cr/ℓ (with its own E) is below this ratio would
+        snap back (ratio ≤ 1, negative K) or have an absurdly steep softening (ratio → 1⁺, K → ∞).
+        Its whole strength function is scaled, σ_0 → s σ_0 (σ_t, σ_s, σ_c by the same s ≤ 1, so ω_0 is
+        unchanged), with s² = min(ℓ_t^cr/ℓ, ℓ_s^cr/ℓ)/lcr_ratio_min. Since ℓ^cr ∝ 1/σ², both ratios
+        become ≥ lcr_ratio_min and K_t, K_s of eq. (13) with the scaled strengths keep the dissipated
+        energy per unit area equal to G_t (tension) and G_s (shear). Treated struts have P_SCALE < 1;
+        see ``snapback_report``.
+    return_report : bool
+        If True return (P, snapback_report(P)).
+
+    Raises
+    ------
+    ValueError
+        Bad lengths; or K_s ≥ K_t for some struts (n_t of eq. (13) undefined) — the message names the
+        number of such struts and their length range.
+    """
+    length = np.atleast_1d(np.asarray(length, dtype=float)).ravel()
+    l_a = np.broadcast_to(np.asarray(l_a, dtype=float), length.shape).astype(float)
+    l_m = np.broadcast_to(np.asarray(l_m, dtype=float), length.shape).astype(float)
+    if not lcr_ratio_min > 1.0:
+        raise ValueError(f"strut_constants: lcr_ratio_min = {lcr_ratio_min!r} is invalid; valid range: > 1")
+    if not np.all(np.isfinite(length) & (length > 0)):
+        bad = np.nonzero(~(np.isfinite(length) & (length > 0)))[0]
+        raise ValueError(f"strut_constants: length must be finite and > 0 [mm]; {bad.size} struts violate "
+                         f"it (first index {bad[0]}, value {length[bad[0]]!r})")
+    if not np.all(np.isfinite(l_a) & (l_a >= 0)):
+        bad = np.nonzero(~(np.isfinite(l_a) & (l_a >= 0)))[0]
+        raise ValueError(f"strut_constants: l_a must be finite and >= 0 [mm]; {bad.size} struts violate it "
+                         f"(first index {bad[0]}, value {l_a[bad[0]]!r})")
+    if np.any(~np.isfinite(l_m)) or np.any(l_m < -1e-9 * length):
+        bad = np.nonzero(~np.isfinite(l_m) | (l_m < -1e-9 * length))[0]
+        raise ValueError(f"strut_constants: l_m must be finite and >= 0 [mm]; {bad.size} struts violate it "
+                         f"(first index {bad[0]}, value {l_m[bad[0]]!r})")
+    l_m = np.maximum(l_m, 0.0)
+    mism = np.abs(l_a + l_m - length) > 1e-6 * length
+    if np.any(mism):
+        i = int(np.nonzero(mism)[0][0])
+        raise ValueError(f"strut_constants: l_a + l_m must equal length; {int(mism.sum())} struts violate it "
+                         f"(first index {i}: {l_a[i]!r} + {l_m[i]!r} != {length[i]!r})")
+
+    n = length.size
+    E = series_modulus(mat, length, l_a, l_m)
+    rt = mat.lt_cr(E) / length
+    rs = mat.ls_cr(E) / length
+    rmin = np.minimum(rt, rs)
+    scale = np.where(rmin < lcr_ratio_min, np.sqrt(np.maximum(rmin, 0.0) / lcr_ratio_min), 1.0)
+    # ℓ^cr scales with 1/s²; compute the guarded ratios directly (exact for treated struts)
+    with np.errstate(divide="ignore"):
+        rt_g = np.where(scale < 1.0, rt / scale ** 2, rt)
+        rs_g = np.where(scale < 1.0, rs / scale ** 2, rs)
+    # a strut with ℓ_a = ℓ and E_a huge is fine; a zero ratio (cannot happen with ℓ > 0) is guarded above
+    Kt = 2.0 * E / (rt_g - 1.0)
+    Ks = 2.0 * mat.alpha * E / (rs_g - 1.0)
+    undefined = ~(Ks < Kt)
+    if np.any(undefined):
+        idx = np.nonzero(undefined)[0]
+        raise ValueError(
+            f"strut_constants: n_t of eq. (13) is undefined (K_s >= K_t) for {idx.size} of {n} struts, "
+            f"length range [{length[idx].min():.6g}, {length[idx].max():.6g}] mm (first index {idx[0]}: "
+            f"K_s = {Ks[idx[0]]:.6g} MPa >= K_t = {Kt[idx[0]]:.6g} MPa). With alpha={mat.alpha}, "
+            f"G_t={mat.G_t}, G_s={mat.G_s}, sigma_t={mat.sigma_t}, sigma_s={mat.sigma_s} the material "
+            "cannot represent these struts; shorten them or change the fracture parameters.")
+    nt = np.log(Kt / (Kt - Ks)) / math.log(1.0 - 2.0 * mat.omega_0 / math.pi)
+
+    P = np.empty((n, NP), dtype=np.float64)
+    P[:, P_E] = E
+    P[:, P_INV_E] = 1.0 / E
+    P[:, P_LEN] = length
+    P[:, P_KT] = Kt
+    P[:, P_KS] = Ks
+    P[:, P_NT] = nt
+    P[:, P_SCALE] = scale
+    P[:, P_ST] = scale * mat.sigma_t
+    P[:, P_SS] = scale * mat.sigma_s
+    if return_report:
+        return P, snapback_report(P)
+    return P
+
+
+def snapback_report(P) -> dict:
+    """Summary of the snap-back guard applied by ``strut_constants`` (struts with P_SCALE < 1).
+
+    Returns dict: n_struts, n_treated, indices (int array), length_min / length_max of the treated
+    struts [mm] (nan if none), scale_min (smallest strength scale, 1.0 if none)."""
+    P = np.asarray(P)
+    treated = np.nonzero(P[:, P_SCALE] < 1.0)[0]
+    return {
+        "n_struts": int(P.shape[0]),
+        "n_treated": int(treated.size),
+        "indices": treated,
+        "length_min": float(P[treated, P_LEN].min()) if treated.size else math.nan,
+        "length_max": float(P[treated, P_LEN].max()) if treated.size else math.nan,
+        "scale_min": float(P[treated, P_SCALE].min()) if treated.size else 1.0,
+    }
+
+
+def global_constants(mat: CSLMaterial) -> np.ndarray:
+    """1D float64 array (NG,) of the material constants read by the kernel; indices G_*."""
+    g = np.zeros(NG, dtype=np.float64)
+    w0 = mat.omega_0
+    g[G_ALPHA] = mat.alpha
+    g[G_INV_ALPHA] = 1.0 / mat.alpha
+    g[G_SIGT] = mat.sigma_t
+    g[G_SIGS] = mat.sigma_s
+    g[G_SIGS2] = mat.sigma_s ** 2
+    g[G_HB] = mat._hb
+    g[G_MU2] = mat.mu_h2
+    g[G_SIGC] = mat.sigma_c
+    g[G_CAPA] = mat.alpha / mat.beta ** 2
+    g[G_BETA] = mat.beta
+    g[G_MU] = mat.mu
+    g[G_KC] = mat.K_c
+    g[G_NC] = mat.n_c
+    g[G_LAM0] = mat.lambda0
+    g[G_INV_LAM0] = 1.0 / mat.lambda0
+    g[G_W0] = w0
+    g[G_SW0] = math.sin(w0)
+    g[G_IW0T] = 1.0 / (HALF_PI - w0)
+    g[G_IW0C] = 1.0 / (w0 + HALF_PI)
+    g[G_MODEL] = float(STRENGTH_FUNCTIONS.index(mat.strength_function))
+    return g
