@@ -95,6 +95,36 @@ def _rsa_accept(cand, cand_r, X, R, n_placed, n_target, head, nxt, lo, h, dims, 
     return n_placed, used
 
 
+@numba.njit(cache=True)
+def _conflicts(cand, cand_r, X, R, head, nxt, lo, h, dims, gap, out):
+    """out[c] = True if candidate c conflicts with a point of a (static) grid."""
+    for c in range(cand.shape[0]):
+        p = cand[c]
+        r = cand_r[c]
+        ci, cj, ck = _cell_of(p, lo, h, dims)
+        hit = False
+        for ii in range(max(ci - 1, 0), min(ci + 2, dims[0])):
+            for jj in range(max(cj - 1, 0), min(cj + 2, dims[1])):
+                for kk in range(max(ck - 1, 0), min(ck + 2, dims[2])):
+                    q = head[(ii * dims[1] + jj) * dims[2] + kk]
+                    while q >= 0:
+                        dx = X[q, 0] - p[0]
+                        dy = X[q, 1] - p[1]
+                        dz = X[q, 2] - p[2]
+                        lim = (R[q] + r) * (1.0 + gap)
+                        if dx * dx + dy * dy + dz * dz < lim * lim:
+                            hit = True
+                            break
+                        q = nxt[q]
+                    if hit:
+                        break
+                if hit:
+                    break
+            if hit:
+                break
+        out[c] = hit
+
+
 class _Grid:
     """Hash grid over a bounding box; cell size ≥ the largest conflict distance."""
 
@@ -112,6 +142,12 @@ class _Grid:
         self.R = np.zeros(capacity)
         self.n = 0
 
+    def conflicts(self, cand, cand_r, gap):
+        out = np.zeros(len(cand), dtype=np.bool_)
+        if self.n:
+            _conflicts(cand, cand_r, self.X, self.R, self.head, self.nxt, self.lo, self.h, self.dims, gap, out)
+        return out
+
     def add(self, cand, cand_r, n_target, gap, reach):
         n, used = _rsa_accept(cand, cand_r, self.X, self.R, self.n, n_target, self.head, self.nxt, self.lo,
                               self.h, self.dims, gap, reach)
@@ -123,44 +159,52 @@ def place_particles(shape, diameters_by_class, counts, rng, gap=0.1, max_tries_f
                     batch=4096):
     """Place ``counts[i]`` spheres of diameter ``diameters_by_class[i]`` (mm), largest first.
 
+    Each size class has its own hash grid (cell size = its own conflict distance), so a candidate is
+    checked against ~27 cells of a few particles per class instead of cells crowded with small ones.
     Returns (X, R) of the placed particles, largest first. Raises PlacementError when a size class
     cannot be placed within ``max_tries_factor × counts[i] + 10 000`` random tries.
     """
-    order = np.argsort(diameters_by_class)[::-1]
-    total = int(np.sum(counts))
-    dmax = float(np.max(diameters_by_class))
+    order = np.argsort(diameters_by_class, kind="stable")[::-1]
     lo, hi = shape.bounds()
-    grid = _Grid(lo, hi, dmax * (1.0 + gap) + 1e-9, max(total, 1))
+    grids = []
+    placed_vol = 0.0
     for ci in order:
         d = float(diameters_by_class[ci])
         n_i = int(counts[ci])
         if n_i == 0:
             continue
         R = d / 2
-        target = grid.n + n_i
+        grid = _Grid(lo, hi, d * (1.0 + gap) + 1e-9, n_i)
         inner_lo = np.asarray(lo) + R * (1 + gap)
         inner_hi = np.asarray(hi) - R * (1 + gap)
         if np.any(inner_hi <= inner_lo):
             raise PlacementError(f"particles of d = {d:g} mm do not fit in the specimen with the gap {gap:g}")
         max_tries = max_tries_factor * n_i + 10_000
         tries = 0
-        while grid.n < target and tries < max_tries:
+        while grid.n < n_i and tries < max_tries:
             m = min(batch, max_tries - tries)
             cand = inner_lo + rng.random((m, 3)) * (inner_hi - inner_lo)
-            ok = shape.signed_distance(cand) >= R * (1 + gap)
             tries += m
-            cand = np.ascontiguousarray(cand[ok])
+            cand = cand[shape.signed_distance(cand) >= R * (1 + gap)]
+            cr = np.full(len(cand), R)
+            for g in grids:  # larger, already placed classes (static)
+                if len(cand) == 0:
+                    break
+                ok = ~g.conflicts(cand, cr, gap)
+                cand, cr = cand[ok], cr[ok]
             if len(cand):
-                grid.add(cand, np.full(len(cand), R), target, gap, 0.0)
-        if grid.n < target:
-            placed = grid.n - (target - n_i)
-            vol_placed = math.pi / 6 * float(np.sum(grid.R[:grid.n] ** 3) * 8)
+                grid.add(np.ascontiguousarray(cand), cr, n_i, gap, 0.0)
+        placed_vol += grid.n * math.pi * d ** 3 / 6
+        if grid.n < n_i:
             raise PlacementError(
-                f"could place only {placed} of {n_i} particles of d = {d:g} mm after {tries} random tries "
-                f"(aggregate volume fraction reached {vol_placed / shape.volume:.3f}); random sequential "
+                f"could place only {grid.n} of {n_i} particles of d = {d:g} mm after {tries} random tries "
+                f"(aggregate volume fraction reached {placed_vol / shape.volume:.3f}); random sequential "
                 f"placement cannot reach the target: lower the aggregate content (a/c) or the mass fractions, "
                 f"reduce the gap (now {gap:g}), or use a larger specimen")
-    return grid.X[:grid.n].copy(), grid.R[:grid.n].copy()
+        grids.append(grid)
+    if not grids:
+        return np.zeros((0, 3)), np.zeros(0)
+    return (np.concatenate([g.X[:g.n] for g in grids]), np.concatenate([g.R[:g.n] for g in grids]))
 
 
 def place_surface_nodes(shape, spacing, rng, density_tries=30):

@@ -54,6 +54,11 @@ def _det3(a, b, c):
             + a[2] * (b[0] * c[1] - b[1] * c[0]))
 
 
+@numba.njit(cache=True, inline="always")
+def _det9(a0, a1, a2, b0, b1, b2, c0, c1, c2):
+    return a0 * (b1 * c2 - b2 * c1) - a1 * (b0 * c2 - b2 * c0) + a2 * (b0 * c1 - b1 * c0)
+
+
 @numba.njit(cache=True)
 def _face_points(X, R, tets, min_remaining, g_out):
     """g (centroid of the face minus its circular sectors) for the face opposite each vertex.
@@ -61,12 +66,12 @@ def _face_points(X, R, tets, min_remaining, g_out):
     Returns the number of faces that used the centroid fallback.
     """
     nfall = 0
+    A = np.empty(3)
+    B = np.empty(3)
+    C = np.empty(3)
     for t in range(tets.shape[0]):
         for f in range(4):
             ids = FACES_OUT[f]
-            A = np.empty(3)
-            B = np.empty(3)
-            C = np.empty(3)
             for d in range(3):
                 A[d] = X[tets[t, ids[0]], d]
                 B[d] = X[tets[t, ids[1]], d]
@@ -128,12 +133,12 @@ def _tet_points(X, R, tets, vol, min_remaining, G_out):
     nfall = 0
     P = np.empty((4, 3))
     U = np.empty((3, 3))
+    s = np.zeros(3)
     for t in range(tets.shape[0]):
         for v in range(4):
             for d in range(3):
                 P[v, d] = X[tets[t, v], d]
         V = vol[t]
-        s = np.zeros(3)
         for d in range(3):
             s[d] = V * 0.25 * (P[0, d] + P[1, d] + P[2, d] + P[3, d])
         rem = V
@@ -185,10 +190,9 @@ def _tet_points(X, R, tets, vol, min_remaining, G_out):
                 a = P[ids[0]]
                 b = P[ids[1]]
                 c = P[ids[2]]
-                d1 = np.array([a[0] - gx, a[1] - gy, a[2] - gz])
-                d2 = np.array([b[0] - gx, b[1] - gy, b[2] - gz])
-                d3 = np.array([c[0] - gx, c[1] - gy, c[2] - gz])
-                if _det3(d1, d2, d3) / 6.0 < -1e-12 * V:
+                dv = _det9(a[0] - gx, a[1] - gy, a[2] - gz, b[0] - gx, b[1] - gy, b[2] - gz,
+                           c[0] - gx, c[1] - gy, c[2] - gz)
+                if dv / 6.0 < -1e-12 * V:
                     fb = True
         if fb:
             nfall += 1
@@ -269,10 +273,9 @@ def _cells(X, tets, tet_strut, Mpt, g, G, part_vol, cell_vol, cell_S):
                             v[2, d] = g[t, f, d] - X[na, d]
                             v[3, d] = Mpt[s, d] - X[na, d]
                     # det[x_a - G, q2 - G, q3 - G]/6 with vertices relative to x_a
-                    d1 = np.array([-v[0, 0], -v[0, 1], -v[0, 2]])
-                    d2 = np.array([v[2, 0] - v[0, 0], v[2, 1] - v[0, 1], v[2, 2] - v[0, 2]])
-                    d3 = np.array([v[3, 0] - v[0, 0], v[3, 1] - v[0, 1], v[3, 2] - v[0, 2]])
-                    vol = _det3(d1, d2, d3) / 6.0
+                    vol = _det9(-v[0, 0], -v[0, 1], -v[0, 2],
+                                v[2, 0] - v[0, 0], v[2, 1] - v[0, 1], v[2, 2] - v[0, 2],
+                                v[3, 0] - v[0, 0], v[3, 1] - v[0, 1], v[3, 2] - v[0, 2]) / 6.0
                     part_vol[t, a] += vol
                     cell_vol[na] += vol
                     # second moment ∫ x xᵀ dV = V/20 (Σ v vᵀ + (Σv)(Σv)ᵀ)
@@ -285,7 +288,7 @@ def _cells(X, tets, tet_strut, Mpt, g, G, part_vol, cell_vol, cell_S):
                     xy = sx * sy
                     xz = sx * sz
                     yz = sy * sz
-                    for q in (0, 2, 3):
+                    for q in range(4):
                         xx += v[q, 0] * v[q, 0]
                         yy += v[q, 1] * v[q, 1]
                         zz += v[q, 2] * v[q, 2]
@@ -344,10 +347,20 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
     Returns a dict of arrays (see :class:`csl_fem.geometry.mesostructure.Mesostructure`) and a dict of
     counts (degenerate / void tetrahedra removed, fallbacks, unused nodes).
     """
+    import time
+    clock = [time.perf_counter()]
+    timing = {}
+
+    def lap(name):
+        now = time.perf_counter()
+        timing[name] = now - clock[0]
+        clock[0] = now
+
     X = np.ascontiguousarray(X, dtype=float)
     R = np.ascontiguousarray(R, dtype=float)
     n = len(X)
     tri = Delaunay(X, qhull_options=qhull_options)
+    lap("delaunay")
     tets = np.ascontiguousarray(tri.simplices, dtype=np.int64)
     P = X[tets]
     vol = np.einsum("ij,ij->i", P[:, 1] - P[:, 0], np.cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 0])) / 6.0
@@ -368,6 +381,7 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
     nt = len(tets)
     used = np.zeros(n, dtype=bool)
     used[tets.ravel()] = True
+    lap("filter")
 
     # struts = unique edges
     ei = tets[:, EDGES[:, 0]]
@@ -385,12 +399,14 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
     l_m = length - l_a
     Mpt = X[struts[:, 0]] + normal * (R[struts[:, 0]] + 0.5 * l_m)[:, None]
     l_dir, m_dir = _frames(normal)
+    lap("struts")
 
     # characteristic points
     g = np.zeros((nt, 4, 3))
     n_g_fb = _face_points(X, R, tets, min_remaining, g)
     G = np.zeros((nt, 3))
     n_G_fb = _tet_points(X, R, tets, vol, min_remaining, G)
+    lap("points")
 
     # contact facets
     ns = len(struts)
@@ -403,6 +419,7 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
         c_rel = Csum / Ap[:, None]
     c_rel -= normal * np.einsum("ij,ij->i", c_rel, normal)[:, None]
     contact = Mpt + c_rel
+    lap("facets")
 
     # cells
     part_vol = np.zeros((nt, 4))
@@ -415,6 +432,7 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
     S[:, 0, 2] = S[:, 2, 0] = cell_S[:, 4]
     S[:, 1, 2] = S[:, 2, 1] = cell_S[:, 5]
     inertia = np.trace(S, axis1=1, axis2=2)[:, None, None] * np.eye(3) - S
+    lap("cells")
 
     # adjacency
     strut_tet_ptr, strut_tet_idx = _csr(tet_strut.ravel(), ns)
@@ -434,6 +452,7 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
         _, first, cnt = np.unique(fk, return_index=True, return_counts=True)
     bfaces = faces[np.sort(first[cnt == 1])]
     btag = shape.classify(X[bfaces])
+    lap("adjacency_boundary")
 
     arrays = dict(
         tets=tets, tet_volume=vol, struts=struts, length=length, normal=normal, l_dir=l_dir, m_dir=m_dir,
@@ -447,5 +466,6 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
     counts = dict(n_tets_delaunay=int(len(tri.simplices)), n_degenerate_removed=int(degenerate.sum()),
                   n_void_removed=int(void.sum()), n_face_point_fallback=int(n_g_fb),
                   n_tet_point_fallback=int(n_G_fb), n_unused_nodes=int((~used).sum()),
-                  n_nonpositive_area=int((Ap <= 0).sum()), n_untagged_boundary_tris=int((btag < 0).sum()))
+                  n_nonpositive_area=int((Ap <= 0).sum()), n_untagged_boundary_tris=int((btag < 0).sum()),
+                  tessellation_timing_s=timing)
     return arrays, counts
