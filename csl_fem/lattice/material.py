@@ -190,9 +190,10 @@ class CSLMaterial:
                        f"> mu*sigma_t = {self.mu * self.sigma_t!r} (hyperbola through (sigma_t,0) and "
                        "(0,sigma_s) with asymptote slope mu needs sigma_s > mu*sigma_t)")
         if not self.sigma_s < self.beta * self.sigma_c:
-            raise _bad("sigma_s", self.sigma_s,
-                       f"< beta*sigma_c = {self.beta * self.sigma_c!r} (otherwise the cap lies below the "
-                       "shear strength and no omega_0 < 0 exists)")
+            raise ValueError(
+                f"CSLMaterial: sigma_s = {self.sigma_s!r}, sigma_c = {self.sigma_c!r}, beta = {self.beta!r} "
+                f"are invalid; valid range: sigma_s < beta*sigma_c (= {self.beta * self.sigma_c!r}); otherwise "
+                "the elliptical cap lies below the shear strength and no omega_0 < 0 exists")
         # ω_0 must exist: computing it raises ValueError (naming sigma_c/beta) if not.
         _ = self.omega_0
 
