@@ -311,6 +311,19 @@ class BoxWithSlots(Shape):
         mask = np.zeros(len(P), dtype=bool)
         if not self.slots:
             return mask
+        # only tetrahedra whose bounding box overlaps a slot's need the full test
+        tlo, thi = P.min(axis=1), P.max(axis=1)
+        cand = np.zeros(len(P), dtype=bool)
+        for lo, hi in self.slots:
+            cand |= np.all((thi > lo + tol) & (tlo < hi - tol), axis=1)
+        idx = np.nonzero(cand)[0]
+        if len(idx) == 0:
+            return mask
+        mask[idx] = self._sat_void(P[idx], tol)
+        return mask
+
+    def _sat_void(self, P, tol):
+        mask = np.zeros(len(P), dtype=bool)
         e = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0], P[:, 3] - P[:, 0],
                       P[:, 2] - P[:, 1], P[:, 3] - P[:, 1], P[:, 3] - P[:, 2]], axis=1)  # (nt,6,3)
         fn = np.stack([np.cross(P[:, 2] - P[:, 1], P[:, 3] - P[:, 1]), np.cross(e[:, 1], e[:, 2]),
