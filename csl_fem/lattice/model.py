@@ -1,0 +1,135 @@
+"""The lattice model: a meso-structure plus a CSL material, with everything the explicit loop needs precomputed.
+
+Units: N, mm, s, tonne (mass tonne, rotational inertia tonne·mm², stiffness N/mm).
+
+Constant geometry (contact-point offsets, frames, 1/ℓ, tetrahedron shape-function gradients) is computed once
+here, never inside the time loop. Masses are lumped from the tessellation's cells (Section 5): m_I = ρ V_cell,
+J_I = ρ × (cell inertia tensor about the node).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry.mesostructure import Mesostructure
+from . import kinematics as kin
+from .constitutive import NS, new_state
+from .material import CSLMaterial, P_E, global_constants, snapback_report, strut_constants
+
+
+@dataclass(frozen=True, eq=False)
+class LatticeModel:
+    """Precomputed arrays of one lattice (see :func:`build_model`). Units: N, mm, s, tonne."""
+    meso: Mesostructure
+    material: CSLMaterial
+    x: np.ndarray            # (n, 3) node coordinates
+    struts: np.ndarray       # (ns, 2)
+    rel: np.ndarray          # (ns, 6) x_C − x_1, x_C − x_2
+    frame: np.ndarray        # (ns, 9) n, l, m
+    length: np.ndarray
+    inv_len: np.ndarray
+    area: np.ndarray         # A_p
+    volume: np.ndarray       # A_p ℓ (volume attributed to a strut's constitutive point)
+    P: np.ndarray            # (ns, NP) per-strut constants (material.strut_constants)
+    g: np.ndarray            # (NG,) global constants
+    tets: np.ndarray
+    grads: np.ndarray        # (nt, 4, 3)
+    st_ptr: np.ndarray
+    st_idx: np.ndarray
+    ns_ptr: np.ndarray
+    ns_idx: np.ndarray
+    ns_side: np.ndarray
+    mass: np.ndarray         # (n,) tonne
+    inertia: np.ndarray      # (n, 3, 3) tonne·mm²
+    inertia_inv: np.ndarray  # (n, 3, 3)
+    k_rows: np.ndarray       # (n, 6) Gershgorin row sums of the elastic stiffness, N/mm and N·mm/rad
+    snapback: dict
+    use_confinement: bool = True
+
+    @property
+    def n_nodes(self):
+        return len(self.x)
+
+    @property
+    def n_struts(self):
+        return len(self.struts)
+
+    def new_state(self):
+        return new_state(self.n_struts)
+
+    def omega_max_bound(self, extra_rows=None):
+        """Upper bound of the highest angular frequency (rad/s) by Gershgorin on M⁻¹K, per node.
+
+        extra_rows: optional (n, 6) additional stiffness row sums (e.g. condensed FE stiffness on masters).
+        Returns (ω_max bound, per-node bound array).
+        """
+        k = self.k_rows if extra_rows is None else self.k_rows + extra_rows
+        w_t = k[:, :3].max(axis=1) / self.mass
+        w_r = np.einsum("nij,nj->ni", np.abs(self.inertia_inv), k[:, 3:]).max(axis=1)
+        w2 = np.maximum(w_t, w_r)
+        return float(np.sqrt(w2.max())), np.sqrt(w2)
+
+    def critical_time_step(self, extra_rows=None):
+        """Δt_crit = 2/ω_max with the Gershgorin bound (s): a safe, slightly conservative critical step."""
+        w, _ = self.omega_max_bound(extra_rows)
+        return 2.0 / w
+
+
+def build_model(meso: Mesostructure, material: CSLMaterial | None = None, mass_scale: float = 1.0,
+                use_confinement: bool = True) -> LatticeModel:
+    """Precompute the lattice arrays for ``meso`` with ``material`` (default: paper Section 6)."""
+    material = material or CSLMaterial()
+    if not (np.isfinite(mass_scale) and mass_scale > 0):
+        raise ValueError(f"mass_scale = {mass_scale!r} is invalid: it must be > 0")
+    x = np.ascontiguousarray(meso.x, dtype=float)
+    struts = np.ascontiguousarray(meso.struts)
+    C = meso.contact_point
+    rel = np.ascontiguousarray(np.concatenate([C - x[struts[:, 0]], C - x[struts[:, 1]]], axis=1))
+    frame = np.ascontiguousarray(np.concatenate([meso.normal, meso.l_dir, meso.m_dir], axis=1))
+    length = np.ascontiguousarray(meso.length)
+    P, report = strut_constants(material, meso.length, meso.l_a, meso.l_m, return_report=True)
+    g = global_constants(material)
+    tets = np.ascontiguousarray(meso.tets)
+    grads = kin.tet_gradients(x, tets)
+    rho = material.density * mass_scale
+    mass = rho * np.asarray(meso.cell_volume)
+    if np.any(mass <= 0):
+        bad = int(np.argmin(mass))
+        raise ValueError(f"node {bad} has a non-positive cell volume {meso.cell_volume[bad]:g} mm³: the "
+                         "tessellation is broken there")
+    inertia = rho * np.asarray(meso.cell_inertia)
+    inertia_inv = np.linalg.inv(inertia)
+    k_rows = np.zeros((len(x), 6))
+    kin.stiffness_row_sums(struts, rel, frame, length, np.ascontiguousarray(meso.area), np.ascontiguousarray(P[:, P_E]),
+                           material.alpha, k_rows)
+    return LatticeModel(meso=meso, material=material, x=x, struts=struts, rel=rel, frame=frame, length=length,
+                        inv_len=1.0 / length, area=np.ascontiguousarray(meso.area), volume=meso.area * length,
+                        P=np.ascontiguousarray(P), g=np.ascontiguousarray(g), tets=tets, grads=grads,
+                        st_ptr=np.ascontiguousarray(meso.strut_tet_ptr), st_idx=np.ascontiguousarray(meso.strut_tet_idx),
+                        ns_ptr=np.ascontiguousarray(meso.node_strut_ptr), ns_idx=np.ascontiguousarray(meso.node_strut_idx),
+                        ns_side=np.ascontiguousarray(meso.node_strut_side), mass=mass, inertia=inertia,
+                        inertia_inv=np.ascontiguousarray(inertia_inv), k_rows=k_rows, snapback=report,
+                        use_confinement=use_confinement)
+
+
+class ForceEvaluator:
+    """Internal forces F(U) of a lattice, with the work buffers allocated once (no allocation per step)."""
+
+    def __init__(self, model: LatticeModel):
+        self.m = model
+        ns, nt, n = model.n_struts, len(model.tets), model.n_nodes
+        self.tet_eps = np.zeros((nt, 6))
+        self.traction = np.zeros((ns, 3))
+        self.lam = np.zeros(ns)
+        self.F = np.zeros((n, 6))
+
+    def __call__(self, U, S):
+        """Internal force vector (n, 6) at displacements U (n, 6); updates the constitutive state S in place."""
+        m = self.m
+        if m.use_confinement:
+            kin.tet_strains(U, m.tets, m.grads, self.tet_eps)
+        kin.strut_step(U, m.struts, m.rel, m.frame, m.inv_len, m.area, self.tet_eps, m.st_ptr, m.st_idx, m.P, m.g, S,
+                       m.use_confinement, self.traction, self.lam)
+        kin.gather_forces(self.traction, m.rel, m.ns_ptr, m.ns_idx, m.ns_side, self.F)
+        return self.F

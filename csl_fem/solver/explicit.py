@@ -1,0 +1,378 @@
+"""Explicit central-difference (mid-point) integration of the lattice, paper Section 5, eqs. (14)–(17).
+
+Units: N, mm, s, tonne (energies N·mm).
+
+Per step n (time t_n):
+1. internal forces F^n = F(U^n) (strains → CSL law with confinement → forces, kinematics.py);
+2. free DOFs, eq. (14): V^{n+1/2} = a V^{n−1/2} + b M⁻¹ (F_ext^n − F^n), with a = (1 − ν)/(1 + ν),
+   b = Δt/(1 + ν), ν = CΔt/2 (C = mass-proportional damping); at n = 0, V^{1/2} = V^0 + (Δt/2) M⁻¹(F_ext − F)
+   (the paper's a = 0, b = Δt/2 with V^0 = 0). Rotational DOFs use the full cell inertia tensor J.
+3. constrained DOFs, eq. (15): V^{n+1/2} = δ̇^{n+1/2} and the reaction R^n = M (δ̇^{n+1/2} − a V^{n−1/2})/b − F_ext^n + F^n
+   (the force the support applies on the node; the paper writes the same with its sign convention);
+4. rigid platens, eqs. (16)–(17) generalised: the platen's velocity q = (δ̇, ω_b, ω_c) gives node velocities
+   φ_J·q along the axis; unknown components (δ̇ under load control, ω under free rotation) follow from
+   Σ_J φ_J R_J = (F(t), 0, 0), a 3×3 (or smaller) linear system per platen and step;
+5. U^{n+1} = U^n + Δt V^{n+1/2}.
+
+Energy bookkeeping (trapezoidal, consistent with the law's ∫σ dε): external work of loads and reactions,
+internal work = elastic + dissipated (normal / tangential), kinetic energy at t_n with V^n = ½(V^{n−1/2} + V^{n+1/2}),
+damping work; balance error = (E_0 + W_ext − W_int − E_kin − W_damp) / (running maximum of E_0 + W_ext and
+W_int + E_kin).
+
+Stability: Δt defaults to ``dt_factor`` × the model's critical step (Gershgorin bound of ω_max). An explicit Δt
+above it is refused. During the run a NaN, or an energy balance error above ``blowup_tol``, stops the run with
+:class:`InstabilityError` naming Δt and the critical step; the history written so far stays on disk.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..lattice.constitutive import S_DN, S_DT, S_WN, S_WT
+from ..lattice.model import ForceEvaluator, LatticeModel
+from .bcs import Fixed, Load, Platen, Prescribed
+
+
+class InstabilityError(RuntimeError):
+    """The explicit integration became unstable (NaN or energy blow-up)."""
+
+
+@dataclass
+class PlatenState:
+    platen: Platen
+    nodes: np.ndarray
+    phi: np.ndarray        # (nJ, 3)
+    mass: np.ndarray       # (nJ,)
+    delta: float = 0.0
+    theta: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    force: float = 0.0
+    moment: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    seg_index: int = 0
+    seg_offset: float = 0.0  # δ at the start of the current displacement segment
+    _qd: float = 0.0         # platen velocity δ̇^{n+1/2}
+    _qw: np.ndarray = field(default_factory=lambda: np.zeros(2))  # platen angular velocity
+
+
+@dataclass
+class Result:
+    """What a run returns: the history arrays, final state and run statistics."""
+    history: dict
+    U: np.ndarray
+    V: np.ndarray
+    S: np.ndarray
+    dt: float
+    dt_critical: float
+    n_steps: int
+    wall_s: float
+    out_dir: str | None = None
+
+    @property
+    def energy_balance_error(self) -> float:
+        e = self.history.get("energy_error")
+        return float(np.max(np.abs(e))) if e is not None and len(e) else 0.0
+
+
+class ExplicitSolver:
+    """Central-difference solver for a :class:`LatticeModel` with boundary conditions.
+
+    Parameters (N, mm, s, tonne)
+    ----------
+    model : LatticeModel
+    bcs : list of Fixed, Prescribed, Load, Platen
+    t_end : end time (s)
+    dt : time step (s); default dt_factor × critical. Above the critical step → ValueError.
+    dt_factor : fraction of the critical step when dt is not given, in (0, 1].
+    damping : mass-proportional damping coefficient C (1/s), eq. (14).
+    output_every : steps between history records (and instability checks).
+    field_every : steps between strut-field VTU files (None: none; needs out_dir).
+    initial_velocity : (n, 6) initial velocities (mm/s, rad/s).
+    extra_forces : optional callables f(U, t) → (F (n, 6) internal force contribution, stored energy N·mm),
+        e.g. condensed FE regions; their stiffness rows (n, 6) go into ``extra_stiffness_rows``.
+    out_dir : directory for history.csv / history.npz / fields (None: in memory only).
+    blowup_tol : energy-balance error that counts as an instability.
+    allow_supercritical : skip the Δt check (only for testing the runtime detector).
+    """
+
+    def __init__(self, model: LatticeModel, bcs, t_end, dt=None, dt_factor=0.9, damping=0.0, output_every=100,
+                 field_every=None, initial_velocity=None, extra_forces=(), extra_stiffness_rows=None, out_dir=None,
+                 blowup_tol=0.5, allow_supercritical=False, progress=False):
+        self.m = model
+        self.dt_crit = model.critical_time_step(extra_stiffness_rows)
+        if not (np.isfinite(t_end) and t_end > 0):
+            raise ValueError(f"t_end = {t_end!r} is invalid: it must be > 0 s")
+        if dt is None:
+            if not (0 < dt_factor <= 1.0):
+                raise ValueError(f"dt_factor = {dt_factor!r} is invalid: it must be in (0, 1] (fraction of the "
+                                 f"critical step {self.dt_crit:.4g} s)")
+            dt = dt_factor * self.dt_crit
+        elif not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt = {dt!r} is invalid: it must be > 0 s")
+        elif dt > self.dt_crit and not allow_supercritical:
+            raise ValueError(f"dt = {dt:.4g} s is above the critical time step {self.dt_crit:.4g} s "
+                             f"(ratio {dt / self.dt_crit:.3f}): the central-difference scheme would be unstable; "
+                             f"use dt ≤ {self.dt_crit:.4g} s or dt_factor ≤ 1")
+        if damping < 0 or not np.isfinite(damping):
+            raise ValueError(f"damping = {damping!r} is invalid: it must be ≥ 0 (1/s)")
+        if output_every < 1:
+            raise ValueError(f"output_every = {output_every!r} is invalid: it must be ≥ 1")
+        self.dt = float(dt)
+        self.t_end = float(t_end)
+        self.n_steps = int(math.ceil(self.t_end / self.dt - 1e-9))
+        self.C = float(damping)
+        self.output_every = int(output_every)
+        self.field_every = field_every
+        self.out_dir = out_dir
+        self.blowup_tol = blowup_tol
+        self.progress = progress
+        self.extra_forces = list(extra_forces)
+        n = model.n_nodes
+        self.U = np.zeros((n, 6))
+        self.V = np.zeros((n, 6)) if initial_velocity is None else np.array(initial_velocity, float, copy=True)
+        if self.V.shape != (n, 6):
+            raise ValueError(f"initial_velocity has shape {self.V.shape}, expected ({n}, 6)")
+        self.S = model.new_state()
+        self.fe = ForceEvaluator(model)
+        self._setup_bcs(list(bcs))
+
+    # ------------------------------------------------------------------------------------------
+    def _setup_bcs(self, bcs):
+        n = self.m.n_nodes
+        owner = np.full((n, 6), -1, dtype=np.int64)
+        names = []
+
+        def claim(nodes, dofs, k, what):
+            for d in dofs:
+                prev = owner[nodes, d]
+                if np.any(prev >= 0):
+                    i = int(nodes[np.nonzero(prev >= 0)[0][0]])
+                    raise ValueError(f"{what}: DOF {d} of node {i} is already constrained by '{names[prev[prev >= 0][0]]}'"
+                                     " — a DOF can carry one kinematic condition or platen only")
+                owner[nodes, d] = k
+
+        self.fixed, self.prescribed, self.loads, self.platens = [], [], [], []
+        for bc in bcs:
+            if isinstance(bc, Platen):
+                if bc.nodes.max() >= n:
+                    raise ValueError(f"Platen '{bc.name}': node index {bc.nodes.max()} ≥ number of nodes {n}")
+                names.append(bc.name)
+                claim(bc.nodes, (bc.axis,), len(names) - 1, f"Platen '{bc.name}'")
+                if bc.lateral == "fixed":
+                    names.append(bc.name + ":lateral")
+                    lat = [d for d in range(3) if d != bc.axis]
+                    claim(bc.nodes, lat, len(names) - 1, f"Platen '{bc.name}'")
+                    self.fixed.append(Fixed(bc.nodes, lat, name=bc.name + ":lateral"))
+                a = bc.axis
+                b, c = (a + 1) % 3, (a + 2) % 3
+                mJ = self.m.mass[bc.nodes]
+                xJ = self.m.x[bc.nodes]
+                piv = (np.average(xJ, axis=0, weights=mJ) if bc.pivot is None
+                       else np.insert(np.asarray(bc.pivot, float), a, 0.0))
+                r = xJ - piv
+                phi = np.stack([np.ones(len(mJ)), r[:, c], -r[:, b]], axis=1)
+                if bc.rotation == "free":
+                    G = phi[:, 1:].T @ (mJ[:, None] * phi[:, 1:])
+                    if np.linalg.cond(G) > 1e12:
+                        raise ValueError(f"Platen '{bc.name}': its nodes are (nearly) collinear, a free rotation is "
+                                         "undetermined; use rotation='locked'")
+                self.platens.append(PlatenState(bc, bc.nodes, phi, mJ))
+            elif isinstance(bc, (Fixed, Prescribed)):
+                if bc.nodes.max() >= n:
+                    raise ValueError(f"'{bc.name}': node index {bc.nodes.max()} ≥ number of nodes {n}")
+                names.append(bc.name)
+                claim(bc.nodes, bc.dofs, len(names) - 1, f"'{bc.name}'")
+                (self.fixed if isinstance(bc, Fixed) else self.prescribed).append(bc)
+            elif isinstance(bc, Load):
+                self.loads.append(bc)
+            else:
+                raise TypeError(f"unknown boundary condition {bc!r}")
+        for ld in self.loads:
+            if np.any(owner[ld.nodes, ld.dof] >= 0):
+                i = int(ld.nodes[np.nonzero(owner[ld.nodes, ld.dof] >= 0)[0][0]])
+                raise ValueError(f"Load '{ld.name}': DOF {ld.dof} of node {i} is also kinematically prescribed "
+                                 f"by '{names[owner[i, ld.dof]]}': a DOF is either load- or displacement-controlled")
+        self.constrained = owner >= 0
+
+    # ------------------------------------------------------------------------------------------
+    def _external(self, t, out):
+        out[:] = 0.0
+        for ld in self.loads:
+            out[ld.nodes, ld.dof] += ld.weights * float(ld.history(t))
+        return out
+
+    def _energies(self, Vavg):
+        m = self.m
+        vol = m.volume
+        W_N = float(vol @ self.S[:, S_WN])
+        W_T = float(vol @ self.S[:, S_WT])
+        D_N = float(vol @ self.S[:, S_DN])
+        D_T = float(vol @ self.S[:, S_DT])
+        vt = Vavg[:, :3]
+        vr = Vavg[:, 3:]
+        Ek = 0.5 * float(np.sum(m.mass * np.einsum("ij,ij->i", vt, vt))) + \
+            0.5 * float(np.einsum("ni,nij,nj->", vr, m.inertia, vr))
+        return W_N, W_T, D_N, D_T, Ek
+
+    def run(self) -> Result:
+        m = self.m
+        dt = self.dt
+        n = m.n_nodes
+        mass = m.mass
+        Jinv = m.inertia_inv
+        Jdiag = np.einsum("nii->ni", m.inertia)
+        Mdof = np.concatenate([np.repeat(mass[:, None], 3, axis=1), Jdiag], axis=1)  # for reactions
+        Fext = np.zeros((n, 6))
+        R = np.zeros((n, 6))
+        Vn = np.zeros((n, 6))
+        acc = np.zeros((n, 6))
+        dU_prev = np.zeros((n, 6))
+        E0 = self._energies(self.V)[4]
+        W_ext = 0.0
+        W_damp = 0.0
+        E_extra = 0.0
+        e_scale = 0.0  # running maximum of the energies, the reference of the balance error
+        from ..io.results import FieldWriter, HistoryWriter
+        hist = HistoryWriter(os.path.join(self.out_dir, "history.csv") if self.out_dir else None)
+        fields = FieldWriter(self.out_dir, m) if (self.out_dir and self.field_every) else None
+        nu = self.C * dt / 2
+        t0 = time.perf_counter()
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+            bar = tqdm(total=self.n_steps, unit="step", mininterval=1.0)
+        t = 0.0
+        try:
+            for step in range(self.n_steps + 1):
+                t = step * dt
+                F = self.fe(self.U, self.S)
+                E_extra = 0.0
+                if self.extra_forces:
+                    F = F.copy()
+                    for fx in self.extra_forces:
+                        f_add, e_add = fx(self.U, t)
+                        F += f_add
+                        E_extra += e_add
+                self._external(t, Fext)
+                if step == 0:
+                    a, b = 1.0, dt / 2
+                else:
+                    a, b = (1 - nu) / (1 + nu), dt / (1 + nu)
+                # free DOFs, eq. (14)
+                np.subtract(Fext, F, out=acc)
+                acc[:, :3] /= mass[:, None]
+                acc[:, 3:] = np.einsum("nij,nj->ni", Jinv, acc[:, 3:])
+                np.multiply(self.V, a, out=Vn)
+                Vn += b * acc
+                # kinematic conditions, eq. (15)
+                R[:] = 0.0
+                for bc in self.fixed:
+                    for d in bc.dofs:
+                        Vn[bc.nodes, d] = 0.0
+                for bc in self.prescribed:
+                    v = (float(bc.history(t + dt)) - float(bc.history(t))) / dt
+                    for d in bc.dofs:
+                        Vn[bc.nodes, d] = v
+                for ps in self.platens:
+                    self._platen_step(ps, t, F, Fext, a, b, Vn, R)
+                con = self.constrained
+                R[con] = (Mdof[con] * (Vn[con] - a * self.V[con]) / b - Fext[con] + F[con])
+                # work of loads and reactions: first half with the previous increment
+                f = Fext + R
+                W_ext += 0.5 * float(np.vdot(f, dU_prev))
+                if self.C > 0:
+                    W_damp += self.C * dt * (float(np.sum(mass * np.einsum("ij,ij->i", Vn[:, :3], Vn[:, :3]))) +
+                                             float(np.einsum("ni,nij,nj->", Vn[:, 3:], m.inertia, Vn[:, 3:])))
+                last = step == self.n_steps
+                if step % self.output_every == 0 or last:
+                    Vavg = self.V if step == 0 else 0.5 * (self.V + Vn)
+                    W_N, W_T, D_N, D_T, Ek = self._energies(Vavg)
+                    W_int = W_N + W_T + E_extra
+                    e_scale = max(e_scale, abs(E0 + W_ext), W_int + Ek)
+                    err = (E0 + W_ext - W_int - Ek - W_damp) / e_scale if e_scale > 1e-12 else 0.0
+                    row = {"step": step, "time": t, "W_ext": W_ext, "E_kin": Ek, "W_int": W_int,
+                           "W_int_N": W_N, "W_int_T": W_T, "W_diss_N": D_N, "W_diss_T": D_T,
+                           "W_elastic": W_int - D_N - D_T, "W_damp": W_damp, "E_fe": E_extra, "energy_error": err}
+                    for ps in self.platens:
+                        nm = ps.platen.name
+                        row[f"{nm}_disp"] = ps.delta
+                        row[f"{nm}_force"] = ps.force
+                        row[f"{nm}_moment_b"] = ps.moment[0]
+                        row[f"{nm}_moment_c"] = ps.moment[1]
+                        row[f"{nm}_rot_b"] = ps.theta[0]
+                        row[f"{nm}_rot_c"] = ps.theta[1]
+                    for bc in self.fixed + self.prescribed:
+                        for d in bc.dofs:
+                            row[f"{bc.name}_reaction_{d}"] = float(R[bc.nodes, d].sum())
+                    hist.append(row)
+                    if fields is not None and (step % self.field_every == 0 or last):
+                        fields.write(t, self.U, self.S)
+                    if not (np.isfinite(err) and np.all(np.isfinite(Vn))) or abs(err) > self.blowup_tol and \
+                            (W_int + Ek) > 1e-6:
+                        raise InstabilityError(
+                            f"the simulation became unstable at step {step} (t = {t:.6g} s): energy balance error "
+                            f"{err:.3g} (kinetic + internal = {Ek + W_int:.6g} N·mm, input = {E0 + W_ext:.6g} N·mm"
+                            f"{', NaN in the velocities' if not np.all(np.isfinite(Vn)) else ''}). Δt = {dt:.4g} s, "
+                            f"critical Δt = {self.dt_crit:.4g} s (ratio {dt / self.dt_crit:.3f}): the likely cause "
+                            f"is a time step above the critical one; reduce dt or dt_factor. "
+                            f"History so far: {hist.path or 'in memory'}")
+                if last:
+                    break
+                dU = dt * Vn
+                W_ext += 0.5 * float(np.vdot(f, dU))
+                self.U += dU
+                dU_prev = dU
+                self.V, Vn = Vn, self.V
+                for ps in self.platens:
+                    ps.delta += ps._qd * dt
+                    ps.theta = ps.theta + ps._qw * dt
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            if bar is not None:
+                bar.close()
+            if self.out_dir:
+                hist.close(os.path.join(self.out_dir, "history.npz"))
+            else:
+                hist.close()
+        wall = time.perf_counter() - t0
+        return Result(history=hist.arrays(), U=self.U, V=self.V, S=self.S, dt=dt, dt_critical=self.dt_crit,
+                      n_steps=self.n_steps, wall_s=wall, out_dir=self.out_dir)
+
+    # ------------------------------------------------------------------------------------------
+    def _platen_step(self, ps: PlatenState, t, F, Fext, a, b, Vn, R):
+        """Eqs. (15)–(17) for a rigid platen: solve for its unknown velocity components, set V, reactions."""
+        p = ps.platen
+        k, seg = p.segment_at(t)
+        if k != ps.seg_index:
+            ps.seg_index = k
+            ps.seg_offset = ps.delta
+        J = ps.nodes
+        ax = p.axis
+        w = ps.mass / b
+        cJ = F[J, ax] - Fext[J, ax] - ps.mass * a * self.V[J, ax] / b
+        A = ps.phi.T @ (w[:, None] * ps.phi)
+        rhs = -ps.phi.T @ cJ
+        q = np.zeros(3)
+        known = np.zeros(3, dtype=bool)
+        if seg.mode == "displacement":
+            h = seg.history
+            # δ(t) = δ(start) + h(t) − h(start): continuous when switching from load control
+            q[0] = (float(h(t + self.dt)) - float(h(t))) / self.dt
+            known[0] = True
+        else:
+            rhs[0] += float(seg.history(t))
+        if p.rotation == "locked":
+            known[1:] = True
+        u = ~known
+        if np.any(u):
+            q[u] = np.linalg.solve(A[np.ix_(u, u)], rhs[u] - A[np.ix_(u, known)] @ q[known])
+        vJ = ps.phi @ q
+        Vn[J, ax] = vJ
+        RJ = w * vJ + cJ
+        ps.force = float(RJ.sum())
+        ps.moment = ps.phi[:, 1:].T @ RJ
+        ps._qd = q[0]
+        ps._qw = q[1:].copy()
