@@ -30,6 +30,9 @@ MUMPS Schur complement                 ``Mat.factorSetSchurIS`` absent  may exis
 ``gmsh.initialize``                    no ``interruptible`` keyword     ``interruptible=False`` accepted
 =====================================  ===============================  =================================
 
+Same on both stacks but easy to get wrong: petsc4py's ``Mat.convert(type)`` converts *in place* (its
+``out`` defaults to ``self``); ``MatCreateSubMatrix`` on MPIAIJ needs each rank's index set sorted.
+
 We deliberately do **not** use ``dolfinx.io.gmshio`` at all: :func:`mesh_from_gmsh_model` extracts the
 tetrahedra and node coordinates from the gmsh API itself (identical in gmsh 4.8 and 4.13) and calls
 :func:`create_tet_mesh`; physical groups are turned into node sets by ``csl_fem.fe.region`` (so point,
@@ -56,8 +59,8 @@ __all__ = [
     "DOLFINX_VERSION", "NEW_API", "scalar_type", "create_tet_mesh", "vector_p1_space", "cell_dofs_array",
     "geometry_dofmap_array", "input_global_indices", "form", "constant", "assemble_matrix",
     "assemble_vector", "create_petsc_vector", "petsc_vector_of", "locate_dofs_geometrical",
-    "dirichletbc", "solve_linear_dirichlet", "mumps_factor", "mat_mat_solve", "has_schur_is",
-    "gmsh_session", "mesh_from_gmsh_model", "versions",
+    "dirichletbc", "solve_linear_dirichlet", "mumps_factor", "mumps_infog", "mat_mat_solve", "has_schur_is",
+    "gmsh_session", "gmsh_tet_mesh_arrays", "mesh_from_gmsh_model", "versions",
 ]
 
 
@@ -119,7 +122,11 @@ def create_tet_mesh(comm: MPI.Comm, cells: np.ndarray, x: np.ndarray):
 
 def input_global_indices(mesh) -> np.ndarray:
     """Input index (row of the ``x`` passed to :func:`create_tet_mesh`) of each local geometry node."""
-    return np.asarray(mesh.geometry.input_global_indices, dtype=np.int64)
+    geo = mesh.geometry
+    idx = getattr(geo, "input_global_indices", None)
+    if idx is None:  # dolfinx >= 0.7 wrapper without the property: use the C++ object
+        idx = geo._cpp_object.input_global_indices
+    return np.asarray(idx, dtype=np.int64)
 
 
 def geometry_dofmap_array(mesh) -> np.ndarray:
@@ -157,9 +164,10 @@ def form(ufl_form):
     return dolfinx.fem.form(ufl_form)
 
 
-def constant(mesh, value: float):
-    """A dolfinx Constant (keeps the JIT cache independent of material values)."""
-    return dolfinx.fem.Constant(mesh, scalar_type()(value))
+def constant(mesh, value):
+    """A dolfinx Constant, scalar or array-valued (keeps the JIT cache independent of the values)."""
+    v = np.asarray(value, dtype=scalar_type())
+    return dolfinx.fem.Constant(mesh, v if v.ndim else scalar_type()(v))
 
 
 def assemble_matrix(a, bcs=()) -> PETSc.Mat:

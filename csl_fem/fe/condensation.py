@@ -269,14 +269,33 @@ def _allgather_rows(comm: MPI.Comm, local: np.ndarray, ncols: int) -> np.ndarray
     return out.reshape(-1, ncols)
 
 
-def _factor_k22(K22: PETSc.Mat, kind: str):
+def _symmetrize_blockwise(M: np.ndarray, apply: bool, block: int = 1024) -> float:
+    """max |M − Mᵀ| and, if ``apply``, M ← (M + Mᵀ)/2 in place, with block-sized temporaries only."""
+    n = M.shape[0]
+    worst = 0.0
+    for i0 in range(0, n, block):
+        i1 = min(n, i0 + block)
+        for j0 in range(i0, n, block):
+            j1 = min(n, j0 + block)
+            a = M[i0:i1, j0:j1]
+            bt = M[j0:j1, i0:i1].T
+            if a.size:
+                worst = max(worst, float(np.max(np.abs(a - bt))))
+            if apply:
+                s = 0.5 * (a + bt)
+                M[i0:i1, j0:j1] = s
+                M[j0:j1, i0:i1] = s.T
+    return worst
+
+
+def _factor_k22(K22: PETSc.Mat, kind: str, icntl: typing.Optional[dict] = None):
     """MUMPS factor of K_22 (module-level so that tests can check it is not reached)."""
-    return compat.mumps_factor(K22, kind=kind)
+    return compat.mumps_factor(K22, kind=kind, icntl=icntl)
 
 
 def condense(region: FERegion, *, memory_limit: int = DEFAULT_MEMORY_LIMIT, chunk: typing.Optional[int] = None,
              order: str = "gmsh", symmetrize: bool = True, factorization: str = "lu",
-             verbose: bool = False) -> CondensedOperator:
+             mumps_icntl: typing.Optional[dict] = None, verbose: bool = False) -> CondensedOperator:
     """Statically condense ``region`` onto set 1 (kinematic) and set 3 (interface), eqs. (21)–(27).
 
     Collective over ``region.comm``; the result is identical on every rank and independent of the
@@ -291,6 +310,7 @@ def condense(region: FERegion, *, memory_limit: int = DEFAULT_MEMORY_LIMIT, chun
         order: interface/kinematic node ordering within a group, ``"gmsh"`` (node tag) or ``"xyz"``.
         symmetrize: replace A by (A + Aᵀ)/2 (the asymmetry before is reported in ``info``).
         factorization: ``"lu"`` (default) or ``"cholesky"`` (MUMPS LDLᵀ, half the factor memory).
+        mumps_icntl: extra MUMPS ICNTL settings {index: value} (default only ICNTL(14) = 50).
 
     Raises:
         DenseBlockMemoryError: n1 + n3 too large for ``memory_limit``.
@@ -331,10 +351,11 @@ def condense(region: FERegion, *, memory_limit: int = DEFAULT_MEMORY_LIMIT, chun
     rstart, rend = K.getOwnershipRange()
     ranges = np.asarray(K.getOwnershipRanges(), dtype=np.int64)
     pb_can = np.concatenate([region.petsc_dofs(nodes1, comps1), region.petsc_dofs(nodes3)])  # canonical
-    owner = np.searchsorted(ranges, pb_can, side="right") - 1
-    perm = np.argsort(owner, kind="stable")          # petsc-order position k ↔ canonical perm[k]
-    offs = np.searchsorted(owner[perm], np.arange(comm.size + 1))  # rank r's slice of the petsc order
+    # "petsc order": b DOFs sorted by PETSc index (hence grouped by owner rank, and sorted within each
+    # rank as MatCreateSubMatrix_MPIAIJ requires); position k ↔ canonical position perm[k]
+    perm = np.argsort(pb_can, kind="stable")
     pb_petsc = pb_can[perm]
+    offs = np.searchsorted(pb_petsc, ranges)  # rank r's slice of the petsc order
     my_b = pb_petsc[offs[comm.rank]:offs[comm.rank + 1]]
     mask = np.ones(rend - rstart, dtype=bool)
     mask[my_b - rstart] = False
@@ -357,7 +378,7 @@ def condense(region: FERegion, *, memory_limit: int = DEFAULT_MEMORY_LIMIT, chun
     # ---------------------------------------------------------------- factor K22 (MUMPS)
     t0 = time.perf_counter()
     try:
-        ksp, F = _factor_k22(K22, factorization)
+        ksp, F = _factor_k22(K22, factorization, mumps_icntl)
     except PETSc.Error as exc:  # pragma: no cover - depends on MUMPS
         raise RuntimeError(f"{spec.name}: MUMPS factorisation of K_22 (n2 = {n2}) failed ({exc}); K_22 is "
                            f"singular if set 1 ∪ set 3 does not prevent rigid-body motion of the region")
@@ -398,17 +419,21 @@ def condense(region: FERegion, *, memory_limit: int = DEFAULT_MEMORY_LIMIT, chun
     # ---------------------------------------------------------------- canonical order, blocks
     inv = np.empty(nb, dtype=np.int64)
     inv[perm] = np.arange(nb)   # canonical position j sits at petsc-order position inv[j]
-    A = A[np.ix_(inv, inv)]
-    amax = float(np.max(np.abs(A))) if A.size else 0.0
-    asym = float(np.max(np.abs(A - A.T))) / amax if amax > 0 else 0.0
-    if symmetrize:
-        A = 0.5 * (A + A.T)
-    A = np.ascontiguousarray(A)
-    A11 = np.ascontiguousarray(A[:n1, :n1])
-    A13 = np.ascontiguousarray(A[:n1, n1:])
-    A31 = np.ascontiguousarray(A[n1:, :n1])
-    A33 = np.ascontiguousarray(A[n1:, n1:])
+    i1, i3 = inv[:n1], inv[n1:]
+    A11 = A[np.ix_(i1, i1)]
+    A13 = A[np.ix_(i1, i3)]
+    A31 = A[np.ix_(i3, i1)]
+    A33 = A[np.ix_(i3, i3)]
     del A
+    amax = max(max(float(M.max()), -float(M.min())) if M.size else 0.0 for M in (A11, A13, A33))  # no temporaries
+    asym = max(_symmetrize_blockwise(A11, symmetrize), _symmetrize_blockwise(A33, symmetrize),
+               float(np.max(np.abs(A13 - A31.T))) if A13.size else 0.0)
+    asym = asym / amax if amax > 0 else 0.0
+    if symmetrize and A13.size:
+        S = 0.5 * (A13 + A31.T)
+        A13[...] = S
+        A31[...] = S.T
+        del S
     mass3 = region.lumped_mass()[nodes3] if spec.density > 0 else np.zeros(nodes3.size)
     rss1 = _rss_mb()
     t_total = time.perf_counter() - t_start
