@@ -41,6 +41,33 @@ class InstabilityError(RuntimeError):
     """The explicit integration became unstable (NaN or energy blow-up)."""
 
 
+class ForceProvider:
+    """Interface of an object that adds internal forces on lattice DOFs in the explicit loop (N, mm).
+
+    The solver calls, every step n: ``forces(U, t)`` → (n_nodes, 6) internal-force contribution at U^n
+    (added to the lattice's F, so the equation of motion is M Q̈ = F_ext − F_lattice − F_provider);
+    ``energy()`` → elastic energy stored in the provider at U^n (N·mm); ``external_work()`` → cumulative
+    work done on the provider by its own kinematic boundary conditions up to t_n (N·mm).
+    Once: ``stiffness_rows()`` → (n_nodes, 6) row sums of |K| the provider attaches to lattice DOFs (for
+    the critical time step). At output steps: ``record()`` → dict of scalars for the history.
+    """
+
+    def forces(self, U, t):
+        raise NotImplementedError
+
+    def energy(self) -> float:
+        return 0.0
+
+    def external_work(self) -> float:
+        return 0.0
+
+    def stiffness_rows(self):
+        raise NotImplementedError
+
+    def record(self) -> dict:
+        return {}
+
+
 @dataclass
 class PlatenState:
     platen: Platen
@@ -90,18 +117,24 @@ class ExplicitSolver:
     output_every : steps between history records (and instability checks).
     field_every : steps between strut-field VTU files (None: none; needs out_dir).
     initial_velocity : (n, 6) initial velocities (mm/s, rad/s).
-    extra_forces : optional callables f(U, t) → (F (n, 6) internal force contribution, stored energy N·mm),
-        e.g. condensed FE regions; their stiffness rows (n, 6) go into ``extra_stiffness_rows``.
+    providers : optional :class:`ForceProvider` objects adding internal forces on lattice DOFs every step
+        (e.g. condensed FE regions, issue "FE coupling"); their stiffness row sums enter the critical step,
+        their stored energy W_int, their own kinematic work W_ext, their ``record()`` the history.
     out_dir : directory for history.csv / history.npz / fields (None: in memory only).
     blowup_tol : energy-balance error that counts as an instability.
     allow_supercritical : skip the Δt check (only for testing the runtime detector).
     """
 
     def __init__(self, model: LatticeModel, bcs, t_end, dt=None, dt_factor=0.9, damping=0.0, output_every=100,
-                 field_every=None, initial_velocity=None, extra_forces=(), extra_stiffness_rows=None, out_dir=None,
+                 field_every=None, initial_velocity=None, providers=(), out_dir=None,
                  blowup_tol=0.5, allow_supercritical=False, progress=False):
         self.m = model
-        self.dt_crit = model.critical_time_step(extra_stiffness_rows)
+        self.providers = list(providers)
+        rows = None
+        for pv in self.providers:
+            r = pv.stiffness_rows()
+            rows = r if rows is None else rows + r
+        self.dt_crit = model.critical_time_step(rows)
         if not (np.isfinite(t_end) and t_end > 0):
             raise ValueError(f"t_end = {t_end!r} is invalid: it must be > 0 s")
         if dt is None:
@@ -128,7 +161,6 @@ class ExplicitSolver:
         self.out_dir = out_dir
         self.blowup_tol = blowup_tol
         self.progress = progress
-        self.extra_forces = list(extra_forces)
         n = model.n_nodes
         self.U = np.zeros((n, 6))
         self.V = np.zeros((n, 6)) if initial_velocity is None else np.array(initial_velocity, float, copy=True)
@@ -249,12 +281,13 @@ class ExplicitSolver:
                 t = step * dt
                 F = self.fe(self.U, self.S)
                 E_extra = 0.0
-                if self.extra_forces:
+                W_prov = 0.0
+                if self.providers:
                     F = F.copy()
-                    for fx in self.extra_forces:
-                        f_add, e_add = fx(self.U, t)
-                        F += f_add
-                        E_extra += e_add
+                    for pv in self.providers:
+                        F += pv.forces(self.U, t)
+                        E_extra += pv.energy()
+                        W_prov += pv.external_work()
                 self._external(t, Fext)
                 if step == 0:
                     a, b = 1.0, dt / 2
@@ -291,8 +324,10 @@ class ExplicitSolver:
                     W_N, W_T, D_N, D_T, Ek = self._energies(Vavg)
                     W_int = W_N + W_T + E_extra
                     e_scale = max(e_scale, abs(E0 + W_ext), W_int + Ek)
-                    err = (E0 + W_ext - W_int - Ek - W_damp) / e_scale if e_scale > 1e-12 else 0.0
-                    row = {"step": step, "time": t, "W_ext": W_ext, "E_kin": Ek, "W_int": W_int,
+                    W_in = W_ext + W_prov
+                    e_scale = max(e_scale, abs(E0 + W_in))
+                    err = (E0 + W_in - W_int - Ek - W_damp) / e_scale if e_scale > 1e-12 else 0.0
+                    row = {"step": step, "time": t, "W_ext": W_in, "E_kin": Ek, "W_int": W_int,
                            "W_int_N": W_N, "W_int_T": W_T, "W_diss_N": D_N, "W_diss_T": D_T,
                            "W_elastic": W_int - D_N - D_T, "W_damp": W_damp, "E_fe": E_extra, "energy_error": err}
                     for ps in self.platens:
@@ -303,6 +338,8 @@ class ExplicitSolver:
                         row[f"{nm}_moment_c"] = ps.moment[1]
                         row[f"{nm}_rot_b"] = ps.theta[0]
                         row[f"{nm}_rot_c"] = ps.theta[1]
+                    for pv in self.providers:
+                        row.update(pv.record())
                     for bc in self.fixed + self.prescribed:
                         for d in bc.dofs:
                             row[f"{bc.name}_reaction_{d}"] = float(R[bc.nodes, d].sum())
@@ -313,7 +350,7 @@ class ExplicitSolver:
                             (W_int + Ek) > 1e-6:
                         raise InstabilityError(
                             f"the simulation became unstable at step {step} (t = {t:.6g} s): energy balance error "
-                            f"{err:.3g} (kinetic + internal = {Ek + W_int:.6g} N·mm, input = {E0 + W_ext:.6g} N·mm"
+                            f"{err:.3g} (kinetic + internal = {Ek + W_int:.6g} N·mm, input = {E0 + W_in:.6g} N·mm"
                             f"{', NaN in the velocities' if not np.all(np.isfinite(Vn)) else ''}). Δt = {dt:.4g} s, "
                             f"critical Δt = {self.dt_crit:.4g} s (ratio {dt / self.dt_crit:.3f}): the likely cause "
                             f"is a time step above the critical one; reduce dt or dt_factor. "
