@@ -15,7 +15,8 @@ Per step n (time t_n):
 5. U^{n+1} = U^n + Δt V^{n+1/2}.
 
 Energy bookkeeping (trapezoidal, consistent with the law's ∫σ dε): external work of loads and reactions,
-internal work = elastic + dissipated (normal / tangential), kinetic energy at t_n with V^n = ½(V^{n−1/2} + V^{n+1/2}),
+internal work = elastic + dissipated (normal / tangential), kinetic energy at t_n as ½ V^{n−1/2}ᵀ M V^{n+1/2} (the
+form the scheme conserves exactly in linear undamped motion),
 damping work; balance error = (E_0 + W_ext − W_int − E_kin − W_damp) / (running maximum of E_0 + W_ext and
 W_int + E_kin).
 
@@ -235,17 +236,21 @@ class ExplicitSolver:
             out[ld.nodes, ld.dof] += ld.weights * float(ld.history(t))
         return out
 
-    def _energies(self, Vavg):
+    def _energies(self, Va, Vb=None):
+        """Internal energies from the law's state and the kinetic energy ½ V_aᵀ M V_b (N·mm).
+
+        With V_a = V^{n−1/2}, V_b = V^{n+1/2} this is the kinetic energy the central-difference scheme
+        conserves exactly for a linear undamped system (the ½(V^{n−1/2}+V^{n+1/2}) average would show a spurious
+        O(ω²Δt²) oscillation of the high modes)."""
         m = self.m
         vol = m.volume
         W_N = float(vol @ self.S[:, S_WN])
         W_T = float(vol @ self.S[:, S_WT])
         D_N = float(vol @ self.S[:, S_DN])
         D_T = float(vol @ self.S[:, S_DT])
-        vt = Vavg[:, :3]
-        vr = Vavg[:, 3:]
-        Ek = 0.5 * float(np.sum(m.mass * np.einsum("ij,ij->i", vt, vt))) + \
-            0.5 * float(np.einsum("ni,nij,nj->", vr, m.inertia, vr))
+        Vb = Va if Vb is None else Vb
+        Ek = 0.5 * float(np.sum(m.mass * np.einsum("ij,ij->i", Va[:, :3], Vb[:, :3]))) + \
+            0.5 * float(np.einsum("ni,nij,nj->", Va[:, 3:], m.inertia, Vb[:, 3:]))
         return W_N, W_T, D_N, D_T, Ek
 
     def run(self) -> Result:
@@ -320,8 +325,9 @@ class ExplicitSolver:
                                              float(np.einsum("ni,nij,nj->", Vn[:, 3:], m.inertia, Vn[:, 3:])))
                 last = step == self.n_steps
                 if step % self.output_every == 0 or last:
-                    Vavg = self.V if step == 0 else 0.5 * (self.V + Vn)
-                    W_N, W_T, D_N, D_T, Ek = self._energies(Vavg)
+                    W_N, W_T, D_N, D_T, Ek = self._energies(self.V, self.V if step == 0 else Vn)
+                    Vbar = self.V if step == 0 else 0.5 * (self.V + Vn)
+                    Ek_bar = self._energies(Vbar)[4]
                     W_int = W_N + W_T + E_extra
                     e_scale = max(e_scale, abs(E0 + W_ext), W_int + Ek)
                     W_in = W_ext + W_prov
@@ -346,12 +352,21 @@ class ExplicitSolver:
                     hist.append(row)
                     if fields is not None and (step % self.field_every == 0 or last):
                         fields.write(t, self.U, self.S)
-                    if not (np.isfinite(err) and np.all(np.isfinite(Vn))) or abs(err) > self.blowup_tol and \
-                            (W_int + Ek) > 1e-6:
+                    # instability: NaN; or physical energy (kinetic from the mean velocity + elastic) above what
+                    # was put in; or negative dissipation (the trapezoidal work of an unstable, sign-alternating
+                    # mode goes below the elastic energy)
+                    e_in = max(E0 + W_in, 0.0)
+                    phys = Ek_bar + (W_int - D_N - D_T)
+                    unstable = (not (np.isfinite(err) and np.all(np.isfinite(Vn)))
+                                or phys > (1 + self.blowup_tol) * e_in + 1e-12
+                                or (D_N + D_T) < -self.blowup_tol * max(e_in, 1e-12) - 1e-12
+                                or abs(err) > self.blowup_tol)
+                    if unstable:
                         raise InstabilityError(
                             f"the simulation became unstable at step {step} (t = {t:.6g} s): energy balance error "
-                            f"{err:.3g} (kinetic + internal = {Ek + W_int:.6g} N·mm, input = {E0 + W_in:.6g} N·mm"
-                            f"{', NaN in the velocities' if not np.all(np.isfinite(Vn)) else ''}). Δt = {dt:.4g} s, "
+                            f"{err:.3g}, kinetic + elastic = {phys:.6g} N·mm vs input = {E0 + W_in:.6g} N·mm, "
+                            f"dissipated = {D_N + D_T:.6g} N·mm"
+                            f"{', NaN in the velocities' if not np.all(np.isfinite(Vn)) else ''}. Δt = {dt:.4g} s, "
                             f"critical Δt = {self.dt_crit:.4g} s (ratio {dt / self.dt_crit:.3f}): the likely cause "
                             f"is a time step above the critical one; reduce dt or dt_factor. "
                             f"History so far: {hist.path or 'in memory'}")
@@ -396,8 +411,10 @@ class ExplicitSolver:
         known = np.zeros(3, dtype=bool)
         if seg.mode == "displacement":
             h = seg.history
-            # δ(t) = δ(start) + h(t) − h(start): continuous when switching from load control
-            q[0] = (float(h(t + self.dt)) - float(h(t))) / self.dt
+            # δ(t) = δ(start) + h(t) − h(start): continuous when switching from load control; aiming at the
+            # target of t + Δt from the current δ keeps the imposed displacement exact at every step
+            target = ps.seg_offset + float(h(t + self.dt)) - float(h(seg.start))
+            q[0] = (target - ps.delta) / self.dt
             known[0] = True
         else:
             rhs[0] += float(seg.history(t))

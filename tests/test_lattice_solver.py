@@ -1,0 +1,291 @@
+"""Lattice kinematics and forces (eqs. 1–9), confinement, and the explicit solver (eqs. 14–17).
+
+Units: N, mm, s, tonne.
+"""
+import math
+
+import numba
+import numpy as np
+import pytest
+
+from csl_fem.geometry.mesostructure import GenerationOptions, generate
+from csl_fem.geometry.shapes import Box, Notch, NotchedPrism
+from csl_fem.lattice import kinematics as kin
+from csl_fem.lattice.constitutive import S_DN, S_DT
+from csl_fem.lattice.material import CSLMaterial, P_E
+from csl_fem.lattice.model import ForceEvaluator, build_model
+from csl_fem.solver.bcs import Fixed, Load, Platen, Prescribed, Segment
+from csl_fem.solver.explicit import ExplicitSolver, InstabilityError
+from csl_fem.solver.loading import PiecewiseLinear
+
+
+@pytest.fixture(scope="module")
+def cube():
+    meso = generate(Box((40.0, 40.0, 40.0)), options=GenerationOptions(seed=5))
+    return meso, build_model(meso)
+
+
+def _elastic_sigma(model):
+    E = model.P[:, P_E]
+    a = model.material.alpha
+    return lambda eN, eL, eM: (E * eN, a * E * eL, a * E * eM)
+
+
+def _rigid_field(x, u0, th, c):
+    U = np.zeros((len(x), 6))
+    U[:, :3] = u0 + np.cross(th, x - c)
+    U[:, 3:] = th
+    return U
+
+
+# ---------------------------------------------------------------------------------------------
+# kinematics and statics
+# ---------------------------------------------------------------------------------------------
+def test_rigid_body_motion_gives_zero_strain_and_force(cube):
+    meso, model = cube
+    fe = ForceEvaluator(model)
+    U = _rigid_field(model.x, np.array([1e-2, -3e-3, 2e-3]), np.array([2e-4, -1e-4, 3e-4]), model.x.mean(0) + 7.0)
+    S = model.new_state()
+    F = fe(U, S)
+    assert np.abs(S[:, :3]).max() < 1e-15  # ε_N, ε_L, ε_M stored in the state
+    assert np.abs(F).max() < 1e-9
+    assert np.abs(fe.lam).max() < 1e-15  # confinement strain of a rigid translation+rotation... (rotation: small)
+
+
+def test_rigid_rotation_gives_no_confinement_strain(cube):
+    # λ uses the symmetric part of the tetrahedra's displacement gradient: a small rigid rotation has none
+    meso, model = cube
+    eps = np.zeros((len(model.tets), 6))
+    U = _rigid_field(model.x, np.zeros(3), np.array([1e-5, 2e-5, -1e-5]), np.zeros(3))
+    kin.tet_strains(U, model.tets, model.grads, eps)
+    assert np.abs(eps).max() < 1e-18
+
+
+def test_affine_field_gives_exact_tet_strain_and_confinement(cube):
+    meso, model = cube
+    E = np.array([[1.0, 0.2, -0.3], [0.2, -0.5, 0.1], [-0.3, 0.1, 0.4]]) * 1e-4
+    U = np.zeros((model.n_nodes, 6))
+    U[:, :3] = model.x @ E.T
+    fe = ForceEvaluator(model)
+    fe(U, model.new_state())
+    assert np.allclose(fe.tet_eps[:, :3], np.diag(E), atol=1e-15)
+    assert np.allclose(fe.tet_eps[:, 3:], [E[0, 1], E[0, 2], E[1, 2]], atol=1e-15)
+    n = model.frame[:, :3]
+    lam = 0.5 * (np.trace(E) - np.einsum("si,ij,sj->s", n, E, n))
+    assert np.allclose(fe.lam, lam, atol=1e-15)
+
+
+def test_numba_forces_match_numpy_reference_and_virtual_power(cube):
+    meso, model = cube
+    rng = np.random.default_rng(3)
+    U = rng.normal(scale=1e-7, size=(model.n_nodes, 6))
+    S = model.new_state()
+    F = ForceEvaluator(model)(U, S).copy()
+    eN, eL, eM, Fr = kin.internal_forces_reference(U, model.x, model.struts, meso.contact_point, model.frame,
+                                                     model.length, model.area, _elastic_sigma(model))
+    assert np.abs(F - Fr).max() <= 1e-12 * np.abs(Fr).max()
+    # eq. (7): Fᵀ δQ = Σ A_p ℓ σ·δε for a virtual δQ (linear kinematics: δε from δQ)
+    dU = rng.normal(scale=1e-7, size=U.shape)
+    dN, dL, dM, _ = kin.internal_forces_reference(dU, model.x, model.struts, meso.contact_point, model.frame,
+                                                  model.length, model.area, _elastic_sigma(model))
+    sN, sL, sM = _elastic_sigma(model)(eN, eL, eM)
+    rhs = np.sum(model.area * model.length * (sN * dN + sL * dL + sM * dM))
+    assert np.vdot(F, dU) == pytest.approx(rhs, rel=1e-10)
+
+
+def test_gershgorin_bound_is_safe_and_not_too_conservative(cube):
+    meso, model = cube
+    fe = ForceEvaluator(model)
+    M = np.concatenate([np.repeat(model.mass[:, None], 3, 1), np.zeros((model.n_nodes, 3))], axis=1)
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(model.n_nodes, 6))
+    lam = 0.0
+    for _ in range(300):  # power iteration on M⁻¹K (elastic, linear: K v = F(v) at tiny amplitude)
+        v *= 1e-9 / np.abs(v).max()
+        f = fe(v, model.new_state()).copy()
+        w = np.empty_like(f)
+        w[:, :3] = f[:, :3] / model.mass[:, None]
+        w[:, 3:] = np.einsum("nij,nj->ni", model.inertia_inv, f[:, 3:])
+        lam = np.vdot(w, v) / np.vdot(v, v)
+        v = w
+    w_true = math.sqrt(lam)
+    w_bound, _ = model.omega_max_bound()
+    assert w_bound >= w_true * (1 - 1e-6)
+    assert w_bound < 3.0 * w_true, (w_bound, w_true)
+
+
+# ---------------------------------------------------------------------------------------------
+# explicit integration: energy and stability
+# ---------------------------------------------------------------------------------------------
+def _breathing_velocity(model, amp):
+    c = model.x.mean(0)
+    V = np.zeros((model.n_nodes, 6))
+    V[:, :3] = amp * (model.x - c) * np.array([1.0, -0.5, 0.7])
+    return V
+
+
+def test_undamped_free_vibration_conserves_energy(cube):
+    meso, model = cube
+    V0 = _breathing_velocity(model, 1e-2)  # strains ~1e-8: elastic
+    s = ExplicitSolver(model, [], t_end=1100 * 0.9 * model.critical_time_step(), dt_factor=0.9, output_every=50,
+                       initial_velocity=V0)
+    r = s.run()
+    h = r.history
+    assert r.n_steps >= 1000
+    E = h["E_kin"] + h["W_int"]
+    assert h["W_int"].max() > 0.3 * E[0]  # energy really moves between kinetic and elastic
+    assert np.abs(E / E[0] - 1).max() < 1e-3
+    assert np.abs(h["W_diss_N"] + h["W_diss_T"]).max() < 1e-9 * E[0]
+
+
+def test_explicit_dt_above_critical_is_refused(cube):
+    meso, model = cube
+    dtc = model.critical_time_step()
+    with pytest.raises(ValueError, match="above the critical time step"):
+        ExplicitSolver(model, [], t_end=1e-5, dt=1.1 * dtc)
+    with pytest.raises(ValueError, match="dt_factor"):
+        ExplicitSolver(model, [], t_end=1e-5, dt_factor=1.1)
+
+
+def test_runtime_instability_is_caught_and_history_kept(cube, tmp_path):
+    meso, model = cube
+    dtc = model.critical_time_step()
+    V0 = _breathing_velocity(model, 1e-2)
+    s = ExplicitSolver(model, [], t_end=400 * 2.5 * dtc, dt=2.5 * dtc, output_every=5, initial_velocity=V0,
+                       out_dir=str(tmp_path), allow_supercritical=True)
+    with pytest.raises(InstabilityError, match="critical"):
+        s.run()
+    lines = (tmp_path / "history.csv").read_text().strip().splitlines()
+    assert len(lines) >= 3 and lines[0].startswith("step,time")
+    assert (tmp_path / "history.npz").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# boundary conditions and platens
+# ---------------------------------------------------------------------------------------------
+def _tension(model, meso, rotation="locked", strain=1e-6, L=40.0, T=2e-4, damping=2e5, load=False):
+    bot, top = meso.nodes_on("z0"), meso.nodes_on("z1")
+    d = strain * L
+    hist = PiecewiseLinear((0.0, T), (0.0, d))
+    top_bc = (Platen.displacement(top, 2, hist, rotation=rotation, lateral="free", name="top") if not load else
+              Platen.load(top, 2, hist, rotation=rotation, lateral="free", name="top"))
+    bcs = [Platen.displacement(bot, 2, 0.0, lateral="free", name="bot"), top_bc,
+           Fixed(bot[:1], (0, 1), name="pin"), Fixed(bot[1:2], (0,), name="pin2")]
+    return ExplicitSolver(model, bcs, t_end=2.5 * T, damping=damping, output_every=100)
+
+
+def test_elastic_cube_E_and_poisson_ratio(cube):
+    meso, model = cube
+    r = _tension(model, meso).run()
+    h = r.history
+    F, d = h["top_force"][-1], h["top_disp"][-1]
+    assert h["E_kin"][-1] < 1e-4 * h["W_int"][-1]  # static
+    assert F == pytest.approx(-h["bot_force"][-1], rel=1e-3)
+    inner = (np.abs(model.x - 20.0) < 12.0).all(axis=1)
+    x, U = model.x[inner], r.U[inner]
+    ez = np.polyfit(x[:, 2], U[:, 2], 1)[0]
+    nu = -0.5 * (np.polyfit(x[:, 0], U[:, 0], 1)[0] + np.polyfit(x[:, 1], U[:, 1], 1)[0]) / ez
+    E_int = F / 40.0 ** 2 / ez
+    # the paper's lattice gives E = 35.8 GPa and ν ≈ 0.18 for α = 0.25 (docs/validation.md has the calibrated values)
+    assert 25e3 < E_int < 45e3, E_int
+    assert 0.12 < nu < 0.28, nu
+    assert abs(h["energy_error"][-1]) < 1e-2
+
+
+def test_load_control_reaction_equals_applied_force(cube):
+    meso, model = cube
+    F_target = 1.0  # N, far in the elastic range
+    r = _tension(model, meso, load=True, strain=F_target / 40.0).run()  # history value is a force here
+    h = r.history
+    assert h["top_force"][-1] == pytest.approx(F_target, rel=1e-9)
+    r2 = _tension(model, meso).run()
+    k_disp = r2.history["top_force"][-1] / r2.history["top_disp"][-1]
+    assert h["top_disp"][-1] == pytest.approx(F_target / k_disp, rel=0.02)
+
+
+def test_free_rotation_symmetric_stays_level_eccentric_rotates_with_zero_moment():
+    # symmetric specimen: free rotation stays (nearly) level
+    meso = generate(Box((40.0, 40.0, 60.0)), options=GenerationOptions(seed=2))
+    model = build_model(meso)
+    r = _tension(model, meso, rotation="free", L=60.0).run()
+    h = r.history
+    tilt_sym = max(abs(h["top_rot_b"][-1]), abs(h["top_rot_c"][-1])) * 20.0 / h["top_disp"][-1]
+    assert abs(h["top_moment_b"][-1]) < 1e-9 * abs(h["top_force"][-1]) * 40
+    # eccentric: a notch on one side makes the specimen stiffer on the other: the platen tilts
+    shp = NotchedPrism((40.0, 40.0, 60.0), [Notch("x0", 20.0, 30.0, 5.0, along="z")])
+    m2 = generate(shp, options=GenerationOptions(seed=2))
+    model2 = build_model(m2)
+    r2 = _tension(model2, m2, rotation="free", L=60.0).run()
+    h2 = r2.history
+    tilt = max(abs(h2["top_rot_b"][-1]), abs(h2["top_rot_c"][-1])) * 20.0 / h2["top_disp"][-1]
+    assert tilt > 5 * tilt_sym and tilt > 0.02
+    assert abs(h2["top_moment_b"][-1]) < 1e-9 * abs(h2["top_force"][-1]) * 40
+    assert abs(h2["top_moment_c"][-1]) < 1e-9 * abs(h2["top_force"][-1]) * 40
+    # locked rotation on the eccentric specimen: no tilt, a reaction moment
+    r3 = _tension(model2, m2, rotation="locked", L=60.0).run()
+    h3 = r3.history
+    assert h3["top_rot_b"][-1] == 0 and h3["top_rot_c"][-1] == 0
+    assert max(abs(h3["top_moment_b"][-1]), abs(h3["top_moment_c"][-1])) > 1e-3 * abs(h3["top_force"][-1]) * 20
+
+
+def test_switch_load_to_displacement_control_is_continuous(cube):
+    meso, model = cube
+    bot, top = meso.nodes_on("z0"), meso.nodes_on("z1")
+    T = 1e-4
+    plat = Platen(top, 2, (Segment(0.0, "load", PiecewiseLinear((0.0, T), (0.0, 2.0))),
+                           Segment(2 * T, "displacement", PiecewiseLinear((2 * T, 3 * T), (0.0, 4e-5)))),
+                  lateral="free", name="top")
+    bcs = [Platen.displacement(bot, 2, 0.0, lateral="free", name="bot"), plat,
+           Fixed(bot[:1], (0, 1), name="pin"), Fixed(bot[1:2], (0,), name="pin2")]
+    r = ExplicitSolver(model, bcs, t_end=4 * T, damping=2e5, output_every=1).run()
+    h = r.history
+    t, d, F = h["time"], h["top_disp"], h["top_force"]
+    k_sw = np.searchsorted(t, 2 * T)
+    assert np.abs(np.diff(d[k_sw - 3:k_sw + 3])).max() < 2 * np.abs(np.diff(d[k_sw + 3:k_sw + 9])).max() + 1e-12
+    assert F[k_sw - 1] == pytest.approx(2.0, rel=1e-9)
+    assert d[-1] == pytest.approx(d[k_sw] + 4e-5, rel=1e-6)
+    assert F[-1] > 2.0
+
+
+def test_results_do_not_depend_on_thread_count(cube):
+    meso, model = cube
+    nt = numba.get_num_threads()
+    out = []
+    for threads in (1, max(2, nt)):
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        r = _tension(model, meso, strain=2e-4, T=1e-4).run()  # damaging run
+        out.append((r.U.copy(), r.S.copy()))
+    numba.set_num_threads(nt)
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+
+
+def test_damaging_tension_energy_balance(cube):
+    meso, model = cube
+    r = _tension(model, meso, strain=4e-4, T=4e-4, damping=0.0).run()
+    h = r.history
+    assert (h["W_diss_N"][-1] + h["W_diss_T"][-1]) > 0.1 * h["W_int"][-1]
+    assert np.abs(h["energy_error"]).max() < 0.02
+    D = (r.S[:, S_DN] + r.S[:, S_DT]) * model.volume
+    assert D.min() > -1e-12
+
+
+# ---------------------------------------------------------------------------------------------
+# bad input
+# ---------------------------------------------------------------------------------------------
+def test_bad_boundary_conditions(cube):
+    meso, model = cube
+    top = meso.nodes_on("z1")
+    with pytest.raises(ValueError, match="also kinematically prescribed"):
+        ExplicitSolver(model, [Fixed(top, (2,)), Load(top, 2, 1.0)], t_end=1e-6)
+    with pytest.raises(ValueError, match="already constrained"):
+        ExplicitSolver(model, [Fixed(top, (2,)), Platen.displacement(top, 2, 0.0)], t_end=1e-6)
+    with pytest.raises(ValueError, match="empty"):
+        Platen.displacement(np.array([], dtype=int), 2, 0.0)
+    with pytest.raises(ValueError, match="DOF 7"):
+        Fixed(top, (7,))
+    with pytest.raises(ValueError, match="mode"):
+        Segment(0.0, "force", 1.0)
+    with pytest.raises(ValueError, match="t_end"):
+        ExplicitSolver(model, [], t_end=-1.0)
+    with pytest.raises(ValueError, match="mass_scale"):
+        build_model(meso, mass_scale=0.0)
