@@ -92,10 +92,14 @@ def cmd_generate(a):
 
 
 def cmd_demo(a):
-    ns = argparse.Namespace(config=None, shape="box", size=[50.0, 50.0, 50.0], seed=1, out=a.out,
-                            json=os.path.join(a.out, "summary.json"), sizes=None, fractions=None, fuller=False,
-                            no_vtu=False)
-    return cmd_generate(ns)
+    from .demo import run_demo
+    s = run_demo(a.out, progress=not a.quiet)
+    print(f"[csl-fem] demo: {s['n_particles']} particles, {s['n_struts']} struts, tensile strength "
+          f"{s['tension_strength_MPa']:.3f} MPa, {s['n_steps']} steps, energy balance error "
+          f"{s['energy_balance_error']:.2e}, {s['wall_s']:.1f} s")
+    print(f"[csl-fem] wrote {a.out}: load_displacement.png, history.csv, struts.pvd (ParaView), "
+          "particles/facets/struts/surface.vtu, summary.json")
+    return 0
 
 
 def build_parser():
@@ -120,8 +124,9 @@ def build_parser():
     g.add_argument("--json", help="write a JSON summary here")
     g.add_argument("--no-vtu", dest="no_vtu", action="store_true", help="skip the ParaView files")
     g.set_defaults(func=cmd_generate)
-    d = sub.add_parser("demo", help="run the main job on a small default scene")
+    d = sub.add_parser("demo", help="run the main job on a small default scene (50 mm cube, tension to failure)")
     d.add_argument("--out", default="out/demo")
+    d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.set_defaults(func=cmd_demo)
     return p
 

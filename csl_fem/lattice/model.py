@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..geometry.mesostructure import Mesostructure
@@ -114,10 +115,17 @@ def build_model(meso: Mesostructure, material: CSLMaterial | None = None, mass_s
 
 
 class ForceEvaluator:
-    """Internal forces F(U) of a lattice, with the work buffers allocated once (no allocation per step)."""
+    """Internal forces F(U) of a lattice, with the work buffers allocated once (no allocation per step).
+
+    Lattices below ``serial_below`` struts run the kernels on one thread: there the cost of waking the
+    thread team exceeds the work (and on a loaded machine a parallel region can wait a whole time slice).
+    """
+
+    serial_below = 20_000
 
     def __init__(self, model: LatticeModel):
         self.m = model
+        self.serial = model.n_struts < self.serial_below
         ns, nt, n = model.n_struts, len(model.tets), model.n_nodes
         self.tet_eps = np.zeros((nt, 6))
         self.traction = np.zeros((ns, 3))
@@ -126,6 +134,17 @@ class ForceEvaluator:
 
     def __call__(self, U, S):
         """Internal force vector (n, 6) at displacements U (n, 6); updates the constitutive state S in place."""
+        m = self.m
+        if self.serial:
+            nthreads = numba.get_num_threads()
+            numba.set_num_threads(1)
+            try:
+                return self._evaluate(U, S)
+            finally:
+                numba.set_num_threads(nthreads)
+        return self._evaluate(U, S)
+
+    def _evaluate(self, U, S):
         m = self.m
         if m.use_confinement:
             kin.tet_strains(U, m.tets, m.grads, self.tet_eps)

@@ -100,8 +100,14 @@ class Result:
 
     @property
     def energy_balance_error(self) -> float:
+        """Largest |balance error| over the records once the energy put in exceeds 1 % of its maximum (the
+        first few steps, where all energies are ~0, only measure the start-up of the mid-point scheme)."""
         e = self.history.get("energy_error")
-        return float(np.max(np.abs(e))) if e is not None and len(e) else 0.0
+        if e is None or not len(e):
+            return 0.0
+        ref = np.maximum(np.abs(self.history["W_ext"]), self.history["W_int"] + self.history["E_kin"])
+        mask = ref >= 0.01 * ref.max() if ref.max() > 0 else np.ones(len(e), bool)
+        return float(np.max(np.abs(e[mask])))
 
 
 class ExplicitSolver:
