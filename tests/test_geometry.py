@@ -377,3 +377,40 @@ def test_bad_shape_input():
         SubRegion(Box(), interfaces=("left",))
     with pytest.raises(ValueError, match="gap"):
         GenerationOptions(gap=-0.1)
+
+
+def test_cli_generate_from_toml(tmp_path):
+    cfg = tmp_path / "spec.toml"
+    cfg.write_text('[shape]\nname = "notched-cylinder"\ndiameter = 60.0\nheight = 80.0\nnotch_depth = 8.0\n'
+                   'notch_width = 3.0\n\n[mix]\ncement_content = 460.0\nsizes = [4.75, 6.35, 10.0]\n'
+                   'fractions = [0.05, 0.10, 0.16]\n\n[generation]\nseed = 4\n')
+    js = tmp_path / "s.json"
+    assert cli_main(["generate", "--config", str(cfg), "--out", str(tmp_path / "o"), "--json", str(js), "--no-vtu"]) == 0
+    s = json.loads(js.read_text())
+    assert s["seed"] == 4 and s["shape"]["shape"] == "notched_cylinder" and s["shape"]["notch_depth"] == 8.0
+    assert cli_main(["generate", "--shape", "box", "--size", "100", "5", "100", "--out", str(tmp_path / "b")]) == 2
+
+
+@pytest.mark.mpi
+def test_same_geometry_on_every_mpi_rank(tmp_path):
+    import shutil
+    import subprocess
+    import sys
+    if shutil.which("mpirun") is None:
+        pytest.skip("mpirun not available")
+    code = ("import hashlib, sys; from mpi4py import MPI\n"
+            "from csl_fem.geometry.mesostructure import generate, GenerationOptions\n"
+            "from csl_fem.geometry.shapes import nooru_mohamed_plate\n"
+            "m = generate(nooru_mohamed_plate(), options=GenerationOptions(seed=11))\n"
+            "h = hashlib.sha256(m.x.tobytes() + m.struts.tobytes() + m.area.tobytes()).hexdigest()\n"
+            "print(MPI.COMM_WORLD.rank, h, flush=True)\n")
+    script = tmp_path / "g.py"
+    script.write_text(code)
+    out = subprocess.run(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", "2", sys.executable, str(script)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    hashes = {line.split()[1] for line in out.stdout.strip().splitlines()}
+    import hashlib
+    m = generate(nooru_mohamed_plate(), options=GenerationOptions(seed=11))
+    serial = hashlib.sha256(m.x.tobytes() + m.struts.tobytes() + m.area.tobytes()).hexdigest()
+    assert hashes == {serial}
