@@ -127,16 +127,19 @@ class ExplicitSolver:
     providers : optional :class:`ForceProvider` objects adding internal forces on lattice DOFs every step
         (e.g. condensed FE regions, issue "FE coupling"); their stiffness row sums enter the critical step,
         their stored energy W_int, their own kinematic work W_ext, their ``record()`` the history.
+    monitors : dict name → callable(U) → float, evaluated at every history record (e.g. an extensometer:
+        the relative displacement of two node sets).
     out_dir : directory for history.csv / history.npz / fields (None: in memory only).
     blowup_tol : energy-balance error that counts as an instability.
     allow_supercritical : skip the Δt check (only for testing the runtime detector).
     """
 
     def __init__(self, model: LatticeModel, bcs, t_end, dt=None, dt_factor=0.9, damping=0.0, output_every=100,
-                 field_every=None, initial_velocity=None, providers=(), out_dir=None,
+                 field_every=None, initial_velocity=None, providers=(), monitors=None, out_dir=None,
                  blowup_tol=0.5, allow_supercritical=False, progress=False):
         self.m = model
         self.providers = list(providers)
+        self.monitors = dict(monitors or {})
         rows = None
         for pv in self.providers:
             r = pv.stiffness_rows()
@@ -352,6 +355,8 @@ class ExplicitSolver:
                         row[f"{nm}_rot_c"] = ps.theta[1]
                     for pv in self.providers:
                         row.update(pv.record())
+                    for nm, fn in self.monitors.items():
+                        row[nm] = float(fn(self.U))
                     for bc in self.fixed + self.prescribed:
                         for d in bc.dofs:
                             row[f"{bc.name}_reaction_{d}"] = float(R[bc.nodes, d].sum())

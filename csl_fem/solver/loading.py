@@ -45,6 +45,21 @@ class PiecewiseLinear:
         return cls((0.0, duration), (0.0, value))
 
     @classmethod
+    def soft_ramp(cls, rate, t_end, t_soft, start=0.0, n_soft=8):
+        """Displacement at constant ``rate`` (mm/s) until ``t_end``, reached smoothly: the velocity grows linearly
+        over ``t_soft`` (a velocity jump at the start is an impact that sends a stress wave through the specimen)."""
+        if not (t_soft > 0 and t_end > t_soft):
+            raise ValueError(f"t_soft = {t_soft!r} must be in (0, t_end = {t_end!r})")
+        ts = np.linspace(0.0, t_soft, n_soft + 1)
+        vs = rate * ts ** 2 / (2 * t_soft)
+        t = np.concatenate([ts, [t_end]]) + start
+        v = np.concatenate([vs, [rate * (t_end - t_soft / 2)]])
+        if start > 0:
+            t = np.concatenate([[0.0], t])
+            v = np.concatenate([[0.0], v])
+        return cls(tuple(t), tuple(v))
+
+    @classmethod
     def constant(cls, value):
         return cls((0.0,), (value,))
 

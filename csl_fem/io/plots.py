@@ -1,0 +1,70 @@
+"""Plots users look at: load–displacement curves, energy evolution, crack paths. Units: N, mm, s, tonne.
+
+All functions write a PNG with matplotlib's Agg backend and return its path.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def curves(path, series, xlabel, ylabel, title=""):
+    """series: list of (x, y, label). One axes, one PNG."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for x, y, lab in series:
+        ax.plot(x, y, label=lab)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    if any(lab for _, _, lab in series):
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def energies(path, history, x, xlabel, title=""):
+    """External work, elastic, dissipated (normal / tangential) and kinetic energy against x (cf. paper Fig. 9c, 11)."""
+    h = history
+    el = h["W_int"] - h["W_diss_N"] - h["W_diss_T"]
+    return curves(path, [(x, h["W_ext"], "external work"), (x, el, "elastic (internal − dissipated)"),
+                         (x, h["W_diss_N"], "dissipated, normal W_d,N"), (x, h["W_diss_T"], "dissipated, tangential W_d,T"),
+                         (x, h["E_kin"], "kinetic")], xlabel, "energy [N·mm]", title)
+
+
+def crack_map(path, meso, dissipated, plane=(0, 1), title="", threshold=0.02, ax=None, notch_boxes=()):
+    """Crack path as the contact points of the struts that dissipated energy, projected on a coordinate plane
+    (paper Fig. 14b: "zones in which energy is dissipated"), shaded by dissipated energy per unit contact area."""
+    plt = _plt()
+    own = ax is None
+    if own:
+        fig, ax = plt.subplots(figsize=(5, 5))
+    a, b = plane
+    d = np.asarray(dissipated) / np.maximum(meso.area, 1e-12)  # N/mm
+    ref = d.max() if d.size and d.max() > 0 else 1.0
+    sel = d > threshold * ref
+    P = meso.contact_point
+    lo, hi = meso.x.min(axis=0), meso.x.max(axis=0)
+    ax.plot([lo[a], hi[a], hi[a], lo[a], lo[a]], [lo[b], lo[b], hi[b], hi[b], lo[b]], "k-", lw=0.8)
+    for blo, bhi in notch_boxes:
+        ax.fill([blo[a], bhi[a], bhi[a], blo[a]], [blo[b], blo[b], bhi[b], bhi[b]], color="0.85")
+    order = np.argsort(d[sel])
+    ax.scatter(P[sel, a][order], P[sel, b][order], c=d[sel][order], s=6, cmap="Greys", vmin=0, vmax=ref)
+    ax.set_aspect("equal")
+    ax.set_xlabel("xyz"[a] + " [mm]")
+    ax.set_ylabel("xyz"[b] + " [mm]")
+    ax.set_title(title, fontsize=9)
+    if own:
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+    return path
