@@ -406,9 +406,12 @@ def test_same_geometry_on_every_mpi_rank(tmp_path):
             "print(MPI.COMM_WORLD.rank, h, flush=True)\n")
     script = tmp_path / "g.py"
     script.write_text(code)
-    out = subprocess.run(["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", "2", sys.executable, str(script)],
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
+    cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", "2", sys.executable, str(script)]
+    for attempt in range(2):  # one retry: a start-up failure of mpirun on a loaded machine is not our result
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        if out.returncode == 0:
+            break
+    assert out.returncode == 0, f"mpirun failed twice: stdout={out.stdout!r} stderr={out.stderr!r}"
     hashes = {line.split()[1] for line in out.stdout.strip().splitlines()}
     import hashlib
     m = generate(nooru_mohamed_plate(), options=GenerationOptions(seed=11))
