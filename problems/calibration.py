@@ -1,0 +1,496 @@
+#!/usr/bin/env python
+"""Calibration problems of the CSL model (Cusatis, Bažant & Cedolin 2005, Section 6 and Table 1).
+
+Units: N, mm, s, tonne (stress MPa, energy N·mm; G_F is reported in N/m = 1e-3 N/mm).
+
+Four tests with the Section 6 parameters (``CSLMaterial()`` defaults) and the Section 6 mix:
+
+elastic      E and ν of a 100 mm cube in uniaxial compression at a strain of 1e-6 (far inside the elastic
+             range), frictionless platens, damped dynamic relaxation to the static state. E is measured
+             (a) on the interior (least-squares affine fit of the displacements of the nodes ≥ 0.2 L from every
+             face: the number used in the table), (b) from two interior node layers, (c) from the platen
+             displacement (includes the compliant surface layer of zero-radius nodes), and compared with
+             (d) the affine (Voigt) estimate of the lattice.
+compression  100 mm cube between rigid platens (rotation locked) under displacement control;
+             f_c = peak force / 100². Glued (lateral = fixed, the steel platens of the experiment, no
+             anti-friction layer) and frictionless (lateral = free).
+tension      prism 100 × 100 × 200 mm (length 200 mm along z), glued platens with locked rotation;
+             f_t = peak force / 100².
+fracture     notched cylinder Ø100 × 200 mm, circumferential notch 10 mm deep × 3 mm wide at mid-height
+             (the paper does not give the notch; geometry defaults), glued platens, locked rotation, direct
+             tension; G_F = ∫F dδ (to the point where the force stays below 2 % of the peak) / π(R − a)².
+
+Each test: --smoke (tiny specimen, seconds), --seed N / --seeds 1 2 3, --json PATH, --out DIR (history CSV
+and load–displacement PNG per seed and a combined PNG), --mass-scale, --rate (platen speed, mm/s),
+--rate-check (rerun the first seed at half the rate and report the change of the peak).
+
+Quasi-static loading: the explicit solver integrates the dynamics; the loading time to the peak is kept at
+many wave transit times L/√(E/ρ) (printed as ``transits_to_peak``), E_kin/W_int at the peak is reported, and
+--rate-check shows the peak does not depend on the rate. Mass scaling (--mass-scale s) multiplies the density:
+Δt grows as √s but so does the transit time, so at the same number of transits to the peak the cost is the
+same — it is equivalent to a higher loading rate (rate × √s) and is kept at 1 by default.
+
+Run from the repository root, e.g.::
+
+    .venv/bin/python problems/calibration.py --test compression --seeds 1 2 3 --lateral both \\
+        --json benchmarks/results/calibration_compression.json --out out/calibration/compression
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from csl_fem.geometry.shapes import Box, NotchedCylinder  # noqa: E402
+from csl_fem.lattice.material import CSLMaterial  # noqa: E402
+from csl_fem.solver.explicit import ExplicitSolver  # noqa: E402
+from csl_fem.solver.loading import PiecewiseLinear  # noqa: E402
+
+import _setup as su  # noqa: E402
+
+TESTS = ("elastic", "compression", "tension", "fracture")
+
+#: Table 1 of the paper: lattice simulation and experiment (Ballatore et al.).
+PAPER = {
+    "elastic": {"key": "E_GPa", "lattice": 35.81, "experiment": 36.53, "unit": "GPa"},
+    "compression": {"key": "f_c_MPa", "lattice": 48.23, "experiment": 51.73, "unit": "MPa"},
+    "tension": {"key": "f_t_MPa", "lattice": 2.10, "experiment": 2.18, "unit": "MPa"},
+    "fracture": {"key": "G_F_N_per_m", "lattice": 91.5, "experiment": 93.0, "unit": "N/m"},
+}
+
+# Specimens and loading programmes. Rates are platen speeds (mm/s) at mass_scale = 1.
+FULL = {
+    "elastic": dict(size=(100.0, 100.0, 100.0), strain=1e-6, ramp_transits=10.0, hold_transits=30.0),
+    "compression": dict(size=(100.0, 100.0, 100.0), rate=40.0, d_max=0.28, ramp_transits=10.0),
+    "tension": dict(size=(100.0, 100.0, 200.0), rate=4.0, d_max=0.035, ramp_transits=5.0),
+    "fracture": dict(diameter=100.0, height=200.0, notch_depth=10.0, notch_width=3.0, rate=8.0,
+                     d_slow=0.04, tail_factor=4.0, ramp_transits=5.0, d_max=0.30),
+}
+SMOKE = {
+    "elastic": dict(size=(40.0, 40.0, 40.0), strain=1e-6, ramp_transits=8.0, hold_transits=16.0),
+    "compression": dict(size=(40.0, 40.0, 40.0), rate=150.0, d_max=0.20, ramp_transits=5.0),
+    "tension": dict(size=(40.0, 40.0, 60.0), rate=20.0, d_max=0.015, ramp_transits=3.0),
+    "fracture": dict(diameter=40.0, height=60.0, notch_depth=5.0, notch_width=3.0, rate=20.0,
+                     d_slow=0.012, tail_factor=4.0, ramp_transits=3.0, d_max=0.05),
+}
+HIST_KEYS = ("time", "bot_disp", "top_disp", "bot_force", "top_force", "W_ext", "E_kin", "W_int", "W_diss_N",
+             "W_diss_T", "energy_error")
+
+
+def velocity_programme(levels, transit, ramp_transits, knots_per_transit=8):
+    """Displacement history δ(t) (PiecewiseLinear) of a platen whose speed changes smoothly.
+
+    levels : [(v_1, d_1), (v_2, d_2), ...] — speed v_k (mm/s, signed) until the displacement reaches d_k.
+    The speed starts from 0 and every change (0 → v_1, v_1 → v_2, ...) is a half-cosine ramp lasting
+    ramp_transits wave transit times, sampled with knots_per_transit knots per transit: a sudden speed
+    change Δv would send a stress wave ρcΔv through the specimen (0.05 MPa for 5 mm/s, i.e. ±4 % of the
+    peak force of the notched cylinder) that rings undamped; a ramp over n transits reduces it ~n-fold.
+    The history continues at the last speed for 10 % beyond t_end, so the solver's last record does not
+    carry the reaction impulse of a platen stopping after t_end (eq. 15 uses the speed of the half step
+    after t_n). Returns (PiecewiseLinear, t_end).
+    """
+    T_r = ramp_transits * transit
+    ts, ds = [0.0], [0.0]
+    v_prev = 0.0
+    for v, d_until in levels:
+        # ramp v_prev → v over T_r: δ(τ) = v_prev τ + (v − v_prev)/2 (τ − T_r/π sin(πτ/T_r))
+        n = max(2, int(math.ceil(ramp_transits * knots_per_transit)))
+        t0, d0 = ts[-1], ds[-1]
+        for k in range(1, n + 1):
+            tau = T_r * k / n
+            ts.append(t0 + tau)
+            ds.append(d0 + v_prev * tau + 0.5 * (v - v_prev) * (tau - T_r / math.pi * math.sin(math.pi * tau / T_r)))
+        if (d_until - ds[-1]) * v <= 0:
+            raise ValueError(f"velocity programme: the ramp to {v} mm/s already passes d = {d_until} mm; "
+                             "use a longer phase or a shorter ramp")
+        ts.append(ts[-1] + (d_until - ds[-1]) / v)
+        ds.append(float(d_until))
+        v_prev = v
+    t_end = ts[-1]
+    ts.append(t_end + 0.1 * t_end)
+    ds.append(ds[-1] + v_prev * 0.1 * t_end)
+    return PiecewiseLinear(tuple(ts), tuple(ds)), t_end
+
+
+# =================================================================================================
+# the four tests (one seed each); every function returns (summary dict, curve dict for plots/CSV)
+# =================================================================================================
+def _common(res, model, meso, wall_build):
+    return {"n_struts": int(model.n_struts), "n_nodes": int(model.n_nodes), "n_particles": int(meso.n_particles),
+            "n_steps": int(res.n_steps), "dt_s": float(res.dt), "dt_critical_s": float(res.dt_critical),
+            "energy_balance_error": float(res.energy_balance_error), "wall_s": float(res.wall_s),
+            "build_s": float(wall_build)}
+
+
+def _quasi_static(hist, k, t_peak, transit):
+    Ek = float(hist["E_kin"][k])
+    Wi = float(hist["W_int"][k])
+    return {"Ek_over_Wint_at_peak": Ek / Wi if Wi > 0 else None, "time_to_peak_s": float(t_peak),
+            "transits_to_peak": float(t_peak / transit)}
+
+
+def run_elastic(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True, solver_dir=None, **_):
+    Lx, Ly, Lz = cfg["size"]
+    shape = Box((Lx, Ly, Lz))
+    meso, model, tb = su.build(shape, seed, material, mass_scale, confinement)
+    c = su.wave_speed(material, mass_scale)
+    transit = Lz / c
+    t_ramp = cfg["ramp_transits"] * transit
+    t_end = t_ramp + cfg["hold_transits"] * transit
+    d = -cfg["strain"] * Lz  # compression
+    hist_top = PiecewiseLinear((0.0, t_ramp, t_end), (0.0, d, d))
+    bcs = su.platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral="free")
+    # mass-proportional damping ≈ half-critical for the fundamental axial mode (ω_1 = π c / L):
+    # the hold phase relaxes to the static solution (damping does no work at rest).
+    damping = math.pi * c / Lz
+    solver = ExplicitSolver(model, bcs, t_end, damping=damping, output_every=50, out_dir=solver_dir)
+    res = solver.run()
+    h = res.history
+    delta, F = su.platen_curve(h)
+    A = Lx * Ly
+    sigma = -F[-1] / A                    # compressive stress > 0
+    eps_pl = -delta[-1] / Lz
+    U = res.U
+    x = model.x
+    lo, hi = np.zeros(3), np.array(cfg["size"])
+    margin = 0.2 * hi
+    inner = np.all((x > lo + margin) & (x < hi - margin), axis=1)
+    eps = su.affine_fit(x[inner], U[inner, :3])
+    ezz = -eps[2, 2]
+    E_int = sigma / ezz
+    nu_int = float(0.5 * (eps[0, 0] + eps[1, 1]) / ezz)
+    # two node layers at z = L/4 and 3L/4 (± d_a/2), interior in x and y
+    da = 10.0
+    lat = np.all((x[:, :2] > margin[:2]) & (x[:, :2] < hi[:2] - margin[:2]), axis=1)
+    z1, z2 = 0.25 * Lz, 0.75 * Lz
+    s1 = lat & (np.abs(x[:, 2] - z1) < da / 2)
+    s2 = lat & (np.abs(x[:, 2] - z2) < da / 2)
+    eps_layers = -(U[s2, 2].mean() - U[s1, 2].mean()) / (x[s2, 2].mean() - x[s1, 2].mean())
+    E_aff, nu_aff = su.affine_elastic(model, meso.specimen_volume)
+    unbalance = abs(h["top_force"][-1] + h["bot_force"][-1]) / abs(h["top_force"][-1])
+    out = {
+        "seed": seed,
+        "E_GPa": E_int / 1e3,
+        "nu": nu_int,
+        "E_layers_GPa": sigma / eps_layers / 1e3,
+        "E_platen_GPa": sigma / eps_pl / 1e3,
+        "E_affine_GPa": float(E_aff[2]) / 1e3,
+        "nu_affine": nu_aff,
+        "stress_MPa": sigma,
+        "strain_platen": eps_pl,
+        "strain_interior": ezz,
+        "n_interior_nodes": int(inner.sum()),
+        "interior_margin_mm": float(margin[2]),
+        "force_unbalance_top_bottom": float(unbalance),
+        "E_kin_over_W_int_end": float(h["E_kin"][-1] / h["W_int"][-1]),
+        "damping_per_s": damping,
+        "transit_time_s": transit,
+        **_common(res, model, meso, tb),
+    }
+    curve = {"x": -delta / Lz, "y": -F / A, "xlabel": "platen strain δ/L [-]", "ylabel": "σ = F/A [MPa]",
+             "hist": h}
+    return out, curve
+
+
+def run_compression(seed, cfg, material, mass_scale=1.0, rate=None, lateral="fixed", confinement=True,
+                    solver_dir=None, **_):
+    Lx, Ly, Lz = cfg["size"]
+    meso, model, tb = su.build(Box((Lx, Ly, Lz)), seed, material, mass_scale, confinement)
+    v = float(rate or cfg["rate"])
+    transit = Lz / su.wave_speed(material, mass_scale)
+    hist_top, t_end = velocity_programme([(-v, -cfg["d_max"])], transit, cfg["ramp_transits"])
+    bcs = su.platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral=lateral)
+    res = ExplicitSolver(model, bcs, t_end, output_every=100, out_dir=solver_dir).run()
+    h = res.history
+    delta, F = su.platen_curve(h)
+    A = Lx * Ly
+    k, Fp, dp = su.peak(delta, F, sign=-1.0)
+    out = {"seed": seed, "lateral": lateral, "f_c_MPa": Fp / A, "peak_force_N": Fp, "peak_disp_mm": dp,
+           "peak_strain": dp / Lz, "rate_mm_per_s": v, "strain_rate_per_s": v / Lz,
+           "F_end_over_peak": float(-F[-1] / Fp), "d_max_mm": cfg["d_max"],
+           **_quasi_static(h, k, h["time"][k], transit), **_common(res, model, meso, tb)}
+    curve = {"x": -delta / Lz, "y": -F / A, "xlabel": "platen strain δ/L [-]", "ylabel": "σ = F/A [MPa]",
+             "hist": h, "peak": (dp / Lz, Fp / A)}
+    return out, curve
+
+
+def run_tension(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True, solver_dir=None, **_):
+    Lx, Ly, Lz = cfg["size"]
+    meso, model, tb = su.build(Box((Lx, Ly, Lz)), seed, material, mass_scale, confinement)
+    v = float(rate or cfg["rate"])
+    transit = Lz / su.wave_speed(material, mass_scale)
+    hist_top, t_end = velocity_programme([(v, cfg["d_max"])], transit, cfg["ramp_transits"])
+    bcs = su.platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral="fixed")
+    res = ExplicitSolver(model, bcs, t_end, output_every=50, out_dir=solver_dir).run()
+    h = res.history
+    delta, F = su.platen_curve(h)
+    A = Lx * Ly
+    k, Fp, dp = su.peak(delta, F)
+    # initial (platen) modulus from the first 40 % of the peak force, and the post-peak drop
+    pre = (F > 0.05 * Fp) & (F < 0.4 * Fp) & (np.arange(len(F)) < k)
+    E_init = float(np.polyfit(delta[pre] / Lz, F[pre] / A, 1)[0]) if pre.sum() >= 3 else None
+    out = {"seed": seed, "length_mm": Lz, "f_t_MPa": Fp / A, "peak_force_N": Fp, "peak_disp_mm": dp,
+           "rate_mm_per_s": v, "strain_rate_per_s": v / Lz, "F_end_over_peak": float(F[-1] / Fp),
+           "d_max_mm": cfg["d_max"], "softening": bool(F[-1] < 0.7 * Fp), "E_platen_initial_GPa": None if E_init is None else E_init / 1e3,
+           "W_diss_end_Nmm": float(h["W_diss_N"][-1] + h["W_diss_T"][-1]),
+           **_quasi_static(h, k, h["time"][k], transit), **_common(res, model, meso, tb)}
+    curve = {"x": delta, "y": F / 1e3, "xlabel": "platen displacement δ [mm]", "ylabel": "F [kN]", "hist": h,
+             "peak": (dp, Fp / 1e3)}
+    return out, curve
+
+
+def run_fracture(seed, cfg, material, mass_scale=1.0, rate=None, drop=0.02, confinement=True, solver_dir=None,
+                 **_):
+    shape = NotchedCylinder(diameter=cfg["diameter"], height=cfg["height"], notch_depth=cfg["notch_depth"],
+                            notch_width=cfg["notch_width"])
+    meso, model, tb = su.build(shape, seed, material, mass_scale, confinement)
+    H = cfg["height"]
+    transit = H / su.wave_speed(material, mass_scale)
+    v0 = float(rate or cfg["rate"])
+    # v0 through the peak and the steep part of the softening (to d_slow), then tail_factor·v0 in the tail
+    hist_top, t_end = velocity_programme([(v0, cfg["d_slow"]), (v0 * cfg["tail_factor"], cfg["d_max"])],
+                                         transit, cfg["ramp_transits"])
+    bcs = su.platen_pair(model, meso.nodes_on("bottom"), meso.nodes_on("top"), 2, hist_top, lateral="fixed")
+    res = ExplicitSolver(model, bcs, t_end, output_every=50, out_dir=solver_dir).run()
+    h = res.history
+    delta, F = su.platen_curve(h)
+    R = cfg["diameter"] / 2
+    A_lig = math.pi * (R - cfg["notch_depth"]) ** 2
+    k, Fp, dp = su.peak(delta, F)
+    W, d_end, reached, f_end = su.work_until_drop(delta, F, frac=drop)
+    W_all = float(np.trapz(F, delta))
+    D_end = float(h["W_diss_N"][-1] + h["W_diss_T"][-1])
+    out = {"seed": seed, "G_F_N_per_m": W / A_lig * 1e3, "ligament_area_mm2": A_lig,
+           "work_to_drop_Nmm": W, "d_end_mm": d_end, "drop_fraction": drop, "drop_reached": reached,
+           "F_end_over_peak": f_end, "G_F_whole_record_N_per_m": W_all / A_lig * 1e3,
+           "G_F_dissipated_N_per_m": D_end / A_lig * 1e3,
+           "dissipated_normal_fraction": float(h["W_diss_N"][-1] / D_end) if D_end > 0 else None,
+           "peak_force_N": Fp, "peak_disp_mm": dp, "f_t_net_MPa": Fp / A_lig,
+           "rate_mm_per_s": v0, "tail_rate_mm_per_s": v0 * cfg["tail_factor"], "d_slow_mm": cfg["d_slow"],
+           "d_max_mm": cfg["d_max"], "notch_depth_mm": cfg["notch_depth"], "notch_width_mm": cfg["notch_width"],
+           **_quasi_static(h, k, h["time"][k], transit), **_common(res, model, meso, tb)}
+    curve = {"x": delta, "y": F / 1e3, "xlabel": "platen displacement δ [mm]", "ylabel": "F [kN]", "hist": h,
+             "peak": (dp, Fp / 1e3), "d_end": d_end}
+    return out, curve
+
+
+RUNNERS = {"elastic": run_elastic, "compression": run_compression, "tension": run_tension,
+           "fracture": run_fracture}
+
+
+# =================================================================================================
+# driver
+# =================================================================================================
+def make_material(strength_function=None, overrides=()):
+    kw = {}
+    if strength_function:
+        kw["strength_function"] = strength_function
+    for item in overrides or ():
+        k, _, v = item.partition("=")
+        if not _:
+            raise SystemExit(f"--material expects key=value, got {item!r}")
+        kw[k.strip()] = float(v)
+    return CSLMaterial(**kw)
+
+
+def _variants(test, lateral):
+    if test == "compression":
+        return ["fixed", "free"] if lateral == "both" else [lateral]
+    return [None]
+
+
+def _plot(path, curves, title, test):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
+    for lab, cv in curves:
+        line, = ax.plot(cv["x"][1:], cv["y"][1:], lw=1.3, label=lab)
+        if "peak" in cv:
+            ax.plot(*cv["peak"], "o", color=line.get_color(), ms=4)
+        if test == "fracture" and "d_end" in cv:
+            m = cv["x"] <= cv["d_end"]
+            ax.fill_between(cv["x"][m], 0, cv["y"][m], color=line.get_color(), alpha=0.08)
+    ax.set_xlabel(curves[0][1]["xlabel"])
+    ax.set_ylabel(curves[0][1]["ylabel"])
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.set_xlim(left=0)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both", rate_check=False,
+        strength_function=None, material_overrides=(), no_confinement=False, out=None, figures=None,
+        json_path=None, argv=None, verbose=True, **cfg_overrides):
+    """Run one calibration test on the given seeds; returns the summary dict (also written to json_path)."""
+    if test not in TESTS:
+        raise ValueError(f"test = {test!r} is unknown: use one of {TESTS}")
+    t0 = time.perf_counter()
+    material = make_material(strength_function, material_overrides)
+    cfg = dict((SMOKE if smoke else FULL)[test])
+    cfg.update({k: v for k, v in cfg_overrides.items() if v is not None})
+    runner = RUNNERS[test]
+    per_seed, curves = [], []
+    variants = _variants(test, lateral)
+    for s in seeds:
+        for var in variants:
+            tag = f"seed {s}" + (f", lateral={var}" if var else "")
+            name = f"{test}_seed{s}" + (f"_{var}" if var else "")
+            o, cv = runner(int(s), cfg, material, mass_scale=mass_scale, rate=rate, lateral=var or "fixed",
+                           confinement=not no_confinement,
+                           solver_dir=os.path.join(out, "runs", name) if out else None)
+            per_seed.append(o)
+            curves.append((tag, cv))
+            if verbose:
+                key = PAPER[test]["key"]
+                print(f"[{test}] {tag}: {key} = {o[key]:.4g}, steps = {o['n_steps']}, struts = {o['n_struts']}, "
+                      f"wall = {o['wall_s']:.1f} s, energy error = {o['energy_balance_error']:.2e}", flush=True)
+            if out:
+                su.write_history_csv(os.path.join(out, name + ".csv"), cv["hist"], HIST_KEYS)
+    rate_info = None
+    if rate_check and test != "elastic":
+        v = float(rate or cfg["rate"])
+        rate_info = {"rate_mm_per_s": v, "rate_half_mm_per_s": v / 2, "seed": int(seeds[0]), "runs": []}
+        for var in variants:
+            name = f"{test}_seed{seeds[0]}" + (f"_{var}" if var else "") + "_halfrate"
+            o2, cv2 = runner(int(seeds[0]), cfg, material, mass_scale=mass_scale, rate=v / 2,
+                             lateral=var or "fixed", confinement=not no_confinement,
+                             solver_dir=os.path.join(out, "runs", name) if out else None)
+            key = PAPER[test]["key"]
+            o1 = next(p for p in per_seed if p["seed"] == int(seeds[0]) and p.get("lateral") == o2.get("lateral"))
+            ch = (o2[key] - o1[key]) / o1[key] * 100
+            rate_info["runs"].append({"lateral": var, key: o1[key], key + "_half_rate": o2[key],
+                                      "change_pct": ch, "wall_s_half_rate": o2["wall_s"],
+                                      "n_steps_half_rate": o2["n_steps"],
+                                      "Ek_over_Wint_at_peak_half_rate": o2.get("Ek_over_Wint_at_peak")})
+            curves.append((f"seed {seeds[0]}" + (f", lateral={var}" if var else "") + ", half rate", cv2))
+            if out:
+                su.write_history_csv(os.path.join(out, name + ".csv"), cv2["hist"], HIST_KEYS)
+            if verbose:
+                print(f"[{test}] rate check ({var}): {key} {o1[key]:.4g} -> {o2[key]:.4g} at half rate "
+                      f"({ch:+.2f} %)", flush=True)
+
+    summary = summarise(test, per_seed, variants, cfg, material, smoke, mass_scale, rate, seeds)
+    summary["rate_check"] = rate_info
+    summary["wall_s"] = time.perf_counter() - t0
+    summary["command"] = su.command_line(argv) if argv is not None else None
+    summary["no_confinement"] = bool(no_confinement)
+    summary["environment"] = su.environment()
+    title = (f"{test}{' (smoke)' if smoke else ''}: " +
+             ", ".join(f"{k} = {v:.3g}" for k, v in summary["mean"].items()
+                       if k in (PAPER[test]["key"], "f_c_frictionless_MPa", "nu")))
+    for d in (out, figures):
+        if d:
+            _plot(os.path.join(d, f"calibration_{test}{'_smoke' if smoke else ''}.png"), curves, title, test)
+    if json_path:
+        su.write_json(json_path, summary)
+    return summary
+
+
+def summarise(test, per_seed, variants, cfg, material, smoke, mass_scale, rate, seeds):
+    key = PAPER[test]["key"]
+    mean, std = {}, {}
+
+    def add(name, rows, field):
+        m, s = su.stats([r.get(field) for r in rows])
+        if m is not None:
+            mean[name], std[name] = m, s
+
+    if test == "compression":
+        glued = [r for r in per_seed if r["lateral"] == "fixed"]
+        free = [r for r in per_seed if r["lateral"] == "free"]
+        if glued:
+            add("f_c_MPa", glued, "f_c_MPa")
+            add("peak_strain", glued, "peak_strain")
+        if free:
+            add("f_c_frictionless_MPa", free, "f_c_MPa")
+            add("peak_strain_frictionless", free, "peak_strain")
+            if not glued:
+                mean["f_c_MPa"], std["f_c_MPa"] = mean["f_c_frictionless_MPa"], std["f_c_frictionless_MPa"]
+    else:
+        add(key, per_seed, key)
+    extra = {"elastic": ("nu", "E_platen_GPa", "E_layers_GPa", "E_affine_GPa", "nu_affine"),
+             "tension": ("E_platen_initial_GPa", "peak_disp_mm"),
+             "fracture": ("G_F_dissipated_N_per_m", "G_F_whole_record_N_per_m", "peak_force_N", "f_t_net_MPa"),
+             "compression": ()}[test]
+    for f in extra:
+        add(f, per_seed, f)
+    p = PAPER[test]
+    dev = None
+    if key in mean:
+        dev = {"vs_lattice_pct": (mean[key] - p["lattice"]) / p["lattice"] * 100,
+               "vs_experiment_pct": (mean[key] - p["experiment"]) / p["experiment"] * 100}
+    return {
+        "test": test, "smoke": bool(smoke), "seeds": [int(s) for s in seeds], "variants": variants,
+        "key": key, "mean": mean, "std": std, "paper": p, "deviation": dev,
+        "within_10pct_of_lattice": None if dev is None else bool(abs(dev["vs_lattice_pct"]) <= 10.0),
+        key: mean.get(key), key + "_std": std.get(key),
+        "per_seed": per_seed,
+        "n_steps": int(sum(r["n_steps"] for r in per_seed)),
+        "n_struts": [int(r["n_struts"]) for r in per_seed],
+        "energy_balance_error": float(max(r["energy_balance_error"] for r in per_seed)),
+        "wall_s_runs": float(sum(r["wall_s"] for r in per_seed)),
+        "specimen": cfg, "mass_scale": mass_scale, "rate_mm_per_s": rate if rate else cfg.get("rate"),
+        "material": {k: getattr(material, k) for k in material.__dataclass_fields__},
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--test", required=True, choices=TESTS)
+    ap.add_argument("--smoke", action="store_true", help="tiny specimen, seconds (CI)")
+    ap.add_argument("--seed", type=int, default=1, help="meso-structure seed (default 1)")
+    ap.add_argument("--seeds", type=int, nargs="+", help="several seeds (the paper uses three); overrides --seed")
+    ap.add_argument("--json", help="write the summary JSON here")
+    ap.add_argument("--out", help="directory for history CSVs and load-displacement PNGs")
+    ap.add_argument("--figures", help="also write the combined PNG here (e.g. docs/figures)")
+    ap.add_argument("--mass-scale", type=float, default=1.0, help="density multiplier (default 1)")
+    ap.add_argument("--rate", type=float, help="platen speed, mm/s (default per test; see FULL/SMOKE)")
+    ap.add_argument("--rate-check", action="store_true", help="rerun the first seed at half the rate")
+    ap.add_argument("--lateral", choices=("fixed", "free", "both"), default="both",
+                    help="compression platens: glued (fixed), frictionless (free) or both (default)")
+    ap.add_argument("--strength-function", choices=("hyperbola_cap", "ldpm_parabola"),
+                    help="CSLMaterial.strength_function (default: the material's default)")
+    ap.add_argument("--material", nargs="*", default=(), metavar="KEY=VALUE",
+                    help="CSLMaterial overrides, e.g. sigma_t=2.0 (note: derived values are not re-derived)")
+    ap.add_argument("--no-confinement", action="store_true", help="build the model with use_confinement=False")
+    ap.add_argument("--d-max", type=float, help="final platen displacement, mm (default per test)")
+    ap.add_argument("--tail-factor", type=float,
+                    help="fracture: platen speed after d_slow, as a multiple of --rate (default 4)")
+    ap.add_argument("--d-slow", type=float, help="fracture: displacement loaded at --rate before speeding up, mm")
+    ap.add_argument("--length", type=float, help="tension: prism length along the load, mm (default 200)")
+    a = ap.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    seeds = a.seeds or [a.seed]
+    over = {"d_max": a.d_max, "tail_factor": a.tail_factor, "d_slow": a.d_slow}
+    if a.length is not None:
+        if a.test != "tension":
+            raise SystemExit("--length applies to --test tension only")
+        cfg = (SMOKE if a.smoke else FULL)["tension"]
+        over["size"] = (cfg["size"][0], cfg["size"][1], a.length)
+    s = run(a.test, seeds=seeds, smoke=a.smoke, mass_scale=a.mass_scale, rate=a.rate, lateral=a.lateral,
+            rate_check=a.rate_check, strength_function=a.strength_function, material_overrides=a.material,
+            no_confinement=a.no_confinement, out=a.out, figures=a.figures, json_path=a.json, argv=argv, **over)
+    key = s["key"]
+    if s["mean"].get(key) is not None:
+        p = s["paper"]
+        print(f"[{a.test}] {key}: {s['mean'][key]:.4g} ± {s['std'][key]:.2g} {p['unit']} over {len(seeds)} seed(s); "
+              f"paper lattice {p['lattice']}, experiment {p['experiment']} "
+              f"({s['deviation']['vs_lattice_pct']:+.1f} % / {s['deviation']['vs_experiment_pct']:+.1f} %); "
+              f"wall {s['wall_s']:.1f} s")
+    return s
+
+
+if __name__ == "__main__":
+    main()
