@@ -149,6 +149,7 @@ class CondensedFERegion(ForceProvider):
             axis along which ``<name>_reaction`` sums P_1.
         direction: (n1,) explicit direction d instead of ``axis`` (scalar mode).
         name: prefix of the history columns.
+        rows: how :meth:`stiffness_rows` bounds the FE stiffness on the masters ("auto", "exact", "bound").
 
     History columns (``record()``): ``<name>_U1`` (h(t), or max |U_1| in vector mode), ``<name>_reaction``
     (Σ P_1 over the set-1 DOFs of ``axis``; d·P_1 if only ``direction`` is given), ``<name>_reaction_x|y|z``,
@@ -159,8 +160,12 @@ class CondensedFERegion(ForceProvider):
     """
 
     def __init__(self, op, ties: MasterSlaveTies, kinematic_history=None, *, axis: typing.Optional[int] = None,
-                 direction: typing.Optional[np.ndarray] = None, name: str = "fe"):
+                 direction: typing.Optional[np.ndarray] = None, name: str = "fe", rows: str = "auto"):
         k = op.n3 // 3
+        if rows not in ("auto", "exact", "bound"):
+            raise ValueError(f"rows = {rows!r} is invalid: use 'auto', 'exact' or 'bound'")
+        self.rows_method = rows
+        self._rows = None
         if ties.n_slaves != k:
             raise ValueError(f"FE region '{name}': the ties have {ties.n_slaves} slaves but the condensed operator "
                              f"has {k} interface nodes; build the ties from op.interface_coords")
@@ -308,10 +313,25 @@ class CondensedFERegion(ForceProvider):
         return self._W
 
     def stiffness_rows(self):
-        """(n_nodes, 6) Gershgorin row bounds of Φᵀ A_33 Φ on the master translations [N/mm] (rotations: 0)."""
-        rows = np.zeros((self.n_nodes, 6))
-        rows[:, :3] = master_stiffness_bounds(self.ties, self.op.stiffness_bounds())
-        return rows
+        """(n_nodes, 6) Gershgorin row sums of Φᵀ A_33 Φ on the master translations [N/mm] (rotations: 0).
+
+        ``rows="exact"``: Σ_J |(Φᵀ A_33 Φ)_IJ| of the assembled master block (3 n_M × 3 n_M, dense); ``"bound"``:
+        :func:`~csl_fem.fe.master_slave.master_stiffness_bounds` (Σ_s |φ_sI| Σ_t |A33_st|, no master block, but
+        it ignores the cancellation between the positive diagonal and the negative off-diagonal terms of A_33 and
+        gives a ~1.7× smaller critical step for the steel beam); ``"auto"``: exact up to 3 n_M = 6000.
+        Either is a valid Gershgorin bound when added to the lattice's own row sums."""
+        if self._rows is None:
+            rows = np.zeros((self.n_nodes, 6))
+            if self.rows_method == "exact" or (self.rows_method == "auto" and 3 * len(self._mids) <= 6000):
+                Pm, A33, _ = self.static_terms(0.0, need_f3=False)
+                cols = np.unique(Pm.tocoo().col)
+                sub = Pm.tocsc()[:, cols].toarray()
+                Kc = sub.T @ (A33 @ sub)
+                rows.reshape(-1)[cols] = np.abs(Kc).sum(axis=1)
+            else:
+                rows[:, :3] = master_stiffness_bounds(self.ties, self.op.stiffness_bounds())
+            self._rows = rows
+        return self._rows.copy()
 
     # ------------------------------------------------------------------------------------- queries
     @property
@@ -375,7 +395,7 @@ class CondensedFERegion(ForceProvider):
         return out
 
     # --------------------------------------------------------------------------------- static terms
-    def static_terms(self, t: float = 0.0):
+    def static_terms(self, t: float = 0.0, need_f3: bool = True):
         """(Pm, A33, f3) for a static solve at time t: Pm (n3 × 6 n_nodes) sparse maps lattice DOFs to U_3
         (canonical DOF 3 s + c), f3 = A_31 U_1(t) [N] (the FE interface force at U_3 = 0)."""
         import scipy.sparse as sp
@@ -385,7 +405,9 @@ class CondensedFERegion(ForceProvider):
         cols = (6 * ties.masters[:, None] + np.arange(3)[None, :]).ravel()
         vals = np.repeat(ties.coeffs, 3)
         Pm = sp.csr_matrix((vals, (rows, cols)), shape=(3 * k, 6 * self.n_nodes))
-        if self.mode == "scalar":
+        if not need_f3:
+            f3 = None
+        elif self.mode == "scalar":
             f3 = float(self._h(t)) * self._b3
         elif self.mode == "vector":
             f3 = self.op.A31 @ np.asarray(self._h(t), dtype=float)
@@ -406,7 +428,8 @@ def _fmt_box(lo, hi):
 def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis: typing.Optional[int] = None,
            direction=None, name: typing.Optional[str] = None, comm=None, condense_kwargs: typing.Optional[dict] = None,
            match: str = "exact", tol: typing.Optional[float] = None, bary_tol: float = 1e-6,
-           dist_tol: typing.Optional[float] = None) -> CondensedFERegion:
+           dist_tol: typing.Optional[float] = None, rows: str = "auto",
+           coverage_warn: float = 0.5) -> CondensedFERegion:
     """Condense an FE region and tie it to a named lattice face; return the :class:`CondensedFERegion`.
 
     Args:
@@ -425,6 +448,10 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
             to lie on the lattice face (e.g. the bearing strips of the steel beam on the specimen's top face).
         tol: bounding-box tolerance [mm] (default 1e-6 × the lattice diagonal + 1e-9).
         bary_tol, dist_tol: containment tolerances of :func:`~csl_fem.fe.master_slave.build_ties`.
+        rows: see :meth:`CondensedFERegion.stiffness_rows`.
+        coverage_warn: with ``match="exact"``, warn when less than this fraction of the lattice face nodes are masters
+            (``provider.face_coverage``) or the FE interface has fewer nodes than this fraction of the lattice face
+            nodes (``provider.slave_density``).
 
     Raises:
         InterfaceMismatchError: unknown or empty lattice face, an FE interface node outside the lattice face
@@ -506,7 +533,21 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
     except ValueError as e:
         raise InterfaceMismatchError(f"FE region '{label}': its interface does not match the lattice face(s) "
                                      f"{[fmap[g] for g in groups]}: {e}") from e
-    return CondensedFERegion(op, ties, kinematic_history, axis=axis, direction=direction, name=name)
+    pv = CondensedFERegion(op, ties, kinematic_history, axis=axis, direction=direction, name=name, rows=rows)
+    # how much of the lattice face the FE actually grips: only the masters (vertices of the triangles that contain
+    # FE nodes) receive force; an FE interface much coarser than the lattice surface spacing samples the face at a
+    # few points and makes the coupling locally too compliant (docs/fe_coupling.md, "Coupling in the explicit loop")
+    face_nodes = np.unique(T_all)
+    pv.face_coverage = float(np.isin(face_nodes, ties.master_ids).mean())
+    pv.slave_density = float(ties.n_slaves / face_nodes.size)
+    if match == "exact" and (pv.face_coverage < coverage_warn or pv.slave_density < coverage_warn):
+        import warnings
+        warnings.warn(f"FE region '{label}': its interface has {ties.n_slaves} nodes for the {face_nodes.size} lattice "
+                      f"nodes of face(s) {faces}, of which {100 * pv.face_coverage:.0f} % are tied: the FE interface "
+                      "is much coarser than the lattice surface, the face is gripped at a few points and the coupling "
+                      "is too compliant (≈ +5 % at 0.5 FE nodes per lattice node, +30 % at 0.1) — refine the FE "
+                      "interface (lc_interface ≲ the lattice surface spacing 2ξd_a)", stacklevel=2)
+    return pv
 
 
 # ------------------------------------------------------------------------------- static reference
