@@ -35,6 +35,7 @@ import numpy as np
 
 from ..lattice.constitutive import S_DN, S_DT, S_WN, S_WT
 from ..lattice.model import ForceEvaluator, LatticeModel
+from . import integrator as integ
 from .bcs import Fixed, Load, Platen, Prescribed
 
 
@@ -257,9 +258,7 @@ class ExplicitSolver:
         W_T = float(vol @ self.S[:, S_WT])
         D_N = float(vol @ self.S[:, S_DN])
         D_T = float(vol @ self.S[:, S_DT])
-        Vb = Va if Vb is None else Vb
-        Ek = 0.5 * float(np.sum(m.mass * np.einsum("ij,ij->i", Va[:, :3], Vb[:, :3]))) + \
-            0.5 * float(np.einsum("ni,nij,nj->", Va[:, 3:], m.inertia, Vb[:, 3:]))
+        Ek = integ.kinetic(Va, Va if Vb is None else Vb, m.mass, m.inertia)
         return W_N, W_T, D_N, D_T, Ek
 
     def run(self) -> Result:
@@ -270,12 +269,20 @@ class ExplicitSolver:
         Jinv = m.inertia_inv
         Jdiag = np.einsum("nii->ni", m.inertia)
         Mdof = np.concatenate([np.repeat(mass[:, None], 3, axis=1), Jdiag], axis=1)  # for reactions
+        con_idx = np.flatnonzero(self.constrained)
+        Mdof_con = np.ascontiguousarray(Mdof.ravel()[con_idx])
+        fixed_idx = (np.concatenate([integ.dofs_flat(bc.nodes, bc.dofs) for bc in self.fixed])
+                     if self.fixed else np.zeros(0, dtype=np.int64))
+        pres_idx = [integ.dofs_flat(bc.nodes, bc.dofs) for bc in self.prescribed]
+        load_idx = (np.unique(np.concatenate([integ.dofs_flat(ld.nodes, (ld.dof,)) for ld in self.loads]))
+                    if self.loads else np.zeros(0, dtype=np.int64))
         Fext = np.zeros((n, 6))
+        Ftot = np.zeros((n, 6))
         R = np.zeros((n, 6))
         Vn = np.zeros((n, 6))
-        acc = np.zeros((n, 6))
+        dU = np.zeros((n, 6))
         dU_prev = np.zeros((n, 6))
-        E0 = self._energies(self.V)[4]
+        E0 = integ.kinetic(self.V, self.V, mass, m.inertia)
         W_ext = 0.0
         W_damp = 0.0
         E_extra = 0.0
@@ -297,46 +304,37 @@ class ExplicitSolver:
                 E_extra = 0.0
                 W_prov = 0.0
                 if self.providers:
-                    F = F.copy()
+                    np.copyto(Ftot, F)
+                    F = Ftot
                     for pv in self.providers:
                         F += pv.forces(self.U, t)
                         E_extra += pv.energy()
                         W_prov += pv.external_work()
-                self._external(t, Fext)
+                if self.loads:
+                    self._external(t, Fext)
                 if step == 0:
                     a, b = 1.0, dt / 2
                 else:
                     a, b = (1 - nu) / (1 + nu), dt / (1 + nu)
                 # free DOFs, eq. (14)
-                np.subtract(Fext, F, out=acc)
-                acc[:, :3] /= mass[:, None]
-                acc[:, 3:] = np.einsum("nij,nj->ni", Jinv, acc[:, 3:])
-                np.multiply(self.V, a, out=Vn)
-                Vn += b * acc
+                integ.free_update(self.V, Vn, F, Fext, mass, Jinv, a, b)
                 # kinematic conditions, eq. (15)
-                R[:] = 0.0
-                for bc in self.fixed:
-                    for d in bc.dofs:
-                        Vn[bc.nodes, d] = 0.0
-                for bc in self.prescribed:
-                    v = (float(bc.history(t + dt)) - float(bc.history(t))) / dt
-                    for d in bc.dofs:
-                        Vn[bc.nodes, d] = v
+                Vflat = Vn.ravel()
+                Vflat[fixed_idx] = 0.0
+                for bc, idx in zip(self.prescribed, pres_idx):
+                    Vflat[idx] = (float(bc.history(t + dt)) - float(bc.history(t))) / dt
                 for ps in self.platens:
                     self._platen_step(ps, t, F, Fext, a, b, Vn, R)
-                con = self.constrained
-                R[con] = (Mdof[con] * (Vn[con] - a * self.V[con]) / b - Fext[con] + F[con])
+                integ.reactions(con_idx, Mdof_con, Vn, self.V, F, Fext, a, b, R)
                 # work of loads and reactions: first half with the previous increment
-                f = Fext + R
-                W_ext += 0.5 * float(np.vdot(f, dU_prev))
+                w_half = integ.dot_at(con_idx, R, dU_prev) + integ.dot_at(load_idx, Fext, dU_prev)
+                W_ext += 0.5 * w_half
                 if self.C > 0:
-                    W_damp += self.C * dt * (float(np.sum(mass * np.einsum("ij,ij->i", Vn[:, :3], Vn[:, :3]))) +
-                                             float(np.einsum("ni,nij,nj->", Vn[:, 3:], m.inertia, Vn[:, 3:])))
+                    W_damp += 2.0 * self.C * dt * integ.kinetic(Vn, Vn, mass, m.inertia)
                 last = step == self.n_steps
                 if step % self.output_every == 0 or last:
                     W_N, W_T, D_N, D_T, Ek = self._energies(self.V, self.V if step == 0 else Vn)
-                    Vbar = self.V if step == 0 else 0.5 * (self.V + Vn)
-                    Ek_bar = self._energies(Vbar)[4]
+                    Ek_bar = Ek if step == 0 else integ.mean_kinetic(self.V, Vn, mass, m.inertia)
                     W_int = W_N + W_T + E_extra
                     e_scale = max(e_scale, abs(E0 + W_ext), W_int + Ek)
                     W_in = W_ext + W_prov
@@ -383,10 +381,9 @@ class ExplicitSolver:
                             f"History so far: {hist.path or 'in memory'}")
                 if last:
                     break
-                dU = dt * Vn
-                W_ext += 0.5 * float(np.vdot(f, dU))
-                self.U += dU
-                dU_prev = dU
+                integ.advance(self.U, Vn, dt, dU)
+                W_ext += 0.5 * (integ.dot_at(con_idx, R, dU) + integ.dot_at(load_idx, Fext, dU))
+                dU_prev, dU = dU, dU_prev
                 self.V, Vn = Vn, self.V
                 for ps in self.platens:
                     ps.delta += ps._qd * dt

@@ -1,0 +1,95 @@
+"""Numba kernels of the central-difference update, eq. (14) (no allocation inside the time loop).
+
+Units: N, mm, s, tonne.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+_JIT = dict(cache=True, nogil=True)
+
+
+@numba.njit(**_JIT)
+def free_update(V, Vn, F, Fext, mass, Jinv, a, b):
+    """Vn = a V + b M⁻¹ (F_ext − F) for every node (translations: scalar mass; rotations: full J⁻¹).
+
+    Returns Σ (m v_t² + v_rᵀ J v_r) of the new velocities' translational part only (for damping work the
+    caller adds the rotational part through ``rot_kinetic``)."""
+    n = V.shape[0]
+    for i in range(n):
+        im = b / mass[i]
+        for d in range(3):
+            Vn[i, d] = a * V[i, d] + im * (Fext[i, d] - F[i, d])
+        r0 = Fext[i, 3] - F[i, 3]
+        r1 = Fext[i, 4] - F[i, 4]
+        r2 = Fext[i, 5] - F[i, 5]
+        for d in range(3):
+            Vn[i, 3 + d] = a * V[i, 3 + d] + b * (Jinv[i, d, 0] * r0 + Jinv[i, d, 1] * r1 + Jinv[i, d, 2] * r2)
+
+
+@numba.njit(**_JIT)
+def kinetic(Va, Vb, mass, J):
+    """½ Σ (m v_a·v_b + v_aᵀ J v_b) (N·mm)."""
+    e = 0.0
+    for i in range(Va.shape[0]):
+        e += mass[i] * (Va[i, 0] * Vb[i, 0] + Va[i, 1] * Vb[i, 1] + Va[i, 2] * Vb[i, 2])
+        for p in range(3):
+            for q in range(3):
+                e += Va[i, 3 + p] * J[i, p, q] * Vb[i, 3 + q]
+    return 0.5 * e
+
+
+@numba.njit(**_JIT)
+def mean_kinetic(Va, Vb, mass, J):
+    """Kinetic energy of the mean velocity ½(V_a + V_b) (N·mm)."""
+    e = 0.0
+    for i in range(Va.shape[0]):
+        for d in range(3):
+            v = 0.5 * (Va[i, d] + Vb[i, d])
+            e += mass[i] * v * v
+        for p in range(3):
+            vp = 0.5 * (Va[i, 3 + p] + Vb[i, 3 + p])
+            for q in range(3):
+                e += vp * J[i, p, q] * 0.5 * (Va[i, 3 + q] + Vb[i, 3 + q])
+    return 0.5 * e
+
+
+@numba.njit(**_JIT)
+def advance(U, Vn, dt, dU):
+    """dU = Δt Vn; U += dU."""
+    for i in range(U.shape[0]):
+        for d in range(6):
+            x = dt * Vn[i, d]
+            dU[i, d] = x
+            U[i, d] += x
+
+
+@numba.njit(**_JIT)
+def reactions(idx, Mdof, Vn, V, F, Fext, a, b, R):
+    """Eq. (15) on the constrained DOFs (flat indices idx): R = M(Vn − aV)/b − F_ext + F."""
+    Vf = Vn.ravel()
+    V0 = V.ravel()
+    Ff = F.ravel()
+    Ef = Fext.ravel()
+    Rf = R.ravel()
+    for k in range(idx.shape[0]):
+        j = idx[k]
+        Rf[j] = Mdof[k] * (Vf[j] - a * V0[j]) / b - Ef[j] + Ff[j]
+
+
+@numba.njit(**_JIT)
+def dot_at(idx, A, B):
+    """Σ_k A.flat[idx[k]] B.flat[idx[k]]."""
+    Af = A.ravel()
+    Bf = B.ravel()
+    s = 0.0
+    for k in range(idx.shape[0]):
+        s += Af[idx[k]] * Bf[idx[k]]
+    return s
+
+
+def dofs_flat(nodes, dofs):
+    """Flat indices (node*6 + dof) of a node set × DOF tuple."""
+    nodes = np.asarray(nodes, dtype=np.int64)
+    return (nodes[:, None] * 6 + np.asarray(dofs, dtype=np.int64)[None, :]).ravel()
