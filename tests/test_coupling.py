@@ -67,13 +67,15 @@ def test_lattice_stiffness_reproduces_internal_forces(half):
     assert np.abs(F - KU).max() <= 1e-10 * np.abs(F).max()
 
 
-def test_provider_forces_reactions_energy_and_work(half, fe_half):
+@pytest.mark.parametrize("space", ["slave", "master"])
+def test_provider_forces_reactions_energy_and_work(half, fe_half, space):
+    """Both per-step bases: slave (U3 = Φ u_M, P3, Φᵀ P3) and master (Φᵀ A33 Φ folded once)."""
     meso, model, _ = half
     op = fe_half
     T = 1e-4
     hist = PiecewiseLinear((0.0, T), (0.0, 1e-4))
-    pv = couple(meso, op, "interface_x1", kinematic_history=hist, axis=0, name="fe")
-    assert pv.mode == "scalar" and pv.face_coverage == 1.0
+    pv = couple(meso, op, "interface_x1", kinematic_history=hist, axis=0, name="fe", space=space)
+    assert pv.mode == "scalar" and pv.face_coverage == 1.0 and pv.space == space
     rng = np.random.default_rng(1)
     U = rng.standard_normal((model.n_nodes, 6)) * 1e-5
     Phi = pv.ties.phi()
@@ -108,7 +110,8 @@ def test_provider_forces_reactions_energy_and_work(half, fe_half):
         pv.forces(U, t)
     assert pv.external_work() == pytest.approx(pv.energy() - E0, rel=1e-12)
     # vector mode (U1(t) in full) gives the same forces, reaction, energy and work
-    pvv = CondensedFERegion(op, pv.ties, lambda t: np.full(n1, hist(t)), axis=0, name="fev")
+    pvv = CondensedFERegion(op, pv.ties, lambda t: np.full(n1, hist(t)), axis=0, name="fev",
+                            space="slave" if space == "master" else "master")
     assert pvv.mode == "vector"
     pvv.forces(U, 0.0)
     for t in np.linspace(0, T, 11)[1:]:

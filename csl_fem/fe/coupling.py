@@ -19,9 +19,12 @@ lattice displacements U^n:
   trapezoidal like the solver's own external work.  For a linear region the trapezoidal work of P_1 on U_1
   plus that of P_3 on U_3 is exactly ΔE_FE, so the solver's energy balance closes with the FE region in it.
 
-With U_1 = h(t) d (the common case) everything except the A_33 matvec is O(n_3): b_3 = A_31 d and
+With U_1 = h(t) d (the common case) everything except one dense matvec is O(n_3): b_3 = A_31 d and
 a_11 = dᵀA_11 d are precomputed, so d·P_1 = h a_11 + b_3·U_3 and E_FE = ½ (U_3·P_3 + h d·P_1).  The matvec
-itself is one ``np.dot`` of [b_3 | A_33] with the buffer [h; U_3] (no allocation per step).
+is one ``np.dot`` of [b_3 | A_33] with the buffer [h; U_3] (no allocation per step, tested).  When the FE
+interface is finer than the lattice face (n_3 > 3 n_M masters), the same product is reassociated once:
+Φᵀ(A_33 Φ u_M + A_31 U_1) = K_M u_M + (Φᵀ A_31) U_1 with K_M = Φᵀ A_33 Φ, and the step costs (3 n_M)² instead
+of n_3² (``space="master"``; ``"auto"`` picks the cheaper basis).
 
 :func:`couple` builds the provider from a meso-structure, an FE region (spec, region or condensed operator)
 and the name of the lattice face it is glued to; it checks that the FE interface and the lattice face match
@@ -143,13 +146,18 @@ class CondensedFERegion(ForceProvider):
             ``None`` → U_1 ≡ 0 (a fixed support, or no set 1);
             a :class:`~csl_fem.solver.loading.PiecewiseLinear`, a number, (t, value) pairs or a callable
             t → float → U_1(t) = h(t) d (scalar mode);
-            a callable t → (n1,) array → U_1(t) given in full (vector mode; costs an (n1+n3)² matvec per step).
+            a callable t → (n1,) array → U_1(t) given in full (vector mode; one (n1+n)² matvec per step).
         axis: loading axis (0, 1, 2) of the scalar mode: d_k = 1 for the set-1 DOFs of component ``axis``,
             0 for the others (held at zero).  Default: the only kinematic component if there is one.  Also the
             axis along which ``<name>_reaction`` sums P_1.
         direction: (n1,) explicit direction d instead of ``axis`` (scalar mode).
         name: prefix of the history columns.
         rows: how :meth:`stiffness_rows` bounds the FE stiffness on the masters ("auto", "exact", "bound").
+        space: where the per-step matvec is done.  ``"slave"``: U_3 = Φ u_M, P_3 = A_31 U_1 + A_33 U_3, Φᵀ P_3
+            (n_3² per step).  ``"master"``: the same product reassociated once, K_M = Φᵀ A_33 Φ and Φᵀ A_31 on the
+            3 n_M master translations, so a step costs (3 n_M)² — the cheaper one when the FE interface is finer
+            than the lattice face (n_3 > 3 n_M, e.g. a far-field block meshed finer than the lattice); P_3, U_3
+            are then rebuilt on demand (output steps).  ``"auto"`` (default): the smaller of the two.
 
     History columns (``record()``): ``<name>_U1`` (h(t), or max |U_1| in vector mode), ``<name>_reaction``
     (Σ P_1 over the set-1 DOFs of ``axis``; d·P_1 if only ``direction`` is given), ``<name>_reaction_x|y|z``,
@@ -160,10 +168,13 @@ class CondensedFERegion(ForceProvider):
     """
 
     def __init__(self, op, ties: MasterSlaveTies, kinematic_history=None, *, axis: typing.Optional[int] = None,
-                 direction: typing.Optional[np.ndarray] = None, name: str = "fe", rows: str = "auto"):
+                 direction: typing.Optional[np.ndarray] = None, name: str = "fe", rows: str = "auto",
+                 space: str = "auto"):
         k = op.n3 // 3
         if rows not in ("auto", "exact", "bound"):
             raise ValueError(f"rows = {rows!r} is invalid: use 'auto', 'exact' or 'bound'")
+        if space not in ("auto", "slave", "master"):
+            raise ValueError(f"space = {space!r} is invalid: use 'auto', 'slave' or 'master'")
         self.rows_method = rows
         self._rows = None
         if ties.n_slaves != k:
@@ -200,10 +211,9 @@ class CondensedFERegion(ForceProvider):
                                  f"n1 = {n1} values, got shape {v0.shape}")
         self.mode = mode
         self._h = h
-
-        A33 = np.ascontiguousarray(op.A33)
         sel = (self._comp1 == axis).astype(float) if (axis is not None and n1) else None
         self._sel = sel
+        self._d = None
         if mode == "scalar":
             if direction is not None:
                 d = np.asarray(direction, dtype=float).ravel()
@@ -216,31 +226,55 @@ class CondensedFERegion(ForceProvider):
                                      "kinematic history")
                 d = sel
             self._d = d
-            b3 = op.A31 @ d
+            self._b3 = op.A31 @ d
             self._a11 = float(d @ (op.A11 @ d))
-            self._b3 = b3
-            # one matvec: P3 = [b3 | A33] @ [h; U3]
-            self._A = np.ascontiguousarray(np.column_stack([b3, A33]))
-            self._n_head = 1
-        elif mode == "vector":
-            self._A = np.ascontiguousarray(op.full_matrix())      # rows [P1; P3]
-            self._n_head = n1
-        else:
-            self._A = A33
-            self._n_head = 0
-        nh = self._n_head
-        self._ub = np.zeros(nh + n3)                             # [head; U3]
-        self._u3 = self._ub[nh:].reshape(k, 3)                    # view, filled by slave_displacements
-        self._pb = np.zeros(self._A.shape[0])                     # matvec result
-        self._P3 = self._pb[-n3:].reshape(k, 3) if n3 else self._pb.reshape(0, 3)
-        self._F = np.zeros((self.n_nodes, 6))
+
+        # ---- interface basis: slave DOFs (U3) or master translation DOFs (u_M)
         self._mids = np.ascontiguousarray(ties.master_ids)
+        self._cols = (6 * self._mids[:, None] + np.arange(3)[None, :]).ravel()   # master DOFs in U.ravel()
+        nm3 = self._cols.size
+        if space == "auto":
+            space = "master" if nm3 < n3 else "slave"
+        self.space = space
+        if space == "master":
+            Pm, _, _ = self.static_terms(0.0, need_f3=False)
+            sub = Pm.tocsc()[:, self._cols].toarray()          # Φ on the master DOFs, (n3, 3 n_M)
+            self._Phi = sub
+            A_int = sub.T @ (op.A33 @ sub)                     # K_M = Φᵀ A33 Φ
+            A_int = 0.5 * (A_int + A_int.T)
+            B_int = sub.T @ op.A31 if n1 else np.zeros((nm3, 0))   # Φᵀ A31
+            ni = nm3
+        else:
+            A_int, B_int, ni = op.A33, op.A31, n3
+        self._ni = ni
+        if mode == "scalar":
+            g = B_int @ self._d
+            self._g = g                                          # d·P1 = h a11 + g·x
+            self._A = np.ascontiguousarray(np.column_stack([g, A_int]))
+            nh = 1
+        elif mode == "vector":
+            top = np.hstack([op.A11, B_int.T])
+            self._A = np.ascontiguousarray(np.vstack([top, np.hstack([B_int, A_int])]))   # rows [P1; P_int]
+            nh = n1
+        else:
+            self._A = np.ascontiguousarray(A_int)
+            nh = 0
+        self._n_head = nh
+        self._ub = np.zeros(nh + ni)                              # [head; x], x = U3 or u_M
+        self._x = self._ub[nh:]
+        self._pb = np.zeros(self._A.shape[0])
+        self._px = self._pb[-ni:] if ni else self._pb[:0]         # P3 (slave) or Φᵀ P3 (master)
+        self._F = np.zeros((self.n_nodes, 6))
+        self._Fflat = self._F.reshape(-1)
         self._groups = [(g, op.interface_slice(g)) for g in op.group_names] if len(op.group_names) > 1 else []
         self._serial = _HAVE_SERIAL and ties.n_slaves < PARALLEL_TIES_MIN_SLAVES
-        if self._serial:   # compile now, not in the first step
-            _ties_gather_serial(ties.offsets, ties.masters, ties.coeffs, np.zeros((self.n_nodes, 6)), self._u3)
-            _ties_scatter_serial(ties.master_ids, ties.master_offsets, ties.master_entries, ties.slaves, ties.coeffs,
-                                 self._P3, self._F)
+        if space == "slave":
+            self._u3 = self._x.reshape(k, 3)                      # view, filled by the tie gather
+            self._P3v = self._px.reshape(k, 3)
+            if self._serial:   # compile now, not in the first step
+                _ties_gather_serial(ties.offsets, ties.masters, ties.coeffs, np.zeros((self.n_nodes, 6)), self._u3)
+                _ties_scatter_serial(ties.master_ids, ties.master_offsets, ties.master_entries, ties.slaves,
+                                     ties.coeffs, self._P3v, self._F)
         self.reset()
 
     # ------------------------------------------------------------------------------------------ state
@@ -263,18 +297,21 @@ class CondensedFERegion(ForceProvider):
             self.reset()
         first = self._t is None
         ties = self.ties
-        if self._serial:
-            _ties_gather_serial(ties.offsets, ties.masters, ties.coeffs, U, self._u3)
+        slave = self.space == "slave"
+        if slave:
+            if self._serial:
+                _ties_gather_serial(ties.offsets, ties.masters, ties.coeffs, U, self._u3)
+            else:
+                slave_displacements(ties, U, out=self._u3)
         else:
-            slave_displacements(ties, U, out=self._u3)
+            np.take(U.reshape(-1), self._cols, out=self._x)
         mode = self.mode
         if mode == "scalar":
             h = float(self._h(t))
             self._ub[0] = h
             np.dot(self._A, self._ub, out=self._pb)
-            u3 = self._ub[1:]
-            q = h * self._a11 + float(self._b3 @ u3)               # d·P1
-            self._E = 0.5 * (float(u3 @ self._pb) + h * q)
+            q = h * self._a11 + float(self._g @ self._x)          # d·P1
+            self._E = 0.5 * (float(self._x @ self._px) + h * q)
             if not first:
                 self._W += 0.5 * (self._q_prev + q) * (h - self._h_prev)
             self._q_prev, self._h_prev, self._hval = q, h, h
@@ -296,12 +333,15 @@ class CondensedFERegion(ForceProvider):
             self._E = 0.5 * float(self._ub @ self._pb)
         self._t = t
         F = self._F
-        if self._serial:
-            _ties_scatter_serial(ties.master_ids, ties.master_offsets, ties.master_entries, ties.slaves, ties.coeffs,
-                                 self._P3, F)
+        if slave:
+            if self._serial:
+                _ties_scatter_serial(ties.master_ids, ties.master_offsets, ties.master_entries, ties.slaves,
+                                     ties.coeffs, self._P3v, F)
+            else:
+                F[self._mids, :3] = 0.0
+                scatter_to_masters(ties, self._P3v, F, 1.0)
         else:
-            F[self._mids, :3] = 0.0
-            scatter_to_masters(ties, self._P3, F, 1.0)
+            self._Fflat[self._cols] = self._px
         return F
 
     def energy(self) -> float:
@@ -322,12 +362,14 @@ class CondensedFERegion(ForceProvider):
         Either is a valid Gershgorin bound when added to the lattice's own row sums."""
         if self._rows is None:
             rows = np.zeros((self.n_nodes, 6))
-            if self.rows_method == "exact" or (self.rows_method == "auto" and 3 * len(self._mids) <= 6000):
-                Pm, A33, _ = self.static_terms(0.0, need_f3=False)
-                cols = np.unique(Pm.tocoo().col)
-                sub = Pm.tocsc()[:, cols].toarray()
-                Kc = sub.T @ (A33 @ sub)
-                rows.reshape(-1)[cols] = np.abs(Kc).sum(axis=1)
+            if self.rows_method == "exact" or (self.rows_method == "auto" and self._cols.size <= 6000):
+                if self.space == "master":
+                    sub = self._Phi
+                else:
+                    Pm, _, _ = self.static_terms(0.0, need_f3=False)
+                    sub = Pm.tocsc()[:, self._cols].toarray()
+                Kc = sub.T @ (self.op.A33 @ sub)
+                rows.reshape(-1)[self._cols] = np.abs(Kc).sum(axis=1)
             else:
                 rows[:, :3] = master_stiffness_bounds(self.ties, self.op.stiffness_bounds())
             self._rows = rows
@@ -345,13 +387,17 @@ class CondensedFERegion(ForceProvider):
 
     @property
     def U3(self) -> np.ndarray:
-        """U_3 = Φ u_M at the last ``forces`` call [mm], (n3_nodes, 3) (a view of the buffer)."""
-        return self._u3
+        """U_3 = Φ u_M at the last ``forces`` call [mm], (n3_nodes, 3) (slave space: a view of the buffer)."""
+        if self.space == "slave":
+            return self._u3
+        return (self._Phi @ self._x).reshape(-1, 3)
 
     @property
     def P3(self) -> np.ndarray:
-        """P_3 at the last ``forces`` call [N], (n3_nodes, 3) (a view of the buffer)."""
-        return self._P3
+        """P_3 = A_31 U_1 + A_33 U_3 at the last ``forces`` call [N], (n3_nodes, 3) (slave space: a view)."""
+        if self.space == "slave":
+            return self._P3v
+        return self.op.interface_forces(self.U1, self.U3)
 
     def P1(self) -> np.ndarray:
         """P_1 = A_11 U_1 + A_13 U_3 at the last ``forces`` call [N], (n1,) (computed on demand)."""
@@ -359,7 +405,7 @@ class CondensedFERegion(ForceProvider):
             return np.zeros(0)
         if self.mode == "vector":
             return self._pb[:self.n1].copy()
-        return self.op.reactions(self.U1, self._u3)
+        return self.op.reactions(self.U1, self.U3)
 
     def reaction(self) -> float:
         """Σ P_1 along ``axis`` (or d·P_1 when only a direction is known) [N]."""
@@ -377,10 +423,11 @@ class CondensedFERegion(ForceProvider):
         P1 = self.P1()
         out[f"{nm}_U1"] = self._hval if self.mode == "scalar" else (float(np.abs(self._ub[:self.n1]).max())
                                                                        if self.mode == "vector" and self.n1 else 0.0)
-        out[f"{nm}_reaction"] = self.reaction()
+        out[f"{nm}_reaction"] = float(self._sel @ P1) if (self._sel is not None and self.n1) else self.reaction()
         for c in range(3):
             out[f"{nm}_reaction_{_COMP[c]}"] = float(P1[self._comp1 == c].sum()) if self.n1 else 0.0
-        P3, u3 = self._P3, self._u3
+        u3 = self.U3
+        P3 = self.P3
         s = P3.sum(axis=0)
         m = u3.mean(axis=0) if len(u3) else np.zeros(3)
         for c in range(3):
@@ -428,7 +475,7 @@ def _fmt_box(lo, hi):
 def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis: typing.Optional[int] = None,
            direction=None, name: typing.Optional[str] = None, comm=None, condense_kwargs: typing.Optional[dict] = None,
            match: str = "exact", tol: typing.Optional[float] = None, bary_tol: float = 1e-6,
-           dist_tol: typing.Optional[float] = None, rows: str = "auto",
+           dist_tol: typing.Optional[float] = None, rows: str = "auto", space: str = "auto",
            coverage_warn: float = 0.5) -> CondensedFERegion:
     """Condense an FE region and tie it to a named lattice face; return the :class:`CondensedFERegion`.
 
@@ -448,7 +495,7 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
             to lie on the lattice face (e.g. the bearing strips of the steel beam on the specimen's top face).
         tol: bounding-box tolerance [mm] (default 1e-6 × the lattice diagonal + 1e-9).
         bary_tol, dist_tol: containment tolerances of :func:`~csl_fem.fe.master_slave.build_ties`.
-        rows: see :meth:`CondensedFERegion.stiffness_rows`.
+        rows, space: see :class:`CondensedFERegion` and :meth:`CondensedFERegion.stiffness_rows`.
         coverage_warn: with ``match="exact"``, warn when less than this fraction of the lattice face nodes are masters
             (``provider.face_coverage``) or the FE interface has fewer nodes than this fraction of the lattice face
             nodes (``provider.slave_density``).
@@ -533,7 +580,8 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
     except ValueError as e:
         raise InterfaceMismatchError(f"FE region '{label}': its interface does not match the lattice face(s) "
                                      f"{[fmap[g] for g in groups]}: {e}") from e
-    pv = CondensedFERegion(op, ties, kinematic_history, axis=axis, direction=direction, name=name, rows=rows)
+    pv = CondensedFERegion(op, ties, kinematic_history, axis=axis, direction=direction, name=name, rows=rows,
+                           space=space)
     # how much of the lattice face the FE actually grips: only the masters (vertices of the triangles that contain
     # FE nodes) receive force; an FE interface much coarser than the lattice surface spacing samples the face at a
     # few points and makes the coupling locally too compliant (docs/fe_coupling.md, "Coupling in the explicit loop")
