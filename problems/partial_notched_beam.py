@@ -45,7 +45,8 @@ SMOKE = dict(L=240.0, D=60.0, T=40.0, Lz=80.0, a0=12.0, w=3.0, s=40.0, steel_hei
 FULL = dict(L=420.0, D=100.0, T=100.0, Lz=160.0, a0=20.0, w=3.0, s=100.0, steel_height=40.0, lc_end=20.0,
             lc_steel=15.0, lc_patch=5.0, delta=3e-4)
 
-E_CONCRETE_DEFAULT = 30000.0   # MPa, FE ends when no measured lattice modulus is given (partial_prism measures ~27–32 GPa)
+#: FE ends' modulus [MPa] when none is given (partial_prism measures 27–32 GPa on 50–100 mm lattices)
+E_CONCRETE_DEFAULT = 30000.0
 NU_CONCRETE_DEFAULT = 0.19
 
 

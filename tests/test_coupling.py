@@ -22,8 +22,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "problems"))
 
 import partial_prism as pp  # noqa: E402
-from csl_fem.fe.coupling import (CondensedFERegion, InterfaceMismatchError, couple, coupled_static_solution,  # noqa: E402
-                                 frequency_range, lattice_stiffness)
+from csl_fem.fe.coupling import (CondensedFERegion, InterfaceMismatchError, couple, frequency_range,  # noqa: E402
+                                 lattice_stiffness)
 from csl_fem.fe.gmsh_builders import build_elastic_block  # noqa: E402
 from csl_fem.fe.region import STEEL, ElasticRegionSpec  # noqa: E402
 from csl_fem.lattice.model import ForceEvaluator  # noqa: E402
@@ -123,7 +123,7 @@ def test_provider_forces_reactions_energy_and_work(half, fe_half, space):
 
 
 def test_stiffness_rows_bound_the_fe_block(half, fe_half):
-    """Exact master-block rows ≤ master_stiffness_bounds rows, both ≥ the true max eigenvalue share."""
+    """Exact master-block rows ≤ master_stiffness_bounds rows (both valid Gershgorin sums of Φᵀ A33 Φ)."""
     meso, model, _ = half
     ex = CondensedFERegion(fe_half, couple(meso, fe_half, "interface_x1").ties, rows="exact").stiffness_rows()
     bd = CondensedFERegion(fe_half, couple(meso, fe_half, "interface_x1").ties, rows="bound").stiffness_rows()

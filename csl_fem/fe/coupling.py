@@ -37,7 +37,6 @@ highest angular frequencies of the coupled system (the true critical step is 2/Ï
 """
 from __future__ import annotations
 
-import numbers
 import typing
 
 import numpy as np
@@ -574,7 +573,8 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
                                          "lattice zone (SubRegion offset)")
         if match == "exact" and (np.any(np.abs(glo - flo) > tol) or np.any(np.abs(ghi - fhi) > tol)):
             raise InterfaceMismatchError(msg + f" do not cover the same area (tolerance {tol:.3g} mm); use "
-                                         "match='contained' if the FE interface is meant to cover only part of the face")
+                                         "match='contained' if the FE interface is meant to cover only part of "
+                                         "the face")
     try:
         ties = build_ties(X, T_all, Y, triangle_tags=ttag, slave_tags=stag, dist_tol=dist_tol, bary_tol=bary_tol)
     except ValueError as e:
