@@ -284,6 +284,21 @@ def test_coarse_fe_interface_on_fine_lattice(xi, tol):
     assert 0 < r["u_interface_vs_reference"] < tol and -tol < r["force_vs_reference"] < 0
 
 
+# ------------------------------------------------------------------------------- notched beam (smoke)
+def test_notched_beam_with_steel_spreader_smoke():
+    """Lattice central zone, FE ends on supports, steel spreader beam on the lattice's top face: the run ends
+    in equilibrium (actuator = Σ supports, actuator = Σ bearings) at the static coupled solution."""
+    import partial_notched_beam as nb
+    r = nb.run(nb.SMOKE, seed=1)
+    assert r["actuator_force_N"] > 0 and r["bearing_1_N"] > 0 and r["bearing_2_N"] > 0
+    assert r["support_left_N"] > 0 and r["support_right_N"] > 0
+    assert r["steel_self_equilibrium"] < 1e-9
+    assert r["equilibrium_error"] < 0.01
+    assert abs(r["actuator_force_vs_static"]) < 0.01
+    assert r["bearing_1_N"] == pytest.approx(r["bearing_2_N"], rel=0.2)     # symmetric set-up, random lattice
+    assert r["energy_error_max"] < 0.02
+
+
 # -------------------------------------------------------------------------------------------- (e) MPI
 @pytest.mark.mpi
 def test_mpi_condensation_gives_the_same_history(tmp_path):
