@@ -289,3 +289,30 @@ def test_bad_boundary_conditions(cube):
         ExplicitSolver(model, [], t_end=-1.0)
     with pytest.raises(ValueError, match="mass_scale"):
         build_model(meso, mass_scale=0.0)
+
+
+def test_damped_free_vibration_energy_balance_closes(cube):
+    meso, model = cube
+    V0 = _breathing_velocity(model, 1e-2)
+    r = ExplicitSolver(model, [], t_end=800 * 0.9 * model.critical_time_step(), damping=5e4, output_every=20,
+                       initial_velocity=V0).run()
+    h = r.history
+    assert h["W_damp"][-1] > 0.5 * (h["E_kin"][0] + h["W_int"][0])  # most of the energy is damped out
+    assert np.abs(h["energy_error"]).max() < 1e-9
+
+
+def test_power_estimate_of_the_critical_step(cube):
+    meso, model = cube
+    dt_bound = model.critical_time_step()
+    dt_power = model.critical_time_step(method="power")
+    assert dt_bound < dt_power < 3 * dt_bound
+    # at 0.9 of the power estimate an undamped vibration stays stable and conserves energy
+    V0 = _breathing_velocity(model, 1e-2)
+    rng = np.random.default_rng(1)
+    V0 += rng.normal(scale=1e-4, size=V0.shape) * np.abs(V0).max()  # seed every mode, the highest included
+    r = ExplicitSolver(model, [], t_end=1000 * 0.9 * dt_power, dt_estimate="power", output_every=50,
+                       initial_velocity=V0).run()
+    E = r.history["E_kin"] + r.history["W_int"]
+    assert np.abs(E / E[0] - 1).max() < 1e-3
+    with pytest.raises(ValueError, match="method"):
+        model.critical_time_step(method="exact")

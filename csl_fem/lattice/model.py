@@ -71,10 +71,48 @@ class LatticeModel:
         w2 = np.maximum(w_t, w_r)
         return float(np.sqrt(w2.max())), np.sqrt(w2)
 
-    def critical_time_step(self, extra_rows=None):
-        """Δt_crit = 2/ω_max with the Gershgorin bound (s): a safe, slightly conservative critical step."""
-        w, _ = self.omega_max_bound(extra_rows)
+    def critical_time_step(self, extra_rows=None, method="bound"):
+        """Δt_crit = 2/ω_max (s).
+
+        method "bound": ω_max from the Gershgorin bound — safe, conservative (1.5–2× below the true step on our
+        lattices). "power": ω_max from a power iteration on M⁻¹K of the elastic lattice (lattice DOFs only,
+        ``extra_rows`` must be None) with a 5 % margin — close to the true limit, so runs take fewer steps;
+        the solver's instability detector is the safety net.
+        """
+        if method == "bound":
+            w, _ = self.omega_max_bound(extra_rows)
+        elif method == "power":
+            if extra_rows is not None:
+                raise ValueError("method='power' estimates the lattice alone: with condensed FE regions attached "
+                                 "use method='bound'")
+            w = 1.05 * self.omega_max_power()
+        else:
+            raise ValueError(f"method = {method!r} is invalid: use 'bound' or 'power'")
         return 2.0 / w
+
+    def omega_max_power(self, n_iter=80, seed=0):
+        """Highest angular frequency (rad/s) of the elastic lattice by power iteration on M⁻¹K (Rayleigh quotient,
+        converges from below). K v is evaluated as the internal force of a tiny displacement v (elastic law)."""
+        cached = getattr(self, "_omega_power", None)
+        if cached is not None:
+            return cached
+        fe = ForceEvaluator(self)
+        rng = np.random.default_rng(seed)
+        v = rng.standard_normal((self.n_nodes, 6))
+        w = np.empty_like(v)
+        lam = 0.0
+        for _ in range(n_iter):
+            v *= 1e-9 / np.abs(v).max()
+            f = fe(v, self.new_state())
+            w[:, :3] = f[:, :3] / self.mass[:, None]
+            w[:, 3:] = np.einsum("nij,nj->ni", self.inertia_inv, f[:, 3:])
+            # M-weighted Rayleigh quotient vᵀKv / vᵀMv
+            vmv = float(np.sum(self.mass * np.einsum("ij,ij->i", v[:, :3], v[:, :3]))
+                        + np.einsum("ni,nij,nj->", v[:, 3:], self.inertia, v[:, 3:]))
+            lam = max(lam, float(np.vdot(f, v)) / vmv)
+            v, w = w, v
+        object.__setattr__(self, "_omega_power", float(np.sqrt(lam)))
+        return self._omega_power
 
 
 def build_model(meso: Mesostructure, material: CSLMaterial | None = None, mass_scale: float = 1.0,

@@ -121,6 +121,7 @@ class ExplicitSolver:
     t_end : end time (s)
     dt : time step (s); default dt_factor × critical. Above the critical step → ValueError.
     dt_factor : fraction of the critical step when dt is not given, in (0, 1].
+    dt_estimate : "bound" (Gershgorin, safe, default) or "power" (power iteration, lattice-only scenes: larger Δt).
     damping : mass-proportional damping coefficient C (1/s), eq. (14).
     output_every : steps between history records (and instability checks).
     field_every : steps between strut-field VTU files (None: none; needs out_dir).
@@ -136,7 +137,7 @@ class ExplicitSolver:
     """
 
     def __init__(self, model: LatticeModel, bcs, t_end, dt=None, dt_factor=0.9, damping=0.0, output_every=100,
-                 field_every=None, initial_velocity=None, providers=(), monitors=None, out_dir=None,
+                 field_every=None, initial_velocity=None, providers=(), monitors=None, dt_estimate="bound", out_dir=None,
                  blowup_tol=0.5, allow_supercritical=False, progress=False):
         self.m = model
         self.providers = list(providers)
@@ -145,7 +146,7 @@ class ExplicitSolver:
         for pv in self.providers:
             r = pv.stiffness_rows()
             rows = r if rows is None else rows + r
-        self.dt_crit = model.critical_time_step(rows)
+        self.dt_crit = model.critical_time_step(rows, method=dt_estimate)
         if not (np.isfinite(t_end) and t_end > 0):
             raise ValueError(f"t_end = {t_end!r} is invalid: it must be > 0 s")
         if dt is None:
@@ -282,6 +283,7 @@ class ExplicitSolver:
         Vn = np.zeros((n, 6))
         dU = np.zeros((n, 6))
         dU_prev = np.zeros((n, 6))
+        Vold = self.V.copy()  # V^{n−3/2}, for the damping work
         E0 = integ.kinetic(self.V, self.V, mass, m.inertia)
         W_ext = 0.0
         W_damp = 0.0
@@ -329,8 +331,14 @@ class ExplicitSolver:
                 # work of loads and reactions: first half with the previous increment
                 w_half = integ.dot_at(con_idx, R, dU_prev) + integ.dot_at(load_idx, Fext, dU_prev)
                 W_ext += 0.5 * w_half
-                if self.C > 0:
-                    W_damp += 2.0 * self.C * dt * integ.kinetic(Vn, Vn, mass, m.inertia)
+                if self.C > 0 and step > 0:
+                    # damping work over t_{n−1} → t_n consistent with the product-form kinetic energy:
+                    # (CΔt/4) V^{n−1/2}ᵀ M (V^{n−3/2} + 2 V^{n−1/2} + V^{n+1/2}); the start-up half step
+                    # (n = 1) is undamped, so only its second half counts: (CΔt/4) V^{1/2}ᵀ M (V^{1/2} + V^{3/2})
+                    kk = integ.kinetic(self.V, self.V, mass, m.inertia) + integ.kinetic(self.V, Vn, mass, m.inertia)
+                    if step > 1:
+                        kk += integ.kinetic(self.V, Vold, mass, m.inertia) + integ.kinetic(self.V, self.V, mass, m.inertia)
+                    W_damp += 0.5 * self.C * dt * kk
                 last = step == self.n_steps
                 if step % self.output_every == 0 or last:
                     W_N, W_T, D_N, D_T, Ek = self._energies(self.V, self.V if step == 0 else Vn)
@@ -384,6 +392,8 @@ class ExplicitSolver:
                 integ.advance(self.U, Vn, dt, dU)
                 W_ext += 0.5 * (integ.dot_at(con_idx, R, dU) + integ.dot_at(load_idx, Fext, dU))
                 dU_prev, dU = dU, dU_prev
+                if self.C > 0:
+                    np.copyto(Vold, self.V)
                 self.V, Vn = Vn, self.V
                 for ps in self.platens:
                     ps.delta += ps._qd * dt

@@ -27,9 +27,11 @@ class PiecewiseLinear:
             raise ValueError("times and values must be finite")
         object.__setattr__(self, "times", tuple(t.tolist()))
         object.__setattr__(self, "values", tuple(v.tolist()))
+        object.__setattr__(self, "_t", t)  # arrays kept for evaluation (called every step)
+        object.__setattr__(self, "_v", v)
 
     def __call__(self, t):
-        return np.interp(t, self.times, self.values)
+        return np.interp(t, self._t, self._v)
 
     @property
     def t_end(self) -> float:
