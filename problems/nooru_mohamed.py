@@ -94,7 +94,7 @@ def loading(path, v, t_end, force_scale=1.0):
 
 
 def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progress=False, damping=0.0,
-             force_scale=1.0):
+             force_scale=1.0, checkpoint_every=None, resume=False, dt_estimate="bound"):
     """One loading path; force_scale scales the held shear forces of paths 4 (ligament area ratio for the smoke plate)."""
     lower, upper = frames(meso, size)
     tension, shear, t_stop = loading(path, v, t_end, force_scale)
@@ -102,10 +102,12 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
            Platen(upper, 1, tension, rotation="locked", lateral="free", name="T"),
            Platen(upper, 0, shear, rotation="locked", lateral="free", name="S"),
            Fixed(upper, (2,), name="upper_frame_z")]
+    ck = os.path.join(out, "checkpoint.h5") if (out and (checkpoint_every or resume)) else None
     solver = ExplicitSolver(model, bcs, t_end=t_stop, damping=damping, output_every=output_every,
                             monitors={"delta_T": extensometer(meso, size)}, out_dir=out, progress=progress,
-                            field_every=None)
-    res = solver.run()
+                            field_every=None, checkpoint_every=checkpoint_every if ck else None, checkpoint_path=ck,
+                            dt_estimate=dt_estimate)
+    res = solver.run(resume_from=ck if (resume and ck and os.path.exists(ck)) else None)
     h = res.history
     d = {"path": path, "n_steps": int(res.n_steps), "wall_s": res.wall_s, "dt_s": res.dt,
          "energy_balance_error": res.energy_balance_error,
@@ -137,7 +139,12 @@ def main(argv=None):
     ap.add_argument("--damping", type=float, default=0.0, help="mass-proportional damping C, 1/s")
     ap.add_argument("--out", default=None, help="output directory (history CSV, PNGs)")
     ap.add_argument("--json", default=None, help="summary JSON")
-    ap.add_argument("--progress", action="store_true")
+    ap.add_argument("--progress", action="store_true", help="progress bar with the estimated time left")
+    ap.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=None,
+                    help="write <out>/path_*/checkpoint.h5 every N steps (needs --out)")
+    ap.add_argument("--resume", action="store_true", help="continue each path from its checkpoint if there is one")
+    ap.add_argument("--dt-estimate", dest="dt_estimate", default="bound", choices=("bound", "power"),
+                    help="critical step: Gershgorin bound (safe) or power iteration (larger steps)")
     a = ap.parse_args(argv)
     paths = list(ALL_PATHS) if a.path == ["all"] else a.path
     seeds = a.seeds or [a.seed]
@@ -156,7 +163,8 @@ def main(argv=None):
         for p in paths:
             out = os.path.join(a.out, f"path_{p}_seed{seed}") if a.out else None
             res, d = run_path(meso, model, size, p, rate, t_end, out=out, progress=a.progress, damping=a.damping,
-                              force_scale=(size * thick) / (200.0 * 50.0))
+                              force_scale=(size * thick) / (200.0 * 50.0), checkpoint_every=a.checkpoint_every,
+                              resume=a.resume, dt_estimate=a.dt_estimate)
             d.update(seed=seed, n_struts=model.n_struts)
             rows.append(d)
             print(f"[nooru-mohamed] path {p:5s} seed {seed}: peak F_T = {d['peak_T_kN']:.2f} kN, peak F_S = "

@@ -350,3 +350,25 @@ def _mpi_worker(path):
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "--mpi-worker":
         _mpi_worker(sys.argv[2])
+
+
+def test_checkpoint_resume_with_a_condensed_region(half, fe_half, tmp_path):
+    """Resuming a coupled run (FE kinematic set pulled, provider work accumulators) gives the uninterrupted result."""
+    meso, model, _ = half
+    n0 = meso.nodes_on("x0")
+
+    def solver(**kw):
+        pv = couple(meso, fe_half, "interface_x1", name="fe", kinematic_history=PiecewiseLinear((0.0, 2e-4), (0.0, 5e-3)),
+                    axis=0)
+        return ExplicitSolver(model, [Platen.displacement(n0, 0, 0.0, name="x0")], providers=[pv], t_end=2e-4,
+                              damping=2e4, output_every=20, **kw)
+
+    ref = solver().run()
+    ck = tmp_path / "ck.h5"
+    part = solver(checkpoint_path=str(ck)).run(max_steps=int(0.45 * ref.n_steps))
+    assert not part.completed
+    res = solver(checkpoint_path=str(ck)).run(resume_from=str(ck))
+    assert np.array_equal(res.U, ref.U)
+    for k in ("W_ext", "E_fe", "fe_reaction", "energy_error"):
+        assert np.array_equal(res.history[k], ref.history[k]), k
+    assert ref.history["W_diss_N"][-1] > 0 and abs(ref.history["fe_reaction"][-1]) > 0

@@ -316,3 +316,29 @@ def test_power_estimate_of_the_critical_step(cube):
     assert np.abs(E / E[0] - 1).max() < 1e-3
     with pytest.raises(ValueError, match="method"):
         model.critical_time_step(method="exact")
+
+
+def test_checkpoint_resume_gives_the_uninterrupted_result(cube, tmp_path):
+    meso, model = cube
+
+    def solver(**kw):
+        bot, top = meso.nodes_on("z0"), meso.nodes_on("z1")
+        hist = PiecewiseLinear.soft_ramp(80.0, 1e-3, 5e-5)  # mm/s: into softening within the run
+        bcs = [Platen.displacement(bot, 2, 0.0, name="bot"), Platen.displacement(top, 2, hist, rotation="free", name="top")]
+        return ExplicitSolver(model, bcs, t_end=3e-4, damping=1e4, output_every=25, **kw)
+
+    ref = solver().run()
+    ck = tmp_path / "ck.h5"
+    part = solver(out_dir=str(tmp_path / "a"), checkpoint_path=str(ck), checkpoint_every=100).run(max_steps=333)
+    assert not part.completed and ck.exists()
+    res = solver(out_dir=str(tmp_path / "a"), checkpoint_path=str(ck)).run(resume_from=str(ck))
+    assert res.completed
+    assert np.array_equal(res.U, ref.U) and np.array_equal(res.S, ref.S)
+    for k in ("time", "top_force", "top_rot_b", "W_ext", "W_diss_N", "W_damp", "energy_error"):
+        assert np.array_equal(res.history[k], ref.history[k]), k
+    assert ref.history["W_diss_N"][-1] > 0  # the run did damage the specimen
+    lines = (tmp_path / "a" / "history.csv").read_text().strip().splitlines()
+    assert len(lines) == len(ref.history["time"]) + 1
+    other = ExplicitSolver(model, [], t_end=1e-5)
+    with pytest.raises(ValueError, match="another scene"):
+        other.run(resume_from=str(ck))

@@ -288,6 +288,18 @@ class CondensedFERegion(ForceProvider):
         self._U1_prev = None
         self._hval = 0.0
 
+    _STATE = ("_t", "_W", "_E", "_q_prev", "_h_prev", "_hval", "_P1_prev", "_U1_prev")
+
+    def get_state(self) -> dict:
+        """The accumulators carried between steps (for solver checkpoints)."""
+        return {k: (None if getattr(self, k) is None else np.copy(getattr(self, k)) if isinstance(getattr(self, k), np.ndarray)
+                    else getattr(self, k)) for k in self._STATE}
+
+    def set_state(self, state: dict) -> None:
+        for k in self._STATE:
+            v = state.get(k)
+            setattr(self, k, None if v is None else (np.array(v, dtype=float) if np.ndim(v) else float(v)))
+
     # -------------------------------------------------------------------------------- ForceProvider
     def forces(self, U, t):
         """Φᵀ P_3 (n_nodes, 6) at the lattice displacements U^n and time t_n [N] (a buffer reused every step)."""

@@ -36,6 +36,15 @@ class HistoryWriter:
         self._w.writerow(row)
         self._f.flush()
 
+    def restore(self, rows):
+        """Start from the records of a checkpoint: keep them and rewrite the CSV with them."""
+        self.rows = []
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+        for r in rows:
+            self.append(r)
+
     def arrays(self) -> dict:
         if not self.rows:
             return {}

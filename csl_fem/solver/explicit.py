@@ -26,6 +26,7 @@ above it is refused. During the run a NaN, or an energy balance error above ``bl
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -69,6 +70,13 @@ class ForceProvider:
     def record(self) -> dict:
         return {}
 
+    def get_state(self) -> dict:
+        """History the provider carries between steps (scalars, arrays or None), for checkpoints."""
+        return {}
+
+    def set_state(self, state: dict) -> None:
+        """Restore what :meth:`get_state` returned."""
+
 
 @dataclass
 class PlatenState:
@@ -98,6 +106,7 @@ class Result:
     n_steps: int
     wall_s: float
     out_dir: str | None = None
+    completed: bool = True
 
     @property
     def energy_balance_error(self) -> float:
@@ -132,16 +141,23 @@ class ExplicitSolver:
     monitors : dict name → callable(U) → float, evaluated at every history record (e.g. an extensometer:
         the relative displacement of two node sets).
     out_dir : directory for history.csv / history.npz / fields (None: in memory only).
+    checkpoint_every, checkpoint_path : write an HDF5 checkpoint (h5py) every so many steps; ``run(resume_from=…)``
+        continues from it to the same result as an uninterrupted run.
     blowup_tol : energy-balance error that counts as an instability.
     allow_supercritical : skip the Δt check (only for testing the runtime detector).
     """
 
     def __init__(self, model: LatticeModel, bcs, t_end, dt=None, dt_factor=0.9, damping=0.0, output_every=100,
                  field_every=None, initial_velocity=None, providers=(), monitors=None, dt_estimate="bound", out_dir=None,
+                 checkpoint_every=None, checkpoint_path=None,
                  blowup_tol=0.5, allow_supercritical=False, progress=False):
         self.m = model
         self.providers = list(providers)
         self.monitors = dict(monitors or {})
+        if checkpoint_every is not None and (int(checkpoint_every) < 1 or not checkpoint_path):
+            raise ValueError(f"checkpoint_every = {checkpoint_every!r} needs checkpoint_path and must be ≥ 1 step")
+        self.checkpoint_every = int(checkpoint_every) if checkpoint_every else None
+        self.checkpoint_path = checkpoint_path
         rows = None
         for pv in self.providers:
             r = pv.stiffness_rows()
@@ -262,7 +278,14 @@ class ExplicitSolver:
         Ek = integ.kinetic(Va, Va if Vb is None else Vb, m.mass, m.inertia)
         return W_N, W_T, D_N, D_T, Ek
 
-    def run(self) -> Result:
+    def run(self, resume_from=None, max_steps=None) -> Result:
+        """Integrate to t_end (or for at most ``max_steps`` steps of this call) and return the :class:`Result`.
+
+        resume_from : a checkpoint file written by this solver (``checkpoint_every``/``checkpoint_path``) of the
+            same scene: the run continues from it and gives the same result as an uninterrupted run.
+        max_steps : stop after this many steps (a checkpoint is written if ``checkpoint_path`` is set);
+            ``Result.completed`` is False then.
+        """
         m = self.m
         dt = self.dt
         n = m.n_nodes
@@ -292,15 +315,26 @@ class ExplicitSolver:
         from ..io.results import FieldWriter, HistoryWriter
         hist = HistoryWriter(os.path.join(self.out_dir, "history.csv") if self.out_dir else None)
         fields = FieldWriter(self.out_dir, m) if (self.out_dir and self.field_every) else None
+        first_step = 0
+        if resume_from is not None:
+            ck = _load_checkpoint(resume_from, self)
+            first_step = ck["step"] + 1
+            W_ext, W_damp, e_scale, E0 = ck["W_ext"], ck["W_damp"], ck["e_scale"], ck["E0"]
+            np.copyto(dU_prev, ck["dU_prev"])
+            np.copyto(Vold, ck["Vold"])
+            hist.restore(ck["history"])
+            if fields is not None:
+                fields.entries = list(ck["fields"])
         nu = self.C * dt / 2
         t0 = time.perf_counter()
         bar = None
         if self.progress:
             from tqdm import tqdm
-            bar = tqdm(total=self.n_steps, unit="step", mininterval=1.0)
+            bar = tqdm(total=self.n_steps, initial=first_step, unit="step", mininterval=1.0)
         t = 0.0
+        completed = True
         try:
-            for step in range(self.n_steps + 1):
+            for step in range(first_step, self.n_steps + 1):
                 t = step * dt
                 F = self.fe(self.U, self.S)
                 E_extra = 0.0
@@ -400,6 +434,15 @@ class ExplicitSolver:
                     ps.theta = ps.theta + ps._qw * dt
                 if bar is not None:
                     bar.update(1)
+                stop = max_steps is not None and step + 1 - first_step >= max_steps
+                if self.checkpoint_path and ((self.checkpoint_every and (step + 1) % self.checkpoint_every == 0)
+                                             or stop):
+                    _save_checkpoint(self.checkpoint_path, self, step, dict(
+                        W_ext=W_ext, W_damp=W_damp, e_scale=e_scale, E0=E0, dU_prev=dU_prev, Vold=Vold),
+                        hist, fields)
+                if stop:
+                    completed = False
+                    break
         finally:
             if bar is not None:
                 bar.close()
@@ -409,7 +452,7 @@ class ExplicitSolver:
                 hist.close()
         wall = time.perf_counter() - t0
         return Result(history=hist.arrays(), U=self.U, V=self.V, S=self.S, dt=dt, dt_critical=self.dt_crit,
-                      n_steps=self.n_steps, wall_s=wall, out_dir=self.out_dir)
+                      n_steps=self.n_steps, wall_s=wall, out_dir=self.out_dir, completed=completed)
 
     # ------------------------------------------------------------------------------------------
     def _platen_step(self, ps: PlatenState, t, F, Fext, a, b, Vn, R):
@@ -448,3 +491,91 @@ class ExplicitSolver:
         ps.moment = ps.phi[:, 1:].T @ RJ
         ps._qd = q[0]
         ps._qw = q[1:].copy()
+
+
+# ----------------------------------------------------------------------------------------------
+# checkpoints (h5py)
+# ----------------------------------------------------------------------------------------------
+def _scene_signature(solver):
+    m = solver.m
+    return np.array([m.n_nodes, m.n_struts, len(m.tets), solver.n_steps, solver.dt, float(m.x.sum()),
+                     float(m.area.sum())])
+
+
+def _save_checkpoint(path, solver, step, loop, hist, fields):
+    """Everything the loop needs to continue after ``step``: U^{n+1}, V^{n+1/2}, law state, work accumulators,
+    platen and provider states, the history so far. Written to a temporary file, then renamed (atomic)."""
+    import h5py
+    tmp = str(path) + ".tmp"
+    with h5py.File(tmp, "w") as f:
+        f.attrs["step"] = int(step)
+        f.create_dataset("signature", data=_scene_signature(solver))
+        for k in ("U", "V", "S"):
+            f.create_dataset(k, data=getattr(solver, k))
+        for k in ("dU_prev", "Vold"):
+            f.create_dataset(k, data=loop[k])
+        for k in ("W_ext", "W_damp", "e_scale", "E0"):
+            f.attrs[k] = float(loop[k])
+        for i, ps in enumerate(solver.platens):
+            g = f.create_group(f"platen{i}")
+            g.attrs["delta"] = ps.delta
+            g.attrs["force"] = ps.force
+            g.attrs["seg_index"] = ps.seg_index
+            g.attrs["seg_offset"] = ps.seg_offset
+            g.attrs["qd"] = ps._qd
+            g.create_dataset("theta", data=ps.theta)
+            g.create_dataset("moment", data=ps.moment)
+            g.create_dataset("qw", data=ps._qw)
+        for i, pv in enumerate(solver.providers):
+            g = f.create_group(f"provider{i}")
+            for k, v in pv.get_state().items():
+                if v is None:
+                    g.attrs[k + "__none"] = 1
+                elif np.ndim(v):
+                    g.create_dataset(k, data=np.asarray(v))
+                else:
+                    g.attrs[k] = v
+        h = f.create_group("history")
+        for k, v in hist.arrays().items():
+            h.create_dataset(k, data=v)
+        h.attrs["keys"] = json.dumps(list(hist.rows[0].keys()) if hist.rows else [])
+        f.attrs["fields"] = json.dumps(fields.entries if fields is not None else [])
+    os.replace(tmp, path)
+
+
+def _load_checkpoint(path, solver):
+    import h5py
+    with h5py.File(path, "r") as f:
+        sig = f["signature"][()]
+        if not np.allclose(sig, _scene_signature(solver), rtol=1e-12, atol=0):
+            raise ValueError(f"checkpoint {path} belongs to another scene (nodes, struts, steps, Δt or geometry "
+                             "differ): resume with the same meso-structure, material, boundary conditions and options")
+        for k in ("U", "V", "S"):
+            np.copyto(getattr(solver, k), f[k][()])
+        out = {"step": int(f.attrs["step"]), "dU_prev": f["dU_prev"][()], "Vold": f["Vold"][()]}
+        for k in ("W_ext", "W_damp", "e_scale", "E0"):
+            out[k] = float(f.attrs[k])
+        for i, ps in enumerate(solver.platens):
+            g = f[f"platen{i}"]
+            ps.delta = float(g.attrs["delta"])
+            ps.force = float(g.attrs["force"])
+            ps.seg_index = int(g.attrs["seg_index"])
+            ps.seg_offset = float(g.attrs["seg_offset"])
+            ps._qd = float(g.attrs["qd"])
+            ps.theta = g["theta"][()]
+            ps.moment = g["moment"][()]
+            ps._qw = g["qw"][()]
+        for i, pv in enumerate(solver.providers):
+            g = f[f"provider{i}"]
+            st = {k: g[k][()] for k in g.keys()}
+            for k, v in g.attrs.items():
+                if k.endswith("__none"):
+                    st[k[:-6]] = None
+                else:
+                    st[k] = v.item() if hasattr(v, "item") else v
+            pv.set_state(st)
+        keys = json.loads(f["history"].attrs["keys"])
+        out["history"] = [{k: f["history"][k][i].item() for k in keys} for i in range(len(f["history"][keys[0]]))] \
+            if keys else []
+        out["fields"] = [tuple(e) for e in json.loads(f.attrs["fields"])]
+    return out
