@@ -50,52 +50,6 @@ __all__ = ["CondensedFERegion", "couple", "InterfaceMismatchError", "lattice_sti
 
 _COMP = "xyz"
 
-#: interfaces with fewer slaves than this use the serial tie kernels below; the parallel (prange) kernels of
-#: master_slave pay a thread launch + barrier per call that dominates small interfaces and stalls badly when
-#: the cores are shared
-PARALLEL_TIES_MIN_SLAVES = 50000
-
-try:  # pragma: no cover - depends on the installation
-    import numba as _nb
-
-    @_nb.njit(cache=True)
-    def _ties_gather_serial(offsets, masters, coeffs, U, out):  # pragma: no cover - compiled
-        """out[s, :] = Σ_e coeffs[e] U[masters[e], :3]  (u_S = Φ u_M, serial)."""
-        for s in range(offsets.size - 1):
-            a0 = 0.0
-            a1 = 0.0
-            a2 = 0.0
-            for e in range(offsets[s], offsets[s + 1]):
-                m = masters[e]
-                c = coeffs[e]
-                a0 += c * U[m, 0]
-                a1 += c * U[m, 1]
-                a2 += c * U[m, 2]
-            out[s, 0] = a0
-            out[s, 1] = a1
-            out[s, 2] = a2
-
-    @_nb.njit(cache=True)
-    def _ties_scatter_serial(master_ids, master_offsets, master_entries, slaves, coeffs, P_S, F):  # pragma: no cover
-        """F[m, :3] = Σ φ P_S over the entries of master m (overwrites the master rows; serial)."""
-        for i in range(master_ids.size):
-            a0 = 0.0
-            a1 = 0.0
-            a2 = 0.0
-            for j in range(master_offsets[i], master_offsets[i + 1]):
-                e = master_entries[j]
-                s = slaves[e]
-                c = coeffs[e]
-                a0 += c * P_S[s, 0]
-                a1 += c * P_S[s, 1]
-                a2 += c * P_S[s, 2]
-            m = master_ids[i]
-            F[m, 0] = a0
-            F[m, 1] = a1
-            F[m, 2] = a2
-    _HAVE_SERIAL = True
-except Exception:  # pragma: no cover
-    _HAVE_SERIAL = False
 
 
 class InterfaceMismatchError(ValueError):
@@ -266,14 +220,12 @@ class CondensedFERegion(ForceProvider):
         self._F = np.zeros((self.n_nodes, 6))
         self._Fflat = self._F.reshape(-1)
         self._groups = [(g, op.interface_slice(g)) for g in op.group_names] if len(op.group_names) > 1 else []
-        self._serial = _HAVE_SERIAL and ties.n_slaves < PARALLEL_TIES_MIN_SLAVES
         if space == "slave":
             self._u3 = self._x.reshape(k, 3)                      # view, filled by the tie gather
             self._P3v = self._px.reshape(k, 3)
-            if self._serial:   # compile now, not in the first step
-                _ties_gather_serial(ties.offsets, ties.masters, ties.coeffs, np.zeros((self.n_nodes, 6)), self._u3)
-                _ties_scatter_serial(ties.master_ids, ties.master_offsets, ties.master_entries, ties.slaves,
-                                     ties.coeffs, self._P3v, self._F)
+            # compile the tie kernels now, not in the first step
+            slave_displacements(ties, np.zeros((self.n_nodes, 6)), out=self._u3)
+            scatter_to_masters(ties, self._P3v, self._F, 0.0)
         self.reset()
 
     # ------------------------------------------------------------------------------------------ state
@@ -310,10 +262,7 @@ class CondensedFERegion(ForceProvider):
         ties = self.ties
         slave = self.space == "slave"
         if slave:
-            if self._serial:
-                _ties_gather_serial(ties.offsets, ties.masters, ties.coeffs, U, self._u3)
-            else:
-                slave_displacements(ties, U, out=self._u3)
+            slave_displacements(ties, U, out=self._u3)
         else:
             np.take(U.reshape(-1), self._cols, out=self._x)
         mode = self.mode
@@ -345,12 +294,8 @@ class CondensedFERegion(ForceProvider):
         self._t = t
         F = self._F
         if slave:
-            if self._serial:
-                _ties_scatter_serial(ties.master_ids, ties.master_offsets, ties.master_entries, ties.slaves,
-                                     ties.coeffs, self._P3v, F)
-            else:
-                F[self._mids, :3] = 0.0
-                scatter_to_masters(ties, self._P3v, F, 1.0)
+            F[self._mids, :3] = 0.0
+            scatter_to_masters(ties, self._P3v, F, 1.0)
         else:
             self._Fflat[self._cols] = self._px
         return F

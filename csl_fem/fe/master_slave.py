@@ -33,9 +33,11 @@ __all__ = ["MasterSlaveTies", "build_ties", "slave_displacements", "scatter_to_m
 try:  # pragma: no cover - depends on the installation
     import numba as _nb
     HAVE_NUMBA = True
+    _prange = _nb.prange
 except Exception:  # pragma: no cover
     _nb = None
     HAVE_NUMBA = False
+    _prange = range
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -246,41 +248,54 @@ def _gather_py(master_ids, master_offsets, master_entries, slaves, coeffs, P_S, 
     P[master_ids, :3] += scale * acc
 
 
-if HAVE_NUMBA:  # pragma: no branch
-    @_nb.njit(parallel=True, cache=True)
-    def _interp_nb(offsets, masters, coeffs, u, out):  # pragma: no cover - compiled
-        k = offsets.size - 1
-        for s in _nb.prange(k):
-            a0 = 0.0
-            a1 = 0.0
-            a2 = 0.0
-            for e in range(offsets[s], offsets[s + 1]):
-                m = masters[e]
-                c = coeffs[e]
-                a0 += c * u[m, 0]
-                a1 += c * u[m, 1]
-                a2 += c * u[m, 2]
-            out[s, 0] = a0
-            out[s, 1] = a1
-            out[s, 2] = a2
+#: interfaces with fewer slaves than this use the serial compilation of the kernels: a parallel region pays a
+#: thread launch + barrier per call that dominates small interfaces and stalls when the cores are shared
+PARALLEL_MIN_SLAVES = 50000
 
-    @_nb.njit(parallel=True, cache=True)
-    def _gather_nb(master_ids, master_offsets, master_entries, slaves, coeffs, P_S, P, scale):  # pragma: no cover
-        for i in _nb.prange(master_ids.size):
-            a0 = 0.0
-            a1 = 0.0
-            a2 = 0.0
-            for j in range(master_offsets[i], master_offsets[i + 1]):
-                e = master_entries[j]
-                s = slaves[e]
-                c = coeffs[e]
-                a0 += c * P_S[s, 0]
-                a1 += c * P_S[s, 1]
-                a2 += c * P_S[s, 2]
-            m = master_ids[i]
-            P[m, 0] += scale * a0
-            P[m, 1] += scale * a1
-            P[m, 2] += scale * a2
+
+def _interp_kernel(offsets, masters, coeffs, u, out):  # pragma: no cover - compiled
+    """out[s] = Σ_e coeffs[e] u[masters[e], :3] over the entries of slave s (u_S = Φ u_M)."""
+    k = offsets.size - 1
+    for s in _prange(k):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for e in range(offsets[s], offsets[s + 1]):
+            m = masters[e]
+            c = coeffs[e]
+            a0 += c * u[m, 0]
+            a1 += c * u[m, 1]
+            a2 += c * u[m, 2]
+        out[s, 0] = a0
+        out[s, 1] = a1
+        out[s, 2] = a2
+
+
+def _gather_kernel(master_ids, master_offsets, master_entries, slaves, coeffs, P_S, P, scale):  # pragma: no cover
+    """P[m, :3] += scale Σ φ P_S over the entries of master m (gather by master: race-free)."""
+    for i in _prange(master_ids.size):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for j in range(master_offsets[i], master_offsets[i + 1]):
+            e = master_entries[j]
+            s = slaves[e]
+            c = coeffs[e]
+            a0 += c * P_S[s, 0]
+            a1 += c * P_S[s, 1]
+            a2 += c * P_S[s, 2]
+        m = master_ids[i]
+        P[m, 0] += scale * a0
+        P[m, 1] += scale * a1
+        P[m, 2] += scale * a2
+
+
+if HAVE_NUMBA:  # pragma: no branch
+    # one source, two compilations: prange runs as range in the serial one
+    _interp_nb = _nb.njit(parallel=True, cache=True)(_interp_kernel)
+    _gather_nb = _nb.njit(parallel=True, cache=True)(_gather_kernel)
+    _interp_serial = _nb.njit(cache=True)(_interp_kernel)
+    _gather_serial = _nb.njit(cache=True)(_gather_kernel)
 
 
 def slave_displacements(ties: MasterSlaveTies, u_nodes: np.ndarray, out: typing.Optional[np.ndarray] = None,
@@ -299,7 +314,8 @@ def slave_displacements(ties: MasterSlaveTies, u_nodes: np.ndarray, out: typing.
     if out is None:
         out = np.empty((ties.n_slaves, 3))
     if HAVE_NUMBA and use_numba:
-        _interp_nb(ties.offsets, ties.masters, ties.coeffs, u, out)
+        kern = _interp_nb if ties.n_slaves >= PARALLEL_MIN_SLAVES else _interp_serial
+        kern(ties.offsets, ties.masters, ties.coeffs, u, out)
     else:
         _interp_py(ties.offsets, ties.masters, ties.coeffs, u, out)
     return out
@@ -323,7 +339,8 @@ def scatter_to_masters(ties: MasterSlaveTies, P_S: np.ndarray, P_nodes: np.ndarr
             and P_nodes.shape[0] == ties.n_nodes and P_nodes.shape[1] >= 3):
         raise ValueError(f"P_nodes must be a float64 array of shape ({ties.n_nodes}, >=3)")
     if HAVE_NUMBA and use_numba:
-        _gather_nb(ties.master_ids, ties.master_offsets, ties.master_entries, ties.slaves, ties.coeffs, ps,
+        kern = _gather_nb if ties.n_slaves >= PARALLEL_MIN_SLAVES else _gather_serial
+        kern(ties.master_ids, ties.master_offsets, ties.master_entries, ties.slaves, ties.coeffs, ps,
                    P_nodes, float(scale))
     else:
         _gather_py(ties.master_ids, ties.master_offsets, ties.master_entries, ties.slaves, ties.coeffs, ps,
