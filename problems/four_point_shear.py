@@ -1,0 +1,867 @@
+#!/usr/bin/env python3
+"""Four-point-shear test of Ballatore et al. (paper Section 6, Figs. 8–12) on the CSL lattice + a steel loading beam.
+
+Units: N, mm, s, tonne (forces reported in kN where the name says so, energies N·mm).
+
+Specimen (``csl_fem.geometry.shapes.four_point_shear_beam``): double-notched prism, x along the beam, y = depth D
+(up), z = thickness b = 100 mm; span S = 4D, length L = S + 0.2D, notches 0.2D deep and 3 mm wide at mid-span
+x_m = L/2, one cut from the bottom face (y = 0) and one from the top face (y = D).
+
+Loading arrangement (antisymmetric about the notched section; docs/validation_four_point_shear.md has the sketch):
+
+* top loading point 1 (F_1): x_1 = x_m − c/2 (next to the top notch)
+* top loading point 2 (F_2): x_2 = x_m + S/2 (0.1D from the right end)
+* bottom support A (inner): x_A = x_m + c/2 (next to the bottom notch)
+* bottom support B (outer): x_B = x_m − S/2 (0.1D from the left end)
+
+so that the bending moment vanishes at the notched section: F_1 c/2 = F_2 S/2 → F_2/F_1 = c/S (= 0.05 for c/D = 0.2,
+0.1 for c/D = 0.4; the paper prints F_1/F_2 = c/S, but its numbers F_2 = 0.05 F_1 / 0.1 F_1 are F_2/F_1 = c/S).
+The load is applied by a steel beam (condensed FE region, E = 200 GPa) glued to the specimen on two bearing strips
+centred at x_1, x_2 and pushed by the actuator through a hinge line (a knife edge across the thickness, free rotation
+about z) at x_a, the lever point F_1 (x_a − x_1) = F_2 (x_2 − x_a) → x_a = x_1 + (x_2 − x_1) c/(S + c) = x_m: the
+actuator sits exactly above the notched section. The hinge line is displaced by (0, −δ(t), 0) (soft ramp, displacement
+control) and also holds the assembly in x and z. Supports: rigid rockers (``Platen`` along y, δ = 0, free rotation
+about the support line, frictionless laterally) on the lattice nodes of a bottom strip; in partial mode the outer
+support B is an FE knife-edge line (only u_y = 0) on the left elastic end.
+
+``--lattice full``: the whole specimen is lattice. ``--lattice partial``: lattice only in x_m ± a (``--zone``, default
+a = D), elastic FE ends (condensed, E = --E-ends) outside; the right end carries bearing 2, so the steel beam and the
+right end are condensed into one operator (their bearing strips are meshed with identical structured nodes and the
+shared DOFs are condensed out, see :func:`assemble_condensed`).
+
+Outputs (``--out DIR``, per run ``DIR/D{D}_c{c/D}_{lattice}_seed{s}/``): ``curves.csv`` (t, δ, F, δ_1, F_1, δ_2, F_2,
+support reactions, energies), ``history.csv`` (everything the solver records), PNGs ``F1_delta1.png``,
+``F2_delta2.png``, ``F_delta.png``, ``energies.png`` (internal and dissipated energies, normal/tangential, kinetic:
+paper Figs. 9c, 11), ``crack_map.png`` (peak and post-peak, plane x–y), ``crack_points.csv`` (the crack path: contact
+points of cracked struts), ParaView ``damage_peak/struts.pvd``, ``damage_post_peak/struts.pvd`` and the time series
+``struts.pvd`` (``--field-every``), and a summary JSON (``--json``).
+
+Run::
+
+    .venv/bin/python problems/four_point_shear.py --smoke --json /tmp/fps.json              # seconds (CI)
+    NUMBA_NUM_THREADS=1 .venv/bin/python problems/four_point_shear.py --D 100 --c-over-D 0.2 --lattice full \\
+        --seeds 1 2 3 --out out/fps --json out/fps/D100_c0.2.json
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+__all__ = ["geometry", "build_scene", "run_one", "main", "assemble_condensed", "crack_analysis"]
+
+#: thickness of all of Ballatore's specimens [mm]
+THICKNESS = 100.0
+#: smoke specimen: small D, thin, so that a run to failure takes seconds
+SMOKE = dict(D=50.0, thickness=30.0)
+#: default E, ν of the elastic FE ends in partial mode [MPa] (lattice interior 38.2 GPa, platen-measured 32.3 GPa,
+#: benchmarks/results/calibration_elastic.json)
+E_ENDS_DEFAULT = 35000.0
+NU_ENDS_DEFAULT = 0.19
+G_T = 0.03   # meso-level mode-I fracture energy [N/mm] (Section 6), the reference of the crack threshold
+
+
+class StopRun(Exception):
+    """Raised by the run monitor to end a run once the specimen has failed (the solver has no stop criterion)."""
+
+
+# ------------------------------------------------------------------------------------------------ geometry
+def geometry(D=100.0, c_over_D=0.2, thickness=THICKNESS, span_ratio=4.0, overhang=0.1, notch_ratio=0.2,
+             notch_width=3.0, bearing_width=None, steel_height=None):
+    """Positions [mm] of the loading points, supports and actuator (see the module docstring)."""
+    D = float(D)
+    S = span_ratio * D
+    L = S + 2 * overhang * D
+    c = float(c_over_D) * D
+    xm = L / 2
+    if not (notch_width / 2 < c / 2 < S / 2):
+        raise ValueError(f"c/D = {c_over_D} gives loading points at x_m ± {c / 2:g} mm: they must lie outside the "
+                         f"notch (half width {notch_width / 2:g} mm) and inside the span")
+    wb = float(bearing_width) if bearing_width is not None else min(0.15 * D, c - 6.0)
+    if not (c / 2 - wb / 2 > notch_width / 2):
+        raise ValueError(f"bearing width {wb:g} mm: the strips at x_m ± {c / 2:g} mm would overlap the notch")
+    x1, x2 = xm - c / 2, xm + S / 2
+    xa = x1 + (x2 - x1) * c / (S + c)
+    hs = float(steel_height) if steel_height is not None else max(40.0, 0.4 * D)
+    hp = max(3.0, 0.6 * wb)
+    return {"D": D, "S": S, "L": L, "b": float(thickness), "c": c, "c_over_D": float(c_over_D), "x_m": xm,
+            "a0": notch_ratio * D, "notch_width": notch_width, "x_1": x1, "x_2": x2, "x_A": xm + c / 2,
+            "x_B": xm - S / 2, "x_actuator": xa, "bearing_width": wb, "steel_height": hs, "pad_height": hp,
+            "lever_ratio_F2_over_F1": (xa - x1) / (x2 - xa), "c_over_S": c / S,
+            "ligament": D - 2 * notch_ratio * D}
+
+
+# ------------------------------------------------------------------------------------------- gmsh builders
+def _xz_rectangle(occ, x0, y, z0, dx, dz):
+    """An OCC rectangle in the plane y = const: x ∈ [x0, x0+dx], z ∈ [z0, z0+dz]."""
+    r = occ.addRectangle(x0, 0.0, 0.0, dx, dz)          # in the x–y plane: x ∈ [x0, x0+dx], y ∈ [0, dz]
+    occ.rotate([(2, r)], 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, math.pi / 2)   # (x, y, 0) → (x, 0, y)
+    occ.translate([(2, r)], 0.0, y, z0)
+    return r
+
+
+def _transfinite_strip(g, surf, divisions):
+    """Structured nodes on a rectangular strip: its x-edges get divisions[0]+1 nodes, its z-edges divisions[1]+1."""
+    curves = [t for (d, t) in g.model.getBoundary([(2, surf)], combined=False, oriented=False) if d == 1]
+    for cv in curves:
+        lo = np.array(g.model.getBoundingBox(1, cv)[:3])
+        hi = np.array(g.model.getBoundingBox(1, cv)[3:])
+        along_x = (hi - lo)[0] > (hi - lo)[2]
+        g.model.mesh.setTransfiniteCurve(cv, int(divisions[0 if along_x else 1]) + 1)
+    g.model.mesh.setTransfiniteSurface(surf)
+
+
+def build_steel_beam_y(length, height, thickness, x_apex, x_actuator, origin=(0.0, 0.0, 0.0), lc=None,
+                       lc_patch=5.0, n_line=None, model_name="steel_beam_y"):
+    """Steel loading beam with y up (the specimen's depth axis): x ∈ [x0, x0 + length], y ∈ [y0, y0 + height],
+    z ∈ [z0, z0 + thickness]. Groups: "apex_1", "apex_2" = lines across the thickness at x = x_apex[i] on the bottom
+    face, where the rocker pads (:func:`build_rocker_pad_y`) touch it (``n_line`` structured nodes, identical to the
+    pads' apex lines); "actuator" = the hinge line across the thickness at x = x_actuator on the top face; "steel"."""
+    from csl_fem.fe.gmsh_builders import _curves_in_box, _finish, _set_common_options, _set_size_on
+    import gmsh as g
+    x0, y0, z0 = (float(v) for v in origin)
+    L, H, T = float(length), float(height), float(thickness)
+    lc = float(lc) if lc is not None else H / 3.0
+    g.model.add(model_name)
+    _set_common_options(lc, min(lc, lc_patch) * 0.2)
+    occ = g.model.occ
+    beam = occ.addBox(x0, y0, z0, L, H, T)
+    lines = [(1, occ.addLine(occ.addPoint(xx, yy, z0), occ.addPoint(xx, yy, z0 + T)))
+             for xx, yy in ((x_apex[0], y0), (x_apex[1], y0), (x_actuator, y0 + H))]
+    occ.fragment([(3, beam)], lines)
+    occ.synchronize()
+    eps = 1e-6 * max(L, H, T)
+    vols = [t for (d, t) in g.model.getEntities(3)]
+    found = [_curves_in_box((xx, yy, z0), (xx, yy, z0 + T), eps)
+             for xx, yy in ((x_apex[0], y0), (x_apex[1], y0), (x_actuator, y0 + H))]
+    if len(vols) != 1 or any(len(q) != 1 for q in found):
+        raise RuntimeError(f"unexpected OCC result: volumes {vols}, lines {found}")
+    g.model.mesh.setSize(g.model.getEntities(0), lc)
+    for q in found:
+        _set_size_on([(1, q[0])], lc_patch)
+    if n_line is not None:
+        for q in found[:2]:
+            g.model.mesh.setTransfiniteCurve(q[0], int(n_line))
+    groups = {"steel": (3, g.model.addPhysicalGroup(3, vols)),
+              "apex_1": (1, g.model.addPhysicalGroup(1, found[0])),
+              "apex_2": (1, g.model.addPhysicalGroup(1, found[1])),
+              "actuator": (1, g.model.addPhysicalGroup(1, found[2]))}
+    for name, (d, t) in groups.items():
+        g.model.setPhysicalName(d, t, name)
+    return _finish(groups)
+
+
+def build_rocker_pad_y(x_center, y_base, width, height, thickness, down=False, lc_patch=5.0, base_divisions=None,
+                       n_line=None, model_name="rocker_pad"):
+    """Steel rocker pad: a triangular prism across the thickness z ∈ [0, thickness] with its base x ∈ x_center ±
+    width/2 on the plane y = y_base (group "base", glued to the specimen; ``base_divisions`` = (n_x, n_z) makes it
+    structured) and its apex line at x = x_center, y = y_base ± height (+ upwards for a loading pad under the steel
+    beam, − with ``down`` for a support pad; group "apex", ``n_line`` structured nodes). A load or support acting on
+    the apex line only transmits no moment about z: the pad is a hinge (a knife edge)."""
+    from csl_fem.fe.gmsh_builders import _curves_in_box, _finish, _set_common_options, _surfaces_in_box
+    import gmsh as g
+    w, h, T = float(width), float(height), float(thickness)
+    ya = y_base - h if down else y_base + h
+    lcp = min(lc_patch, w / 2)
+    g.model.add(model_name)
+    _set_common_options(lcp, lcp * 0.2)
+    occ = g.model.occ
+    pts = [occ.addPoint(x_center - w / 2, y_base, 0.0), occ.addPoint(x_center + w / 2, y_base, 0.0),
+           occ.addPoint(x_center, ya, 0.0)]
+    ls = [occ.addLine(pts[0], pts[1]), occ.addLine(pts[1], pts[2]), occ.addLine(pts[2], pts[0])]
+    tri = occ.addPlaneSurface([occ.addCurveLoop(ls)])
+    occ.extrude([(2, tri)], 0.0, 0.0, T)
+    occ.synchronize()
+    eps = 1e-6 * max(w, h, T)
+    vols = [t for (d, t) in g.model.getEntities(3)]
+    base = _surfaces_in_box((x_center - w / 2, y_base, 0.0), (x_center + w / 2, y_base, T), eps)
+    apex = _curves_in_box((x_center, ya, 0.0), (x_center, ya, T), eps)
+    if len(vols) != 1 or len(base) != 1 or len(apex) != 1:
+        raise RuntimeError(f"unexpected OCC result: volumes {vols}, base {base}, apex {apex}")
+    g.model.mesh.setSize(g.model.getEntities(0), lcp)
+    if base_divisions is not None:
+        _transfinite_strip(g, base[0], base_divisions)
+    if n_line is not None:
+        g.model.mesh.setTransfiniteCurve(apex[0], int(n_line))
+    groups = {"pad": (3, g.model.addPhysicalGroup(3, vols)), "base": (2, g.model.addPhysicalGroup(2, base)),
+              "apex": (1, g.model.addPhysicalGroup(1, apex))}
+    for name, (d, t) in groups.items():
+        g.model.setPhysicalName(d, t, name)
+    return _finish(groups)
+
+
+def build_block_y(size, origin, interface, lc, lc_interface, support_x=None, strip_x=None, strip_width=None,
+                  strip_divisions=None, lc_patch=5.0, model_name="end_block"):
+    """Elastic end block with y up: box origin + [0, size]; group "interface" = face ``interface`` ("xmin"/"xmax");
+    optional "support" = knife-edge line across the thickness at x = support_x on the bottom face y = y0; optional
+    "bearing" = structured strip |x − strip_x| ≤ strip_width/2 on the top face; volume "domain"."""
+    from csl_fem.fe.gmsh_builders import _curves_in_box, _finish, _set_common_options, _set_size_on, _surfaces_in_box
+    import gmsh as g
+    o = np.asarray(origin, float)
+    s = np.asarray(size, float)
+    g.model.add(model_name)
+    _set_common_options(max(lc, lc_interface), min(lc, lc_interface, lc_patch) * 0.2)
+    occ = g.model.occ
+    box = occ.addBox(*o, *s)
+    tools = []
+    if support_x is not None:
+        tools.append((1, occ.addLine(occ.addPoint(support_x, o[1], o[2]), occ.addPoint(support_x, o[1], o[2] + s[2]))))
+    if strip_x is not None:
+        tools.append((2, _xz_rectangle(occ, strip_x - strip_width / 2, o[1] + s[1], o[2], strip_width, s[2])))
+    if tools:
+        occ.fragment([(3, box)], tools)
+    occ.synchronize()
+    eps = 1e-6 * float(s.max())
+    vols = [t for (d, t) in g.model.getEntities(3)]
+    xi = o[0] if interface == "xmin" else o[0] + s[0]
+    face = _surfaces_in_box((xi, o[1], o[2]), (xi, o[1] + s[1], o[2] + s[2]), eps)
+    if len(vols) != 1 or len(face) != 1:
+        raise RuntimeError(f"unexpected OCC result: volumes {vols}, interface {face}")
+    g.model.mesh.setSize(g.model.getEntities(0), lc)
+    _set_size_on([(2, face[0])], lc_interface)
+    groups = {"domain": (3, g.model.addPhysicalGroup(3, vols)), "interface": (2, g.model.addPhysicalGroup(2, face))}
+    if support_x is not None:
+        sup = _curves_in_box((support_x, o[1], o[2]), (support_x, o[1], o[2] + s[2]), eps)
+        if len(sup) != 1:
+            raise RuntimeError(f"support line: found curves {sup}")
+        _set_size_on([(1, sup[0])], lc_patch)
+        groups["support"] = (1, g.model.addPhysicalGroup(1, sup))
+    if strip_x is not None:
+        yt = o[1] + s[1]
+        st = _surfaces_in_box((strip_x - strip_width / 2, yt, o[2]), (strip_x + strip_width / 2, yt, o[2] + s[2]), eps)
+        if len(st) != 1:
+            raise RuntimeError(f"bearing strip: found surfaces {st}")
+        _set_size_on([(2, st[0])], lc_patch)
+        if strip_divisions is not None:
+            _transfinite_strip(g, st[0], strip_divisions)
+        groups["bearing"] = (2, g.model.addPhysicalGroup(2, st))
+    for name, (d, t) in groups.items():
+        g.model.setPhysicalName(d, t, name)
+    return _finish(groups)
+
+
+# ------------------------------------------------------------------------------- assembling condensed parts
+def assemble_condensed(parts, kept, ties, kinematic_part, tol=1e-6):
+    """One condensed operator from several condensed (massless, quasi-static) FE parts glued to each other.
+
+    parts: {name: CondensedOperator}; kinematic_part: the only part with a kinematic set (set 1).
+    kept: [(part, group, new_group_name)]: interface groups that stay interface DOFs (glued to the lattice), in
+        this order (group-major, as ``couple`` expects).
+    ties: [(part_a, group_a, part_b, group_b, components)]: the nodes of group_b coincide with those of group_a
+        (structured meshes; matched by coordinates) and share the listed components (e.g. (1,) for a roller
+        that only transmits u_y); the other components stay separate.
+    All other DOFs (tied groups, untied interface groups) are condensed out like interior DOFs:
+    T = Σ_parts (condensed stiffness on the global DOFs), A = T_bb − T_bs T_ss⁻¹ T_sb over the kept DOFs b
+    (set 1 first), and the internal DOFs follow as u_s = G u_b, G = −T_ss⁻¹ T_sb.
+    Returns (operator, dof_of) with dof_of(part, group) → (k, 3) global DOF indices and operator.recover(u_b) →
+    the global DOF vector (kept and internal), so that any part's displacements can be recovered at output steps.
+    """
+    from scipy.spatial import cKDTree
+    from csl_fem.fe.condensation import CondensedOperator
+    for nm, op in parts.items():
+        if nm != kinematic_part and op.n1:
+            raise ValueError(f"part {nm!r} has a kinematic set; only {kinematic_part!r} may")
+    n1 = parts[kinematic_part].n1
+    nglob = [n1]
+    gmap = {}                                   # (part, group) -> (k, 3) global DOF indices
+
+    def new(k):
+        i0 = nglob[0]
+        nglob[0] += 3 * k
+        return (i0 + np.arange(3 * k)).reshape(k, 3)
+
+    def nodes(part, group):
+        op = parts[part]
+        return op.interface_coords[op.interface_slice(group)]
+    for part, group, _ in kept:
+        gmap[(part, group)] = new(len(nodes(part, group)))
+    nb = nglob[0]
+    for pa, ga, pb, gb, comps in ties:
+        if (pa, ga) not in gmap:
+            gmap[(pa, ga)] = new(len(nodes(pa, ga)))
+        Ya, Yb = nodes(pa, ga), nodes(pb, gb)
+        if len(Ya) != len(Yb):
+            raise ValueError(f"tie {pa}.{ga} – {pb}.{gb}: {len(Ya)} and {len(Yb)} nodes")
+        dist, p = cKDTree(Ya).query(Yb)
+        if dist.max() > tol * max(1.0, float(np.abs(Ya).max())) or len(np.unique(p)) != len(p):
+            raise ValueError(f"tie {pa}.{ga} – {pb}.{gb}: the nodes do not coincide (max distance {dist.max():.3g} mm)")
+        idx = new(len(Yb))
+        for c in comps:
+            idx[:, c] = gmap[(pa, ga)][p, c]
+        gmap[(pb, gb)] = idx
+    for part, op in parts.items():
+        for grp in op.group_names:
+            if (part, grp) not in gmap:
+                gmap[(part, grp)] = new(len(nodes(part, grp)))
+    used = np.unique(np.concatenate([v.ravel() for v in gmap.values()] + [np.arange(n1)]))
+    gmap = {k_: np.searchsorted(used, v) for k_, v in gmap.items()}      # compact numbering (kept DOFs first)
+    N = len(used)
+    T = np.zeros((N, N))
+    for part, op in parts.items():
+        loc = [np.arange(op.n1)] if part == kinematic_part else []
+        loc += [gmap[(part, grp)].ravel() for grp in op.group_names]
+        idx = np.concatenate(loc)
+        # interface DOF order of op: group-major, node-major, component (3 k + c)
+        T[np.ix_(idx, idx)] += op.full_matrix()
+    G = -np.linalg.solve(T[nb:, nb:], T[nb:, :nb])
+    A = T[:nb, :nb] + T[:nb, nb:] @ G
+    A = 0.5 * (A + A.T)
+    coords = np.concatenate([nodes(p_, g_) for p_, g_, _ in kept])
+    grp_idx = np.concatenate([np.full(len(nodes(p_, g_)), i, np.int64) for i, (p_, g_, _) in enumerate(kept)])
+    mass = np.concatenate([parts[p_].interface_mass[parts[p_].interface_slice(g_)] for p_, g_, _ in kept])
+    kp = parts[kinematic_part]
+    op = CondensedOperator(
+        A11=A[:n1, :n1].copy(), A13=A[:n1, n1:].copy(), A31=A[n1:, :n1].copy(), A33=A[n1:, n1:].copy(),
+        interface_nodes=np.arange(len(coords)), interface_coords=coords, interface_gmsh_tags=np.arange(len(coords)),
+        interface_group=grp_idx, group_names=tuple(nn for _, _, nn in kept), interface_mass=mass,
+        kinematic_nodes=kp.kinematic_nodes, kinematic_coords=kp.kinematic_coords,
+        kinematic_gmsh_tags=kp.kinematic_gmsh_tags, kinematic_components=kp.kinematic_components,
+        info={"assembled_from": {nm: {"n1": o.n1, "n3": o.n3} for nm, o in parts.items()},
+              "ties": [(a_, b_, c_, d_, list(e_)) for a_, b_, c_, d_, e_ in ties], "n_internal": int(N - nb)})
+
+    def dof_of(part, group):
+        return gmap[(part, group)]
+
+    def recover(u_b):
+        u = np.empty(N)
+        u[:nb] = u_b
+        u[nb:] = G @ u_b
+        return u
+    return op, dof_of, recover
+
+
+# --------------------------------------------------------------------------------------------------- scene
+def _SubRegionKeepSpacing(base, interfaces, offset):
+    """``shapes.SubRegion`` whose features keep the base shape's per-feature surface-node spacing.
+
+    ``SubRegion.features`` rebuilds each Feature without its ``spacing``, so a thin notch inside a lattice zone loses
+    its reduced spacing (notch width w instead of 2ξd_a, docs/geometry.md "Thin notches"): tetrahedra straddle the
+    notch, are removed, and leave holes in the surface next to it (the support pad at x_m + c/2 then finds no
+    lattice triangle). Requested fix in csl_fem/geometry/shapes.py (see docs/validation_four_point_shear.md)."""
+    from csl_fem.geometry.shapes import Feature, SubRegion
+
+    class _Sub(SubRegion):
+        def features(self, spacing):
+            out = []
+            for f in self.base.features(spacing):
+                if f.kind == "corner":
+                    out.append(Feature("corner", 0.0, -1, None, f.points + self.offset))
+                else:
+                    smp = (lambda s_: lambda rng, n: s_(rng, n) + self.offset)(f.sample)
+                    out.append(Feature(f.kind, f.measure, f.tag, smp, spacing=f.spacing))
+            return out
+    return _Sub(base, interfaces=interfaces, offset=offset)
+
+
+def build_scene(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, zone=None, E_ends=None,
+                nu_ends=None, material=None, lc_patch=5.0, lc_end=None, lc_interface=10.0, bearing_width=None,
+                steel_height=None):
+    """Lattice (full specimen or central zone), model, boundary conditions and FE providers.
+
+    Returns a dict: geo, meso, model, bcs, steel (the actuator provider), providers, delta2 (callable U → δ_2 at
+    the last forces() call), support names, timing."""
+    from csl_fem.fe.condensation import condense
+    from csl_fem.fe.coupling import couple
+    from csl_fem.fe.region import STEEL, ElasticRegionSpec, FERegion
+    from csl_fem.geometry.mesostructure import GenerationOptions, generate
+    from csl_fem.geometry.shapes import Notch, NotchedPrism, SubRegion, four_point_shear_beam
+    from csl_fem.lattice.model import build_model
+    geo = geometry(D, c_over_D, thickness, bearing_width=bearing_width, steel_height=steel_height)
+    D, L, b, xm, wb = geo["D"], geo["L"], geo["b"], geo["x_m"], geo["bearing_width"]
+    t0 = time.perf_counter()
+    if lattice == "full":
+        shape = four_point_shear_beam(D, thickness=b)
+        x_lo, x_hi = 0.0, L
+    elif lattice == "partial":
+        a = float(zone) if zone is not None else D
+        x_lo, x_hi = xm - a, xm + a
+        need = max(abs(geo["x_1"] - xm), abs(geo["x_A"] - xm)) + wb / 2 + 10.0
+        if a < need or x_lo < geo["x_B"] + 20.0 or x_hi > geo["x_2"] - 20.0:
+            raise ValueError(f"lattice zone x_m ± {a:g} mm: it must contain bearing 1 and support A (a ≥ {need:g} mm) "
+                             f"and leave ≥ 20 mm of FE end before support B / bearing 2 (a ≤ {geo['S'] / 2 - 20:g} mm)")
+        base = NotchedPrism((2 * a, D, b), [Notch("y0", geo["a0"], a, geo["notch_width"], along="x"),
+                                            Notch("y1", geo["a0"], a, geo["notch_width"], along="x")])
+        shape = _SubRegionKeepSpacing(base, interfaces=("x0", "x1"), offset=(x_lo, 0.0, 0.0))
+    else:
+        raise ValueError(f"lattice = {lattice!r} is invalid: use 'full' or 'partial'")
+    geo.update(lattice=lattice, x_lattice=(x_lo, x_hi))
+    meso = generate(shape, options=GenerationOptions(seed=int(seed)))
+    model = build_model(meso, material)
+    timing = {"lattice_s": time.perf_counter() - t0}
+    t1 = time.perf_counter()
+
+    # ---- steel beam on two rocker pads (hinges; pad 2 is a roller: it transmits only u_y), actuator hinge at x_a
+    hs = geo["steel_height"]
+    hp = geo["pad_height"]
+    x0s = geo["x_1"] - wb / 2 - 10.0
+    len_s = geo["x_2"] + wb / 2 + 10.0 - x0s
+    lcp = min(lc_patch, wb / 2)
+    div = (max(2, int(round(wb / lcp))), max(4, int(round(b / lc_patch))))
+    n_line = div[1] + 1
+
+    def cond(name, builder, inter, kin=(), comps=(0, 1, 2), **kw):
+        spec = ElasticRegionSpec(name, builder, E=STEEL["E"], nu=STEEL["nu"], density=STEEL["density"],
+                                 interface_groups=inter, kinematic_groups=kin, kinematic_components=comps,
+                                 builder_kwargs=dict(kw, model_name=name))
+        return spec, condense(FERegion(spec))
+    parts = {}
+    _, parts["steel"] = cond("steel", build_steel_beam_y, ("apex_1", "apex_2"), ("actuator",), length=len_s,
+                             height=hs, thickness=b, x_apex=(geo["x_1"], geo["x_2"]), x_actuator=geo["x_actuator"],
+                             origin=(x0s, D + hp, 0.0), lc=hs / 3.0, lc_patch=lc_patch, n_line=n_line)
+    for i, xb in ((1, geo["x_1"]), (2, geo["x_2"])):
+        _, parts[f"pad_{i}"] = cond(f"pad_{i}", build_rocker_pad_y, ("base", "apex"), x_center=xb, y_base=D, width=wb,
+                                    height=hp, thickness=b, lc_patch=lc_patch, base_divisions=div, n_line=n_line)
+    ties = [("steel", "apex_1", "pad_1", "apex", (0, 1, 2)), ("steel", "apex_2", "pad_2", "apex", (1,))]
+    kept = [("pad_1", "base", "bearing_1")]
+    fmap = {"bearing_1": "y1"}
+    E_e = E_ENDS_DEFAULT if E_ends is None else float(E_ends)
+    nu_e = NU_ENDS_DEFAULT if nu_ends is None else float(nu_ends)
+    lc_e = float(lc_end) if lc_end is not None else max(15.0, D / 5)
+    providers, supports = [], []
+    if lattice == "full":
+        kept.append(("pad_2", "base", "bearing_2"))
+        fmap["bearing_2"] = "y1"
+    else:
+        right_spec = ElasticRegionSpec("end_right", build_block_y, E=E_e, nu=nu_e, density=2.4e-9,
+                                       interface_groups=("interface", "bearing"),
+                                       builder_kwargs=dict(size=(L - x_hi, D, b), origin=(x_hi, 0.0, 0.0),
+                                                           interface="xmin", lc=lc_e, lc_interface=lc_interface,
+                                                           strip_x=geo["x_2"], strip_width=wb, strip_divisions=div,
+                                                           lc_patch=lcp, model_name="end_right"))
+        parts["end_right"] = condense(FERegion(right_spec))
+        ties.append(("pad_2", "base", "end_right", "bearing", (0, 1, 2)))
+        kept.append(("end_right", "interface", "end_right"))
+        fmap["end_right"] = "interface_x1"
+    op, dof_of, recover = assemble_condensed(parts, kept, ties, "steel")
+    # ---- supports: steel rocker pads glued to the bottom face, on knife edges (u_y = 0 only: sliding rockers)
+    pads = [("support_A", geo["x_A"])] + ([("support_B", geo["x_B"])] if lattice == "full" else [])
+    for nm, xs in pads:
+        spec = ElasticRegionSpec(nm, build_rocker_pad_y, E=STEEL["E"], nu=STEEL["nu"], density=STEEL["density"],
+                                 interface_groups=("base",), kinematic_groups=("apex",), kinematic_components=(1,),
+                                 builder_kwargs=dict(x_center=xs, y_base=0.0, width=wb, height=hp, thickness=b,
+                                                     down=True, lc_patch=lc_patch, model_name=nm))
+        providers.append(couple(meso, spec, "y0", match="contained", name=nm))
+        supports.append(nm)
+    if lattice == "partial":
+        left_spec = ElasticRegionSpec("end_left", build_block_y, E=E_e, nu=nu_e, density=2.4e-9,
+                                      interface_groups=("interface",), kinematic_groups=("support",),
+                                      kinematic_components=(1,),
+                                      builder_kwargs=dict(size=(x_lo, D, b), origin=(0.0, 0.0, 0.0),
+                                                          interface="xmax", lc=lc_e, lc_interface=lc_interface,
+                                                          support_x=geo["x_B"], lc_patch=lc_patch,
+                                                          model_name="end_left"))
+        providers.append(couple(meso, left_spec, "interface_x0", name="end_left"))
+        supports.append("end_left")
+    # δ_2: mean u_y of pad 2's base (an interface group in full mode, internal in partial mode)
+    i2 = dof_of("pad_2", "base")[:, 1]
+    timing["fe_s"] = time.perf_counter() - t1
+    geo["steel"] = {"x0": x0s, "length": len_s, "height": hs, "pad_height": hp, "n1": op.n1, "n3": op.n3,
+                    "parts": op.info["assembled_from"]}
+    return {"geo": geo, "meso": meso, "model": model, "bcs": [], "op": op, "fmap": fmap,
+            "delta2_dofs": i2, "recover": recover,
+            "providers": providers, "supports": supports, "timing": timing}
+
+
+def omega_max(model, providers):
+    """Highest angular frequency [rad/s] of the elastic lattice + condensed FE regions (ARPACK, as
+    csl_fem.fe.coupling.frequency_range, without its shift-invert solve for ω_min). The true critical step is 2/ω_max;
+    damage only lowers the stiffness, so it stays an upper bound during the run."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    from csl_fem.fe.coupling import _coupled_K
+    K, _ = _coupled_K(model, list(providers), 0.0)
+    Linv = np.zeros((model.n_nodes, 6, 6))
+    Linv[:, [0, 1, 2], [0, 1, 2]] = 1.0 / np.sqrt(model.mass)[:, None]
+    Linv[:, 3:, 3:] = np.linalg.inv(np.linalg.cholesky(model.inertia))
+    Li = sp.block_diag(list(Linv), format="csr")
+    Kt = (Li @ K @ Li.T).tocsr()
+    Kt = 0.5 * (Kt + Kt.T)
+    return float(np.sqrt(spla.eigsh(Kt, k=1, which="LA", return_eigenvectors=False, tol=1e-8)[0]))
+
+
+def _steel_provider(scene, history):
+    from csl_fem.fe.coupling import couple
+    return couple(scene["meso"], scene["op"], scene["fmap"], kinematic_history=history, axis=1, match="contained",
+                  name="steel")
+
+
+# ------------------------------------------------------------------------------------------ crack analysis
+def crack_analysis(meso, geo, dissipated, threshold=G_T, cell=None):
+    """Cracked struts (dissipated energy per contact area ≥ ``threshold`` N/mm, i.e. at least a full mode-I
+    meso fracture energy) projected on the x–y plane, binned in cells, 8-connected components.
+
+    Returns: points (k, 3) (x, y, dissipated per area) and flags: ``connects_notches`` (one component touches
+    both notch tips), ``top_tip_to_bottom`` / ``bottom_tip_to_top`` (the component of a notch tip reaches the
+    face opposite to that notch), ``n_through_cracks``."""
+    from scipy import ndimage
+    d = np.asarray(dissipated) / np.maximum(meso.area, 1e-12)
+    sel = d >= threshold
+    P = meso.contact_point[sel]
+    pts = np.c_[P[:, 0], P[:, 1], d[sel]]
+    D = geo["D"]
+    h = float(cell) if cell is not None else max(4.0, D / 20)
+    x_lo, x_hi = geo["x_lattice"]
+    nx, ny = int(math.ceil((x_hi - x_lo) / h)), int(math.ceil(D / h))
+    grid = np.zeros((nx, ny), bool)
+    if len(P):
+        ix = np.clip(((P[:, 0] - x_lo) / h).astype(int), 0, nx - 1)
+        iy = np.clip((P[:, 1] / h).astype(int), 0, ny - 1)
+        grid[ix, iy] = True
+    lab, n = ndimage.label(grid, structure=np.ones((3, 3), int))
+
+    def comps_near(x, y, r=1.5 * h):
+        i0, i1 = int((x - r - x_lo) / h), int((x + r - x_lo) / h)
+        j0, j1 = int((y - r) / h), int((y + r) / h)
+        sub = lab[max(i0, 0):max(min(i1 + 1, nx), 0), max(j0, 0):max(min(j1 + 1, ny), 0)]
+        return set(int(v) for v in np.unique(sub) if v > 0)
+    xm, a0 = geo["x_m"], geo["a0"]
+    tip_bot = comps_near(xm, a0)            # tip of the notch cut from the bottom
+    tip_top = comps_near(xm, D - a0)        # tip of the notch cut from the top
+    rows_top = set(int(v) for v in np.unique(lab[:, -1]) if v > 0)    # cells touching y = D
+    rows_bot = set(int(v) for v in np.unique(lab[:, 0]) if v > 0)     # cells touching y = 0
+    top_to_bottom = bool(tip_top & rows_bot)
+    bottom_to_top = bool(tip_bot & rows_top)
+    return pts, {"connects_notches": bool(tip_top & tip_bot), "top_tip_to_bottom": top_to_bottom,
+                 "bottom_tip_to_top": bottom_to_top, "n_through_cracks": int(top_to_bottom) + int(bottom_to_top),
+                 "n_cracked_struts": int(sel.sum()), "threshold_N_per_mm": float(threshold), "cell_mm": h}
+
+
+# ------------------------------------------------------------------------------------------------- one run
+def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, zone=None, rate=None,
+            t_end=None, n_periods_peak=5.0, damping_ratio=0.05, dt_factor=0.9, output_every=None, field_every=None,
+            stop_drop=0.15, stop_after=2.5, out=None, E_ends=None, progress=False, material=None, verbose=True,
+            ):
+    """One simulation; returns (summary dict, history dict)."""
+    from csl_fem.fe.coupling import coupled_static_solution, frequency_range
+    from csl_fem.io.results import FieldWriter, strut_fields
+    from csl_fem.solver.explicit import ExplicitSolver
+    from csl_fem.solver.loading import PiecewiseLinear
+    wall0 = time.perf_counter()
+    sc = build_scene(D, c_over_D, lattice, seed, thickness, zone, E_ends=E_ends, material=material)
+    geo, meso, model = sc["geo"], sc["meso"], sc["model"]
+    bcs = sc["bcs"]
+    t2 = time.perf_counter()
+    # ---- elastic reference: static solution for a unit actuator displacement, loading time scale, ω_max
+    steel0 = _steel_provider(sc, -1.0)
+    prov0 = [steel0] + sc["providers"]
+    U = coupled_static_solution(model, prov0)
+    for pv in prov0:
+        pv.forces(U, 0.0)
+    rec = steel0.record()
+    F_act = -float(rec["steel_reaction"])
+    F1 = float(rec["steel_bearing_1_P3_y"])
+    F2 = float(rec["steel_bearing_2_P3_y"] if lattice == "full" else rec["steel_end_right_P3_y"])
+    R_el = sum(float(pv.reaction()) for pv in sc["providers"] if pv.name in sc["supports"])
+    uMu = float(np.sum(model.mass * np.einsum("ij,ij->i", U[:, :3], U[:, :3]))
+                + np.einsum("ni,nij,nj->", U[:, 3:], model.inertia, U[:, 3:]))
+    w_load = math.sqrt(F_act / uMu)          # Rayleigh frequency of the static loading shape
+    out_el = {"stiffness_N_per_mm": F_act, "F1_over_F": F1 / F_act, "F2_over_F1": F2 / F1,
+              "lever_ratio": geo["lever_ratio_F2_over_F1"],
+              "lever_ratio_error": (F2 / F1) / geo["lever_ratio_F2_over_F1"] - 1.0,
+              "supports_over_F": R_el / F_act,
+              "steel_horizontal_tie_over_F1": float(rec["steel_bearing_1_P3_x"]) / F1,
+              "omega_loading_shape": w_load}
+    w_max = omega_max(model, prov0)
+    T1 = 2 * math.pi / w_load
+    w_min = w_load
+    timing = dict(sc["timing"], elastic_reference_s=time.perf_counter() - t2)
+    # ---- loading: soft ramp of the hinge line; the rate puts the (estimated) peak at n_periods_peak × T1
+    # estimated peak displacement: σ_N = F/(bD) ≈ 3.5 MPa (smoke runs), δ_peak ≈ 1.4 × the elastic δ at that load
+    d_peak_est = 1.4 * 3.5 * geo["b"] * geo["D"] / out_el["stiffness_N_per_mm"]
+    if rate is None:
+        rate = d_peak_est / (n_periods_peak * T1)
+    t_soft = 2.0 * T1
+    if t_end is None:
+        t_end = t_soft + 6.0 * d_peak_est / rate
+    hist_fn = PiecewiseLinear.soft_ramp(-rate, t_end, t_soft)
+    steel = _steel_provider(sc, hist_fn)
+    providers = [steel] + sc["providers"]
+    dt_exact = 2.0 / w_max
+    damping = 2.0 * damping_ratio * w_min
+    run_dir = out or tempfile.mkdtemp(prefix="fps_")
+    os.makedirs(run_dir, exist_ok=True)
+    probe = ExplicitSolver(model, [], t_end, dt_factor=1.0, providers=providers)
+    dt_bound = probe.dt_crit
+    dt = dt_factor * max(dt_exact, dt_bound)
+    n_rec = 400
+    oe = int(output_every) if output_every else max(10, int(t_end / dt / n_rec))
+    fe_every = None
+    if field_every:
+        fe_every = max(oe, int(round(int(field_every) / oe)) * oe)
+    solver = ExplicitSolver(model, bcs, t_end, dt=dt, damping=damping, providers=providers, output_every=oe,
+                            field_every=fe_every if out else None, out_dir=run_dir, progress=progress,
+                            allow_supercritical=dt > dt_bound)
+    sl1 = steel.op.interface_slice("bearing_1")
+    i2, recover = sc["delta2_dofs"], sc["recover"]
+    state = {"Fmax": -np.inf, "U": None, "S": None, "t": 0.0, "d_peak": None, "stopped": False}
+
+    def d1(U):
+        return -float(steel.U3[sl1, 1].mean())
+
+    def d2(U):
+        return -float(recover(np.r_[steel.U1, steel.U3.ravel()])[i2].mean())
+
+    def watch(U):
+        """Keeps the state at the peak of F; stops the run when F has fallen below stop_drop × peak after the
+        actuator moved stop_after × its peak displacement."""
+        F = -steel.reaction()
+        d = -float(steel.U1[steel._comp1 == 1].mean()) if steel.n1 else 0.0
+        if F > state["Fmax"]:
+            state.update(Fmax=F, U=solver.U.copy(), S=solver.S.copy(), d_peak=d)
+        elif (state["d_peak"] and d > stop_after * state["d_peak"] and F < stop_drop * state["Fmax"]):
+            state["stopped"] = True
+            state["t"] = d
+            raise StopRun()
+        return F
+    solver.monitors.update({"delta_1": d1, "delta_2": d2, "_watch": watch})
+    t3 = time.perf_counter()
+    try:
+        res = solver.run()
+        h = res.history
+        n_steps = res.n_steps
+        U_end, S_end = res.U, res.S
+    except StopRun:
+        z = np.load(os.path.join(run_dir, "history.npz"))
+        h = {k: z[k] for k in z.files}
+        n_steps = int(h["step"][-1])
+        U_end, S_end = solver.U, solver.S
+    timing["explicit_s"] = time.perf_counter() - t3
+    # ---- curves
+    t = h["time"]
+    delta = -h["steel_U1"]
+    F = -h["steel_reaction"]
+    F1 = h["steel_bearing_1_P3_y"]
+    F2 = h["steel_bearing_2_P3_y"] if lattice == "full" else h["steel_end_right_P3_y"]
+    R = sum(h[f"{nm}_reaction"] for nm in sc["supports"])
+    for arr in (F, F1, F2, R):
+        arr[0] = 0.0 if delta[0] == 0 else arr[0]   # t = 0 holds the start-up impulse, not a static force
+    k = int(np.argmax(F))
+    Fp = float(F[k])
+    # pre-peak window after the start-up transient of the soft ramp: 0.4–0.9 F_peak, t > t_soft
+    el = (F >= 0.4 * Fp) & (F <= 0.9 * Fp) & (t > t_soft)
+    el[k:] = False
+    cur = {"time_s": t, "delta_mm": delta, "F_N": F, "delta1_mm": h["delta_1"], "F1_N": F1, "delta2_mm": h["delta_2"],
+           "F2_N": F2, "supports_N": R, "W_ext": h["W_ext"], "W_int": h["W_int"], "W_int_N": h["W_int_N"],
+           "W_int_T": h["W_int_T"], "W_diss_N": h["W_diss_N"], "W_diss_T": h["W_diss_T"], "E_kin": h["E_kin"],
+           "E_fe": h["E_fe"], "W_damp": h["W_damp"], "energy_error": h["energy_error"]}
+    ref = np.maximum(np.abs(h["W_ext"]), h["W_int"] + h["E_kin"])
+    mask = ref >= 0.01 * ref.max()
+    bal = float(np.max(np.abs(h["energy_error"][mask]))) if mask.any() else 0.0
+    ratio_el = float(np.median(F2[el] / F1[el])) if el.sum() > 2 else float("nan")
+    eq_el = float(np.median(np.abs(F[el] - R[el]) / F[el])) if el.sum() > 2 else float("nan")
+    fields_peak = strut_fields(model, state["S"]) if state["S"] is not None else None
+    fields_end = strut_fields(model, S_end)
+    post_idx = len(F) - 1
+    crack_pts, crack = crack_analysis(meso, geo, fields_end["dissipated"])
+    _, crack_peak = crack_analysis(meso, geo, fields_peak["dissipated"]) if fields_peak else (None, {})
+    bD = geo["b"] * geo["D"]
+    summary = {
+        "D": geo["D"], "c_over_D": geo["c_over_D"], "lattice": lattice, "seed": int(seed),
+        "peak_F_kN": Fp / 1e3, "peak_F1_kN": float(F1.max()) / 1e3, "peak_F2_kN": float(F2.max()) / 1e3,
+        "F1_at_peak_kN": float(F1[k]) / 1e3, "F2_at_peak_kN": float(F2[k]) / 1e3,
+        "delta_at_peak_mm": float(delta[k]), "delta1_at_peak_mm": float(h["delta_1"][k]),
+        "nominal_strength_MPa": Fp / bD, "nominal_shear_strength_MPa": float(F1[k] - F2[k]) / (geo["b"] * geo["ligament"]),
+        "F_end_over_peak": float(F[post_idx] / Fp), "softening": bool(F[post_idx] < 0.7 * Fp),
+        "F2_over_F1_prepeak": ratio_el, "lever_ratio": geo["lever_ratio_F2_over_F1"],
+        "lever_ratio_error_prepeak": ratio_el / geo["lever_ratio_F2_over_F1"] - 1.0,
+        "equilibrium_error_prepeak": eq_el,
+        "steel_self_equilibrium": float(np.max(np.abs(F - F1 - F2)) / Fp),
+        "energy_balance_error": bal,
+        "E_kin_over_W_ext_at_peak": float(h["E_kin"][k] / max(h["W_ext"][k], 1e-300)),
+        "E_kin_max_over_W_ext": float(np.max(h["E_kin"][1:] / np.maximum(h["W_ext"][1:], 1e-300))),
+        "W_diss_N_end": float(h["W_diss_N"][-1]), "W_diss_T_end": float(h["W_diss_T"][-1]),
+        "W_diss_N_peak": float(h["W_diss_N"][k]), "W_diss_T_peak": float(h["W_diss_T"][k]),
+        "delta1_monotonic": bool(np.all(np.diff(h["delta_1"][k:]) > -0.02 * max(h["delta_1"][k], 1e-12))),
+        "delta1_max_after_peak_over_end": float(h["delta_1"][k:].max() / max(h["delta_1"][-1], 1e-300)),
+        "crack_post_peak": crack, "crack_at_peak": crack_peak,
+        "n_nodes": int(model.n_nodes), "n_struts": int(model.n_struts), "n_steps": int(n_steps),
+        "stopped_early": bool(state["stopped"]),
+        "dt_s": float(dt), "dt_bound_s": float(dt_bound), "dt_exact_limit_s": float(dt_exact),
+        "omega_loading": float(w_min), "T_loading_s": float(T1), "damping_per_s": float(damping), "damping_ratio": damping_ratio,
+        "rate_mm_per_s": float(rate), "t_end_s": float(t_end), "t_peak_over_T_loading": float(t[k] / T1),
+        "elastic_static": out_el, "geometry": {k2: v for k2, v in geo.items() if k2 not in ("steel",)},
+        "steel": geo["steel"], "timing": timing, "wall_s": time.perf_counter() - wall0,
+    }
+    if out:
+        _write_outputs(out, sc, summary, cur, h, k, state, fields_peak, fields_end, crack_pts, U_end, S_end, t)
+    if verbose:
+        print(f"[fps] D={geo['D']:g} c/D={geo['c_over_D']:g} {lattice} seed {seed}: peak F = {Fp / 1e3:.2f} kN "
+              f"(F1 {F1[k] / 1e3:.2f}, F2 {F2[k] / 1e3:.3f} kN), σ_N = {Fp / bD:.3f} MPa, F2/F1 pre-peak "
+              f"{ratio_el:.4f} (lever {geo['lever_ratio_F2_over_F1']:.4f}), F_end/F_peak {F[-1] / Fp:.2f}, "
+              f"{n_steps} steps, {summary['wall_s']:.0f} s, energy error {bal:.1e}, crack {crack}", flush=True)
+    return summary, cur
+
+
+def _write_outputs(out, sc, s, cur, h, k, state, fp, fe, crack_pts, U_end, S_end, t):
+    from csl_fem.io import plots
+    from csl_fem.io.results import FieldWriter
+    geo, meso, model = sc["geo"], sc["meso"], sc["model"]
+    keys = list(cur)
+    with open(os.path.join(out, "curves.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(keys)
+        for row in zip(*(np.asarray(cur[x]) for x in keys)):
+            w.writerow([f"{float(v):.8g}" for v in row])
+    with open(os.path.join(out, "crack_points.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["x_mm", "y_mm", "dissipated_per_area_N_per_mm"])
+        for r in crack_pts:
+            w.writerow([f"{v:.6g}" for v in r])
+    ttl = f"D = {geo['D']:g} mm, c/D = {geo['c_over_D']:g}, {geo['lattice']}, seed {s['seed']}"
+    plots.curves(os.path.join(out, "F1_delta1.png"), [(cur["delta1_mm"], cur["F1_N"] / 1e3, "F_1–δ_1")],
+                 "δ_1 [mm]", "F_1 [kN]", ttl)
+    plots.curves(os.path.join(out, "F2_delta2.png"), [(cur["delta2_mm"], cur["F2_N"] / 1e3, "F_2–δ_2")],
+                 "δ_2 [mm]", "F_2 [kN]", ttl)
+    plots.curves(os.path.join(out, "F_delta.png"), [(cur["delta_mm"], cur["F_N"] / 1e3, "F = F_1 + F_2 (actuator)"),
+                                                     (cur["delta_mm"], cur["supports_N"] / 1e3, "Σ supports")],
+                 "δ (actuator) [mm]", "F [kN]", ttl)
+    energy_plot(os.path.join(out, "energies.png"), cur, ttl)
+    crack_figure(os.path.join(out, "crack_map.png"), meso, geo, fp["dissipated"] if fp else None, fe["dissipated"],
+                 ttl, float(cur["delta_mm"][k]), float(cur["delta_mm"][-1]))
+    if state["S"] is not None:
+        FieldWriter(os.path.join(out, "damage_peak"), model).write(float(t[k]), state["U"], state["S"])
+    FieldWriter(os.path.join(out, "damage_post_peak"), model).write(float(t[-1]), U_end, S_end)
+
+
+def energy_plot(path, cur, title):
+    """Internal (solid) and dissipated (dashed) energies, total / normal / tangential, and kinetic, vs δ (Figs. 9c, 11)."""
+    from csl_fem.io.plots import _plt
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    x = cur["delta_mm"]
+    Wint_lat = cur["W_int_N"] + cur["W_int_T"]
+    ax.plot(x, Wint_lat, "k-", label="W_int (lattice)")
+    ax.plot(x, cur["W_int_N"], "b-", label="W_int,N")
+    ax.plot(x, cur["W_int_T"], "r-", label="W_int,T")
+    ax.plot(x, cur["W_diss_N"] + cur["W_diss_T"], "k--", label="W_d")
+    ax.plot(x, cur["W_diss_N"], "b--", label="W_d,N")
+    ax.plot(x, cur["W_diss_T"], "r--", label="W_d,T")
+    ax.plot(x, cur["E_kin"], "g-", label="kinetic")
+    ax.plot(x, cur["W_ext"], color="0.6", lw=0.8, label="external work")
+    ax.set_xlabel("δ (actuator) [mm]")
+    ax.set_ylabel("energy [N·mm]")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def crack_figure(path, meso, geo, diss_peak, diss_end, title, d_peak, d_end):
+    """Crack maps (plane x–y) at the peak and post-peak with the loading points, supports and notches."""
+    from csl_fem.io import plots
+    from csl_fem.io.plots import _plt
+    plt = _plt()
+    D, L = geo["D"], geo["L"]
+    fig, axes = plt.subplots(2, 1, figsize=(9, 2 * (1.4 + 7 * D / L)))
+    xm, w, a0 = geo["x_m"], geo["notch_width"], geo["a0"]
+    nb = [((xm - w / 2, 0, 0), (xm + w / 2, a0, 1)), ((xm - w / 2, D - a0, 0), (xm + w / 2, D, 1))]
+    for ax, dd, lab in ((axes[0], diss_peak, f"at peak (δ = {d_peak * 1e3:.0f} µm)"),
+                        (axes[1], diss_end, f"post-peak (δ = {d_end * 1e3:.0f} µm)")):
+        if dd is None:
+            ax.set_visible(False)
+            continue
+        plots.crack_map(None, meso, dd, plane=(0, 1), title=f"{title}: {lab}", ax=ax, notch_boxes=nb)
+        ax.plot([0, L, L, 0, 0], [0, 0, D, D, 0], "k-", lw=0.6)
+        s = 0.06 * D
+        for xs in (geo["x_A"], geo["x_B"]):
+            ax.fill([xs - s / 2, xs + s / 2, xs], [-s, -s, 0], color="tab:blue")
+        for xl, nm in ((geo["x_1"], "F1"), (geo["x_2"], "F2")):
+            ax.annotate(nm, xy=(xl, D), xytext=(xl, D + 2.5 * s), ha="center", fontsize=7,
+                        arrowprops=dict(arrowstyle="->", color="tab:red"))
+        xl0, xl1 = geo["x_lattice"]
+        if xl0 > 0 or xl1 < L:
+            for xx in (xl0, xl1):
+                ax.axvline(xx, color="0.5", lw=0.6, ls=":")
+        ax.set_xlim(-0.02 * L, 1.02 * L)
+        ax.set_ylim(-1.5 * s, D + 3.5 * s)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# ------------------------------------------------------------------------------------------------------ CLI
+def _stats(rows, key):
+    v = np.array([r[key] for r in rows], float)
+    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0, "per_seed": v.tolist()}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--D", type=float, default=100.0, help="depth D [mm]: 50, 100, 200")
+    ap.add_argument("--c-over-D", dest="c_over_D", type=float, default=0.2, help="c/D: 0.2 or 0.4")
+    ap.add_argument("--lattice", choices=("full", "partial"), default="full")
+    ap.add_argument("--zone", type=float, default=None, help="partial: lattice zone half-length a [mm] (default D)")
+    ap.add_argument("--thickness", type=float, default=None, help=f"thickness [mm] (default {THICKNESS:g})")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seeds", type=int, nargs="+", help="several meso-structures (mean and spread)")
+    ap.add_argument("--smoke", action="store_true", help=f"small, thin beam ({SMOKE}), seconds (CI)")
+    ap.add_argument("--rate", type=float, default=None, help="actuator speed [mm/s] (default: peak at "
+                    "--periods-to-peak lowest periods)")
+    ap.add_argument("--periods-to-peak", dest="periods", type=float, default=5.0)
+    ap.add_argument("--t-end", dest="t_end", type=float, default=None, help="end time [s] (the run also stops "
+                    "once the force has dropped below --stop-drop × peak)")
+    ap.add_argument("--stop-drop", dest="stop_drop", type=float, default=0.15)
+    ap.add_argument("--damping-ratio", dest="damping_ratio", type=float, default=0.05,
+                    help="mass-proportional damping as a ratio of critical for the lowest mode")
+    ap.add_argument("--dt-factor", dest="dt_factor", type=float, default=0.9,
+                    help="Δt = factor × max(exact limit 2/ω_max, Gershgorin bound)")
+    ap.add_argument("--E-ends", dest="E_ends", type=float, default=None, help=f"partial: E of the FE ends [MPa] "
+                    f"(default {E_ENDS_DEFAULT:g})")
+    ap.add_argument("--field-every", dest="field_every", type=int, default=None,
+                    help="steps between ParaView strut fields (time series)")
+    ap.add_argument("--out", default=None, help="output directory")
+    ap.add_argument("--json", default=None, help="summary JSON")
+    ap.add_argument("--progress", action="store_true")
+    a = ap.parse_args(argv)
+    D, thick = a.D, a.thickness or THICKNESS
+    if a.smoke:
+        D, thick = SMOKE["D"], a.thickness or SMOKE["thickness"]
+    seeds = a.seeds or [a.seed]
+    t0 = time.perf_counter()
+    rows = []
+    for seed in seeds:
+        out = None
+        if a.out:
+            out = os.path.join(a.out, f"D{D:g}_c{a.c_over_D:g}_{a.lattice}_seed{seed}")
+            os.makedirs(out, exist_ok=True)
+        s, _ = run_one(D, a.c_over_D, a.lattice, seed, thick, a.zone, rate=a.rate, t_end=a.t_end,
+                       n_periods_peak=a.periods, damping_ratio=a.damping_ratio, dt_factor=a.dt_factor,
+                       field_every=a.field_every, stop_drop=a.stop_drop, out=out, E_ends=a.E_ends,
+                       progress=a.progress)
+        rows.append(s)
+        if out:
+            with open(os.path.join(out, "summary.json"), "w") as f:
+                json.dump(s, f, indent=1, default=float)
+    summary = {"D": D, "c_over_D": a.c_over_D, "lattice": a.lattice, "thickness": thick, "smoke": a.smoke,
+               "seeds": seeds, "runs": rows, "wall_s": time.perf_counter() - t0,
+               "n_struts": rows[0]["n_struts"], "n_steps": int(sum(r["n_steps"] for r in rows)),
+               "energy_balance_error": max(r["energy_balance_error"] for r in rows)}
+    for key in ("peak_F_kN", "peak_F1_kN", "peak_F2_kN", "F1_at_peak_kN", "F2_at_peak_kN", "nominal_strength_MPa",
+                "nominal_shear_strength_MPa", "delta_at_peak_mm"):
+        summary[key] = _stats(rows, key)
+    summary["peak_loads_kN"] = {"F1": summary["F1_at_peak_kN"]["mean"], "F2": summary["F2_at_peak_kN"]["mean"],
+                                "F": summary["peak_F_kN"]["mean"]}
+    print(f"[fps] {len(rows)} run(s): peak F = {summary['peak_F_kN']['mean']:.2f} ± {summary['peak_F_kN']['std']:.2f} kN, "
+          f"σ_N = {summary['nominal_strength_MPa']['mean']:.3f} MPa, {summary['wall_s']:.0f} s", flush=True)
+    if a.json:
+        os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
+        with open(a.json, "w") as f:
+            json.dump(summary, f, indent=1, default=float)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
