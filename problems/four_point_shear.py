@@ -538,7 +538,7 @@ def crack_analysis(meso, geo, dissipated, threshold=G_T, cell=None):
 # ------------------------------------------------------------------------------------------------- one run
 def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, zone=None, rate=None,
             t_end=None, n_periods_peak=5.0, damping_ratio=0.05, dt_factor=0.9, output_every=None, field_every=None,
-            stop_drop=0.15, stop_after=2.5, out=None, E_ends=None, progress=False, material=None, verbose=True,
+            stop_drop=0.3, stop_after=2.0, out=None, E_ends=None, progress=False, material=None, verbose=True,
             ):
     """One simulation; returns (summary dict, history dict)."""
     from csl_fem.fe.coupling import coupled_static_solution, frequency_range
@@ -581,7 +581,7 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
         rate = d_peak_est / (n_periods_peak * T1)
     t_soft = 2.0 * T1
     if t_end is None:
-        t_end = t_soft + 6.0 * d_peak_est / rate
+        t_end = t_soft + 4.5 * d_peak_est / rate
     hist_fn = PiecewiseLinear.soft_ramp(-rate, t_end, t_soft)
     steel = _steel_provider(sc, hist_fn)
     providers = [steel] + sc["providers"]
@@ -662,6 +662,9 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
     fields_end = strut_fields(model, S_end)
     post_idx = len(F) - 1
     crack_pts, crack = crack_analysis(meso, geo, fields_end["dissipated"])
+    central = np.abs(meso.contact_point[:, 0] - geo["x_m"]) <= 0.5 * geo["D"]
+    diss = fields_end["dissipated"]
+    crack["dissipation_fraction_within_D/2_of_notches"] = float(diss[central].sum() / max(diss.sum(), 1e-300))
     _, crack_peak = crack_analysis(meso, geo, fields_peak["dissipated"]) if fields_peak else (None, {})
     bD = geo["b"] * geo["D"]
     summary = {
@@ -813,7 +816,7 @@ def main(argv=None):
     ap.add_argument("--periods-to-peak", dest="periods", type=float, default=5.0)
     ap.add_argument("--t-end", dest="t_end", type=float, default=None, help="end time [s] (the run also stops "
                     "once the force has dropped below --stop-drop × peak)")
-    ap.add_argument("--stop-drop", dest="stop_drop", type=float, default=0.15)
+    ap.add_argument("--stop-drop", dest="stop_drop", type=float, default=0.3)
     ap.add_argument("--damping-ratio", dest="damping_ratio", type=float, default=0.05,
                     help="mass-proportional damping as a ratio of critical for the lowest mode")
     ap.add_argument("--dt-factor", dest="dt_factor", type=float, default=0.9,
