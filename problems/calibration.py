@@ -193,8 +193,14 @@ def run_elastic(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True
         "transit_time_s": transit,
         **_common(res, model, meso, tb),
     }
+    # displacement profile u_z(z) (bins of d_a/2 over the whole cross-section): steeper near the platens
+    bins = np.linspace(0.0, Lz, max(4, int(round(Lz / (da / 2)))) + 1)
+    idx = np.clip(np.digitize(x[:, 2], bins) - 1, 0, len(bins) - 2)
+    zc = np.array([x[idx == b, 2].mean() if np.any(idx == b) else np.nan for b in range(len(bins) - 1)])
+    uz = np.array([U[idx == b, 2].mean() if np.any(idx == b) else np.nan for b in range(len(bins) - 1)])
     curve = {"x": -delta / Lz, "y": -F / A, "xlabel": "platen strain δ/L [-]", "ylabel": "σ = F/A [MPa]",
-             "hist": h}
+             "hist": h, "profile": (zc, uz / cfg["strain"] / Lz, eps[2, 2] / cfg["strain"], Lz),
+             "final": (eps_pl, ezz, sigma)}
     return out, curve
 
 
@@ -309,8 +315,29 @@ def _plot(path, curves, title, test):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
+    if test == "elastic":
+        fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10.5, 4.4), dpi=110)
+        for lab, cv in curves:
+            zc, un, slope, Lz = cv["profile"]
+            line, = ax2.plot(zc, un, "o-", ms=3, lw=1, label=lab)
+            # affine fit of the interior nodes, drawn through the mid-height value
+            zm = 0.5 * Lz
+            um = np.interp(zm, zc[np.isfinite(un)], un[np.isfinite(un)])
+            ax2.plot([0, Lz], [um + slope * (0 - zm) / Lz, um + slope * (Lz - zm) / Lz], "--",
+                     color=line.get_color(), lw=0.8)
+        ax2.set_xlabel("z [mm]")
+        ax2.set_ylabel("mean u_z / (platen strain × L) [-]")
+        ax2.set_title("displacement profile (dashed: interior affine fit)", fontsize=10)
+        ax2.grid(alpha=0.3)
+        ax2.legend(fontsize=8)
+    else:
+        fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
     for lab, cv in curves:
+        if test == "elastic":
+            e_pl, e_in, sig = cv["final"]
+            ax.plot([0, e_in], [0, sig], ":", color="0.4", lw=1)
+            ax.plot([e_in], [sig], "s", color="0.4", ms=4,
+                    label="interior strain (affine fit)" if lab == curves[0][0] else None)
         line, = ax.plot(cv["x"][1:], cv["y"][1:], lw=1.3, label=lab)
         if "peak" in cv:
             ax.plot(*cv["peak"], "o", color=line.get_color(), ms=4)
@@ -331,7 +358,7 @@ def _plot(path, curves, title, test):
 
 def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both", rate_check=False,
         strength_function=None, material_overrides=(), no_confinement=False, out=None, figures=None,
-        json_path=None, argv=None, verbose=True, **cfg_overrides):
+        json_path=None, argv=None, verbose=True, tag=None, **cfg_overrides):
     """Run one calibration test on the given seeds; returns the summary dict (also written to json_path)."""
     if test not in TESTS:
         raise ValueError(f"test = {test!r} is unknown: use one of {TESTS}")
@@ -344,16 +371,16 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
     variants = _variants(test, lateral)
     for s in seeds:
         for var in variants:
-            tag = f"seed {s}" + (f", lateral={var}" if var else "")
+            label = f"seed {s}" + (f", lateral={var}" if var else "")
             name = f"{test}_seed{s}" + (f"_{var}" if var else "")
             o, cv = runner(int(s), cfg, material, mass_scale=mass_scale, rate=rate, lateral=var or "fixed",
                            confinement=not no_confinement,
                            solver_dir=os.path.join(out, "runs", name) if out else None)
             per_seed.append(o)
-            curves.append((tag, cv))
+            curves.append((label, cv))
             if verbose:
                 key = PAPER[test]["key"]
-                print(f"[{test}] {tag}: {key} = {o[key]:.4g}, steps = {o['n_steps']}, struts = {o['n_struts']}, "
+                print(f"[{test}] {label}: {key} = {o[key]:.4g}, steps = {o['n_steps']}, struts = {o['n_struts']}, "
                       f"wall = {o['wall_s']:.1f} s, energy error = {o['energy_balance_error']:.2e}", flush=True)
             if out:
                 su.write_history_csv(os.path.join(out, name + ".csv"), cv["hist"], HIST_KEYS)
@@ -377,7 +404,7 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
             if out:
                 su.write_history_csv(os.path.join(out, name + ".csv"), cv2["hist"], HIST_KEYS)
             if verbose:
-                print(f"[{test}] rate check ({var}): {key} {o1[key]:.4g} -> {o2[key]:.4g} at half rate "
+                print(f"[{test}] rate check{f' ({var})' if var else ''}: {key} {o1[key]:.4g} -> {o2[key]:.4g} at half rate "
                       f"({ch:+.2f} %)", flush=True)
 
     summary = summarise(test, per_seed, variants, cfg, material, smoke, mass_scale, rate, seeds)
@@ -385,13 +412,17 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
     summary["wall_s"] = time.perf_counter() - t0
     summary["command"] = su.command_line(argv) if argv is not None else None
     summary["no_confinement"] = bool(no_confinement)
+    summary["tag"] = tag
     summary["environment"] = su.environment()
     title = (f"{test}{' (smoke)' if smoke else ''}: " +
-             ", ".join(f"{k} = {v:.3g}" for k, v in summary["mean"].items()
-                       if k in (PAPER[test]["key"], "f_c_frictionless_MPa", "nu")))
+             ", ".join(f"{k} = {v:.3g}" + (f" ± {summary['std'][k]:.2g}" if len(seeds) > 1 else "")
+                       for k, v in summary["mean"].items()
+                       if k in (PAPER[test]["key"], "f_c_frictionless_MPa", "nu")) +
+             f" ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})")
     for d in (out, figures):
         if d:
-            _plot(os.path.join(d, f"calibration_{test}{'_smoke' if smoke else ''}.png"), curves, title, test)
+            _plot(os.path.join(d, f"calibration_{test}{'_smoke' if smoke else ''}{'_' + tag if tag else ''}.png"),
+                  curves, title + (f" [{tag}]" if tag else ""), test)
     if json_path:
         su.write_json(json_path, summary)
     return summary
@@ -466,6 +497,7 @@ def main(argv=None):
                     help="CSLMaterial overrides, e.g. sigma_t=2.0 (note: derived values are not re-derived)")
     ap.add_argument("--no-confinement", action="store_true", help="build the model with use_confinement=False")
     ap.add_argument("--d-max", type=float, help="final platen displacement, mm (default per test)")
+    ap.add_argument("--tag", help="suffix of the PNG names (alternative material runs)")
     ap.add_argument("--tail-factor", type=float,
                     help="fracture: platen speed after d_slow, as a multiple of --rate (default 4)")
     ap.add_argument("--d-slow", type=float, help="fracture: displacement loaded at --rate before speeding up, mm")
@@ -481,7 +513,8 @@ def main(argv=None):
         over["size"] = (cfg["size"][0], cfg["size"][1], a.length)
     s = run(a.test, seeds=seeds, smoke=a.smoke, mass_scale=a.mass_scale, rate=a.rate, lateral=a.lateral,
             rate_check=a.rate_check, strength_function=a.strength_function, material_overrides=a.material,
-            no_confinement=a.no_confinement, out=a.out, figures=a.figures, json_path=a.json, argv=argv, **over)
+            no_confinement=a.no_confinement, out=a.out, figures=a.figures, json_path=a.json, argv=argv, tag=a.tag,
+            **over)
     key = s["key"]
     if s["mean"].get(key) is not None:
         p = s["paper"]
