@@ -1,0 +1,670 @@
+"""Throughput of one FULL explicit step of the CSL lattice (issue: explicit step performance).
+
+For each case (100 mm cube / 200 mm cube, Fuller mix 2–10 mm) and each Numba thread count (every pair in its own
+process with NUMBA_NUM_THREADS set), in two states of the specimen:
+
+* ``elastic``: a homogeneous uniaxial pre-strain ε_zz = ½ × the strain at which the first strut leaves its
+  elastic domain (so every strut is loaded, none damaged), then tension between the two z platens at ε̇;
+* ``damaged``: a pre-strain past peak chosen by bisection so that ~half the struts are on their softening
+  branch (κ > 0; the exp/atan2/pow path of the law runs for them at every step), then the same tension;
+
+it measures (best of ``--repeat``; the median is stored too):
+
+1. ``ExplicitSolver.run`` over ``--steps`` steps (the full step: tet strains, strut strains, confinement, CSL law,
+   forces, central-difference update, platen BCs and reactions, work of the reactions; energies every 100
+   steps) — time per loop iteration = wall / (n_steps + 1), since run() evaluates forces n_steps + 1 times;
+   the ForceEvaluator calls inside the run are timed in situ, the rest is the integrator/BC/energy glue;
+2. the bare ``ForceEvaluator`` call, and its three kernels (tet_strains, strut_step, gather_forces) apart;
+3. the plain-NumPy step of ``benchmarks/numpy_step.py`` (forces alone, and the full step loop), verified
+   against the Numba code (forces, state, and the full step over ``--verify-steps`` steps);
+4. a breakdown of the glue by statement, and the same glue written as one fused Numba kernel (defined here, for
+   the measured recommendation in docs/performance.md — the solver itself is not changed);
+5. bytes touched per strut step (compulsory: every array the step reads/writes counted once; and as indexed:
+   gathers counted per access) and bytes held per strut.
+
+The parent process also runs ``benchmarks/stream.py`` (STREAM triad) and ``benchmarks/yade_peer.sh`` (Yade CPM,
+-j1 and -j2) unless told not to, and writes everything to one JSON file.
+
+Run:  .venv/bin/python benchmarks/bench_step.py --json benchmarks/results/step.json
+      [--cases cube100,cube200] [--threads 1,2] [--steps 200] [--repeat 3] [--numpy-steps 20] [--no-yade]
+      [--no-stream] [--cache-dir /tmp/csl_fem_bench]
+Units: N, mm, s, tonne.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+
+CASES = {
+    "cube100": (100.0, "100 mm cube, Fuller sizes 2-10 mm (mix sizes=(2.0, 2.8, 4.0, 5.6, 8.0, 10.0), fractions=None)"),
+    "cube200": (200.0, "200 mm cube, Fuller sizes 2-10 mm (same mix)"),
+}
+STRAIN_RATE = 0.1  # 1/s: platen speed = ε̇ L; Δε over 200 steps ≈ 4e-6, ~6 % of the elastic limit strain
+
+
+# =============================================================================================== helpers
+def _git_info():
+    def g(*a):
+        try:
+            return subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        except OSError:
+            return ""
+    return {"commit": g("rev-parse", "HEAD"),
+            "dirty_files_benchmarked": [l[3:] for l in g("status", "--porcelain", "csl_fem").splitlines()]}
+
+
+def _best(f, repeat, inner=1):
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            f()
+        ts.append((time.perf_counter() - t0) / inner)
+    return min(ts), statistics.median(ts)
+
+
+def load_meso(case, cache_dir):
+    from csl_fem.geometry.mesostructure import GenerationOptions, Mesostructure, generate
+    from csl_fem.geometry.shapes import Box
+    from csl_fem.geometry.sieve import MixDesign
+    path = os.path.join(cache_dir, f"{case}_seed1.npz")
+    if os.path.exists(path):
+        return Mesostructure.load(path)
+    L = CASES[case][0]
+    meso = generate(Box((L, L, L)), MixDesign(sizes=(2.0, 2.8, 4.0, 5.6, 8.0, 10.0), fractions=None),
+                    GenerationOptions(seed=1))
+    os.makedirs(cache_dir, exist_ok=True)
+    meso.save(path)
+    return meso
+
+
+# =============================================================================================== bytes
+def bytes_accounting(model, fe, n_tet_pairs):
+    """Bytes a full step must move, per strut, counted from the arrays the kernels read and write.
+
+    compulsory: each array touched once per step (reads + writes, no write-allocate), the DRAM lower bound if no
+    array stayed in cache between steps and every gather hit cache after the first touch.
+    as_indexed: every load/store as the kernels issue it (gathers of U, tet_eps, traction, rel per access).
+    The integrator part is the minimum a central-difference update needs (read F, V, U, mass, J⁻¹; write V, U).
+    """
+    ns, n, nt = model.n_struts, model.n_nodes, len(model.tets)
+    i8 = 8
+    k = {}
+    # tet_strains: tets, grads, U (translations: whole 48-byte rows are in the lines fetched), write tet_eps
+    k["tet_strains"] = {"compulsory": nt * (4 * i8 + 12 * 8 + 6 * 8) + n * 48,
+                        "as_indexed": nt * (4 * i8 + 12 * 8 + 6 * 8 + 4 * 3 * 8)}
+    # strut_step: struts, rel, frame, inv_len, area, st_ptr, st_idx, tet_eps gathers, P, S r+w, traction w, lam w, U
+    per_strut_direct = 16 + 48 + 72 + 8 + 8 + 8 + 72 + 2 * 104 + 24 + 8
+    k["strut_step"] = {"compulsory": ns * per_strut_direct + n_tet_pairs * i8 + nt * 48 + n * 48,
+                       "as_indexed": ns * (per_strut_direct + 2 * 6 * 8 + 8) + n_tet_pairs * (i8 + 6 * 8)}
+    # gather_forces: ns_ptr, ns_idx, ns_side, traction + rel (gathered), write F
+    k["gather_forces"] = {"compulsory": (n + 1) * 8 + 2 * ns * (i8 + 1) + ns * (24 + 48) + n * 48,
+                          "as_indexed": (n + 1) * 8 + 2 * ns * (i8 + 1 + 24 + 24) + n * 48}
+    # integrator: read F, V, U, mass, Jinv; write V, U
+    k["integrator_min"] = {"compulsory": n * (48 + 48 + 48 + 8 + 72 + 48 + 48),
+                           "as_indexed": n * (48 + 48 + 48 + 8 + 72 + 48 + 48)}
+    tot_c = sum(v["compulsory"] for v in k.values())
+    tot_i = sum(v["as_indexed"] for v in k.values())
+    return {"per_kernel_bytes": k, "compulsory_bytes_per_step": tot_c, "as_indexed_bytes_per_step": tot_i,
+            "compulsory_bytes_per_strut_step": tot_c / ns, "as_indexed_bytes_per_strut_step": tot_i / ns,
+            "force_only_compulsory_bytes_per_strut_step": (tot_c - k["integrator_min"]["compulsory"]) / ns}
+
+
+def bytes_held(model, fe, solver_arrays):
+    """Bytes held per strut: the LatticeModel's own arrays, the ForceEvaluator buffers, the solver state, and the
+    Mesostructure the model keeps a reference to. 'changes_per_step' = what a step overwrites."""
+    import numpy as np
+    from dataclasses import fields
+    ns = model.n_struts
+    own = {f.name: getattr(model, f.name).nbytes for f in fields(model)
+           if isinstance(getattr(model, f.name), np.ndarray)}
+    meso = {f.name: getattr(model.meso, f.name).nbytes for f in fields(model.meso)
+            if isinstance(getattr(model.meso, f.name), np.ndarray)}
+    buf = {"tet_eps": fe.tet_eps.nbytes, "traction": fe.traction.nbytes, "lam": fe.lam.nbytes, "F": fe.F.nbytes}
+    sol = dict(solver_arrays)
+    changes = {"S": sol["S"], "U": sol["U"], "V": sol["V"], **buf, "run_temporaries": sol["run_temporaries"]}
+    used = ["struts", "rel", "frame", "inv_len", "area", "P", "tets", "grads", "st_ptr", "st_idx", "ns_ptr",
+            "ns_idx", "ns_side", "mass", "inertia_inv", "inertia", "volume"]
+    step_const = sum(own[k] for k in used)
+    per = lambda d: sum(d.values()) / ns  # noqa: E731
+    return {"model_own_bytes_per_strut": per(own), "model_own": own,
+            "model_arrays_used_by_step_bytes_per_strut": step_const / ns,
+            "evaluator_buffers_bytes_per_strut": per(buf), "solver_state_bytes_per_strut": per(sol),
+            "mesostructure_bytes_per_strut": per(meso),
+            "total_held_bytes_per_strut": per(own) + per(buf) + per(sol) + per(meso),
+            "total_without_mesostructure_bytes_per_strut": per(own) + per(buf) + per(sol),
+            "changes_per_step_bytes_per_strut": per(changes),
+            "state_S_bytes_per_strut": sol["S"] / ns}
+
+
+# =============================================================================================== fused glue (recommendation)
+def _fused_kernel():
+    import numba
+
+    @numba.njit(parallel=True, cache=True, nogil=True)
+    def fused_update(F, Fext, mass, Jinv, V, a, b, Vn):
+        """Free-DOF central-difference update, eq. (14), in one pass (what explicit.py lines 'free DOFs' do)."""
+        for i in numba.prange(F.shape[0]):
+            im = 1.0 / mass[i]
+            for c in range(3):
+                Vn[i, c] = V[i, c] * a + b * ((Fext[i, c] - F[i, c]) * im)
+            r0 = Fext[i, 3] - F[i, 3]
+            r1 = Fext[i, 4] - F[i, 4]
+            r2 = Fext[i, 5] - F[i, 5]
+            for c in range(3):
+                Vn[i, 3 + c] = V[i, 3 + c] * a + b * (Jinv[i, c, 0] * r0 + Jinv[i, c, 1] * r1 + Jinv[i, c, 2] * r2)
+
+    @numba.njit(parallel=True, cache=True, nogil=True)
+    def advance(U, Vn, dt):
+        for i in numba.prange(U.shape[0]):
+            for c in range(6):
+                U[i, c] += dt * Vn[i, c]
+
+    return fused_update, advance
+
+
+def glue_breakdown(sol, F, repeat):
+    """Time each statement of the integrator/BC glue of ExplicitSolver.run (same arrays, same shapes), and the
+    recommended replacements. Seconds per call, best of ``repeat`` × inner loop."""
+    import numpy as np
+    m = sol.m
+    n = m.n_nodes
+    mass, Jinv = m.mass, m.inertia_inv
+    Jdiag = np.einsum("nii->ni", m.inertia)
+    Mdof = np.concatenate([np.repeat(mass[:, None], 3, axis=1), Jdiag], axis=1)
+    Fext = np.zeros((n, 6))
+    R = np.zeros((n, 6))
+    Vn = np.zeros((n, 6))
+    acc = np.zeros((n, 6))
+    dU_prev = np.zeros((n, 6))
+    V = sol.V.copy() + 1e-3
+    U = sol.U.copy()
+    con = sol.constrained
+    a, b, dt = 1.0, sol.dt, sol.dt
+    inner = 20
+    res = {}
+
+    def T(name, f):
+        res[name] = _best(f, repeat, inner)[0]
+
+    T("external_zero (out[:] = 0)", lambda: sol._external(0.0, Fext))
+    T("subtract Fext-F -> acc", lambda: np.subtract(Fext, F, out=acc))
+    # the next two statements work in place: acc is reset from F before each (the reset is timed apart and
+    # subtracted), so that repeating them does not overflow
+    T("_reset", lambda: np.subtract(Fext, F, out=acc))
+    def div():
+        np.subtract(Fext, F, out=acc)
+        acc[:, :3] /= mass[:, None]
+    T("acc[:, :3] /= mass", div)
+    def ein():
+        np.subtract(Fext, F, out=acc)
+        acc[:, 3:] = np.einsum("nij,nj->ni", Jinv, acc[:, 3:])
+    T("einsum Jinv (n,3,3) x acc", ein)
+    reset = res.pop("_reset")
+    res["acc[:, :3] /= mass"] -= reset
+    res["einsum Jinv (n,3,3) x acc"] -= reset
+    T("Vn = a V", lambda: np.multiply(V, a, out=Vn))
+    def vpb():
+        nonlocal Vn
+        Vn += b * acc
+    T("Vn += b*acc (temporary)", vpb)
+    def rz():
+        R[:] = 0.0
+    T("R[:] = 0", rz)
+    def fixed():
+        for bc in sol.fixed:
+            for d in bc.dofs:
+                Vn[bc.nodes, d] = 0.0
+    T("fixed DOFs (fancy index)", fixed)
+    def plat():
+        for ps in sol.platens:
+            sol._platen_step(ps, 0.0, F, Fext, a, b, Vn, R)
+    T("platen steps (2 platens)", plat)
+    def rcon():
+        R[con] = (Mdof[con] * (Vn[con] - a * V[con]) / b - Fext[con] + F[con])
+    T("R[con] = ... (boolean masks on (n,6))", rcon)
+    holder = {}
+    def fw():
+        holder["f"] = Fext + R
+        return float(np.vdot(holder["f"], dU_prev))
+    T("f = Fext + R; vdot(f, dU_prev)", fw)
+    def du():
+        dU = dt * Vn
+        float(np.vdot(holder["f"], dU))
+        U.__iadd__(dU)
+    T("dU = dt*Vn; vdot; U += dU", du)
+    res["sum_of_statements"] = sum(v for k, v in res.items())
+    # energies every output step (called twice there)
+    T("_energies (x1; run() calls it 2x every output_every steps)", lambda: sol._energies(V, V))
+
+    # recommended: one fused kernel for the free-DOF update, flat constrained indices, work over constrained DOFs
+    fused_update, advance = _fused_kernel()
+    Vn2 = np.zeros_like(Vn)
+    fused_update(F, Fext, mass, Jinv, V, a, b, Vn2)
+    advance(U, Vn2, dt)
+    # check: the fused update equals the solver's statements
+    np.subtract(Fext, F, out=acc)
+    acc[:, :3] /= mass[:, None]
+    acc[:, 3:] = np.einsum("nij,nj->ni", Jinv, acc[:, 3:])
+    Vn_ref = V * a + b * acc
+    fused_err = float(np.max(np.abs(Vn2 - Vn_ref)) / max(np.max(np.abs(Vn_ref)), 1e-300))
+    ci = np.flatnonzero(con.ravel())
+    Mci = Mdof.ravel()[ci]
+    new = {}
+
+    def TN(name, f):
+        new[name] = _best(f, repeat, inner)[0]
+
+    TN("fused free-DOF update (numba)", lambda: fused_update(F, Fext, mass, Jinv, V, a, b, Vn2))
+    def rflat():
+        Rf = R.reshape(-1)
+        Rf[ci] = Mci * (Vn2.reshape(-1)[ci] - a * V.reshape(-1)[ci]) / b + F.reshape(-1)[ci]
+        return float(Rf[ci] @ dU_prev.reshape(-1)[ci])
+    TN("R on flat constrained indices + work over them", rflat)
+    TN("U += dt*Vn (numba)", lambda: advance(U, Vn2, dt))
+    TN("platen steps (2 platens)", plat)
+    new["sum"] = sum(new.values())
+    return {"current_s": res, "recommended_s": new, "fused_update_rel_err": fused_err}
+
+
+# =============================================================================================== worker
+class _TimedFE:
+    def __init__(self, fe):
+        self.fe = fe
+        self.t = 0.0
+        self.calls = 0
+
+    def __call__(self, U, S):
+        t0 = time.perf_counter()
+        F = self.fe(U, S)
+        self.t += time.perf_counter() - t0
+        self.calls += 1
+        return F
+
+    def __getattr__(self, k):
+        return getattr(self.fe, k)
+
+
+def worker(case, threads, steps, repeat, numpy_steps, verify_steps, cache_dir, numpy=True,
+           only_states=("elastic", "damaged")):
+    import numba
+    import numpy as np
+    sys.path.insert(0, HERE)
+    import numpy_step as nps
+    from csl_fem.lattice import kinematics as kin
+    from csl_fem.lattice.constitutive import S_KAP
+    from csl_fem.lattice.model import ForceEvaluator, build_model
+    from csl_fem.solver.bcs import Platen
+    from csl_fem.solver.explicit import ExplicitSolver
+    from csl_fem.solver.loading import PiecewiseLinear
+
+    numba.set_num_threads(threads)
+    out = {"case": case, "description": CASES[case][1], "threads": threads, "numba_threads": numba.get_num_threads(),
+           "load_start": os.getloadavg()}
+    t0 = time.perf_counter()
+    meso = load_meso(case, cache_dir)
+    model = build_model(meso)
+    out["setup_s"] = time.perf_counter() - t0
+    ns, n = model.n_struts, model.n_nodes
+    out.update(n_struts=ns, n_nodes=n, n_tets=len(model.tets), n_strut_tet_pairs=int(len(model.st_idx)))
+    fe = ForceEvaluator(model)
+    z = model.x[:, 2]
+    L = float(z.max() - z.min())
+    bottom, top = meso.nodes_on("z0"), meso.nodes_on("z1")
+    dt = 0.9 * model.critical_time_step()
+    out.update(dt_s=dt, strain_rate_per_s=STRAIN_RATE, L_mm=L)
+
+    def prestrained(eps):
+        U = np.zeros((n, 6))
+        U[:, 2] = eps * (z - z.min())
+        S = model.new_state()
+        fe(U, S)
+        return U, S, float(np.mean(S[:, S_KAP] > 0))
+
+    # strain of the first damaged strut, and the one that damages half of them (bisection on the fraction)
+    lo, hi = 0.0, 1e-2
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        (lo, hi) = (lo, mid) if prestrained(mid)[2] > 0 else (mid, hi)
+    eps_first = hi
+    lo, hi = eps_first, 1e-1
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        (lo, hi) = (lo, mid) if prestrained(mid)[2] >= 0.5 else (mid, hi)
+    states = {"elastic": 0.5 * eps_first, "damaged": hi}
+    out["prestrain"] = {"eps_first_damage": eps_first, **states}
+
+    def make_solver(U0, S0, nsteps):
+        T = nsteps * dt
+        v = STRAIN_RATE * L
+        bcs = [Platen.displacement(bottom, 2, 0.0, name="bottom"),
+               Platen.displacement(top, 2, PiecewiseLinear((0.0, 2 * T), (0.0, 2 * v * T)), name="top")]
+        # blowup_tol = inf: the pre-strain energy is not in the balance (E0 counts kinetic energy only)
+        sol = ExplicitSolver(model, bcs, t_end=T, dt=dt, output_every=100, blowup_tol=np.inf)
+        sol.U[:] = U0
+        sol.S[:] = S0
+        return sol
+
+    # warm-up (JIT from the on-disk cache, first touch)
+    U0, S0, _ = prestrained(states["elastic"])
+    make_solver(U0, S0, 3).run()
+
+    out["states"] = {}
+    for name, eps in states.items():
+        if name not in only_states:
+            continue
+        U0, S0, frac0 = prestrained(eps)
+        st = {"prestrain_eps_zz": eps, "fraction_softening_start": frac0}
+        # --- full step: ExplicitSolver.run
+        walls, fe_share, cpu_util, loads = [], [], [], []
+        for _ in range(repeat):
+            sol = make_solver(U0, S0, steps)
+            tfe = _TimedFE(sol.fe)
+            sol.fe = tfe
+            loads.append(os.getloadavg()[0])
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            res = sol.run()
+            w = time.perf_counter() - t0
+            cpu_util.append((time.process_time() - c0) / w)
+            walls.append(w / (res.n_steps + 1))
+            fe_share.append(tfe.t / tfe.calls)
+        k = int(np.argmin(walls))
+        st["fraction_softening_end"] = float(np.mean(res.S[:, S_KAP] > 0))
+        st["solver_steps"] = res.n_steps
+        st["full_step_s"] = walls[k]
+        st["full_step_s_median"] = statistics.median(walls)
+        st["full_step_all_s"] = walls
+        st["full_step_cpu_per_wall"] = cpu_util   # ≈ threads when the process had its cores (parallel parts)
+        st["full_step_load1"] = loads
+        st["in_run_force_s"] = fe_share[k]
+        st["glue_s"] = walls[k] - fe_share[k]
+        st["glue_fraction"] = (walls[k] - fe_share[k]) / walls[k]
+        st["full_strut_steps_per_s"] = ns / walls[k]
+        # --- bare ForceEvaluator and its kernels, at the end-of-run displacement (state keeps its history)
+        Ub, Sb = res.U.copy(), res.S.copy()
+        fe(Ub, Sb)
+        inner = max(3, int(0.3 / max(walls[k], 1e-4)))
+        st["bare_force_s"], st["bare_force_s_median"] = _best(lambda: fe(Ub, Sb), repeat, inner)
+        st["bare_force_strut_steps_per_s"] = ns / st["bare_force_s"]
+        m = model
+        st["kernel_s"] = {
+            "tet_strains": _best(lambda: kin.tet_strains(Ub, m.tets, m.grads, fe.tet_eps), repeat, inner)[0],
+            "strut_step": _best(lambda: kin.strut_step(Ub, m.struts, m.rel, m.frame, m.inv_len, m.area, fe.tet_eps,
+                                                       m.st_ptr, m.st_idx, m.P, m.g, Sb, m.use_confinement,
+                                                       fe.traction, fe.lam), repeat, inner)[0],
+            "gather_forces": _best(lambda: kin.gather_forces(fe.traction, m.rel, m.ns_ptr, m.ns_idx, m.ns_side, fe.F),
+                                   repeat, inner)[0]}
+        if not numpy:
+            out["states"][name] = st
+            print(f"[{case} {threads} thr {name}] full {walls[k] * 1e3:.2f} ms ({ns / walls[k] / 1e6:.2f} M strut-steps/s, "
+                  f"glue {st['glue_fraction'] * 100:.0f} %), bare F {st['bare_force_s'] * 1e3:.2f} ms, "
+                  f"soft {frac0:.2f}->{st['fraction_softening_end']:.2f}", file=sys.stderr, flush=True)
+            continue
+        # --- NumPy baseline: forces alone and the full step loop
+        nf = nps.NumpyForces(model)
+        Sn = Sb.copy()
+        st["numpy_force_s"] = _best(lambda: nf(Ub, Sn), repeat)[0]
+        npw = []
+        for _ in range(repeat):
+            ne = nps.NumpyExplicit(model, bottom, top, STRAIN_RATE * L, dt, numpy_steps, 100, U0=U0, S0=S0)
+            t0 = time.perf_counter()
+            ne.run()
+            npw.append((time.perf_counter() - t0) / (numpy_steps + 1))
+        st["numpy_full_step_s"] = min(npw)
+        st["numpy_full_step_s_median"] = statistics.median(npw)
+        st["numpy_full_strut_steps_per_s"] = ns / min(npw)
+        st["ratio_numba_over_numpy_full"] = min(npw) / walls[k]
+        st["ratio_numba_over_numpy_force"] = st["numpy_force_s"] / st["bare_force_s"]
+        # --- verification (forces at the end-of-run state; full step loop from the pre-strained state)
+        st["verify_forces"] = nps.verify_forces(model, Ub, res.S)
+        st["verify_step"] = nps.verify_step(model, bottom, top, STRAIN_RATE * L, dt, verify_steps, U0=U0, S0=S0)
+        out["glue_breakdown_" + name] = glue_breakdown(make_solver(U0, S0, steps), fe(Ub, Sb).copy(), repeat)
+        out["states"][name] = st
+        print(f"[{case} {threads} thr {name}] full {walls[k] * 1e3:.2f} ms ({ns / walls[k] / 1e6:.2f} M strut-steps/s, "
+              f"glue {st['glue_fraction'] * 100:.0f} %), bare F {st['bare_force_s'] * 1e3:.2f} ms, "
+              f"NumPy full {min(npw) * 1e3:.1f} ms (x{st['ratio_numba_over_numpy_full']:.1f}), "
+              f"soft {frac0:.2f}->{st['fraction_softening_end']:.2f}", file=sys.stderr, flush=True)
+    if threads == 1 and numpy:
+        out["verify_law"] = nps.verify_law(model.P, model.g)
+    out["bytes_touched"] = bytes_accounting(model, fe, len(model.st_idx))
+    sol = make_solver(U0, S0, 1)
+    solver_arrays = {"U": sol.U.nbytes, "V": sol.V.nbytes, "S": sol.S.nbytes,
+                     "run_temporaries": 7 * n * 6 * 8}  # Fext, R, Vn, acc, dU_prev, Mdof, dU in run()
+    out["bytes_held"] = bytes_held(model, fe, solver_arrays)
+    import resource
+    out["peak_rss_MiB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    out["load_end"] = os.getloadavg()
+    return out
+
+
+# =============================================================================================== parent
+def run_yade(repeat, radius, steps):
+    script = os.path.join(HERE, "yade_peer.sh")
+    env = dict(os.environ, YADE_RADIUS=str(radius), YADE_STEPS=str(steps), YADE_REPEAT=str(repeat))
+    p = subprocess.run(["bash", script], capture_output=True, text=True, env=env)
+    rows = [json.loads(l) for l in p.stdout.splitlines() if l.startswith("{")]
+    if p.returncode != 0 or not rows:
+        return {"error": (p.stderr or p.stdout)[-2000:], "rc": p.returncode}
+    best = {}
+    for r in rows:
+        j = r["threads"]
+        if j not in best or r["contact_steps_per_s"] > best[j]["contact_steps_per_s"]:
+            best[j] = r
+    return {"runs": rows, "best_by_threads": {str(k): v for k, v in best.items()},
+            "command": f"YADE_RADIUS={radius} YADE_STEPS={steps} YADE_REPEAT={repeat} bash benchmarks/yade_peer.sh"}
+
+
+def pair_yade(a, root):
+    """Interleaved lattice/Yade runs: per thread count, K × (lattice cube100 quick run, Yade run)."""
+    pairs = []
+    for t in [int(x) for x in a.threads.split(",")]:
+        for k in range(a.pair_yade):
+            env = dict(os.environ, NUMBA_NUM_THREADS=str(t), OMP_NUM_THREADS=str(t), OPENBLAS_NUM_THREADS=str(t),
+                       PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+            load0 = os.getloadavg()
+            p = subprocess.run([sys.executable, __file__, "--one", f"cube100:{t}", "--steps", str(a.steps), "--repeat",
+                                "1", "--no-numpy", "--cache-dir", a.cache_dir], stdout=subprocess.PIPE, text=True,
+                               env=env, cwd=root)
+            lat = json.loads(p.stdout.strip().splitlines()[-1])
+            envy = dict(os.environ, YADE_THREADS=str(t))
+            script = os.path.join(HERE, "yade_peer.sh")
+            q = subprocess.run(["bash", script], capture_output=True, text=True,
+                               env=dict(envy, YADE_RADIUS=str(a.yade_radius), YADE_STEPS=str(a.yade_steps),
+                                        YADE_REPEAT="1"))
+            rows = [json.loads(l) for l in q.stdout.splitlines() if l.startswith("{")]
+            if not rows:
+                continue
+            y = rows[-1]
+            rec = {"threads": t, "pair": k, "load_before": load0, "yade_contact_steps_per_s": y["contact_steps_per_s"],
+                   "yade_load_before": y.get("load_before")}
+            for name, s in lat["states"].items():
+                rec[f"{name}_strut_steps_per_s"] = s["full_strut_steps_per_s"]
+                rec[f"{name}_ratio_over_yade"] = s["full_strut_steps_per_s"] / y["contact_steps_per_s"]
+            pairs.append(rec)
+            print(f"pair {t} thr #{k}: " + ", ".join(f"{kk} {v:.3g}" for kk, v in rec.items()
+                                                    if isinstance(v, float)), file=sys.stderr, flush=True)
+    return pairs
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cases", default="cube100,cube200")
+    ap.add_argument("--threads", default="1,2")
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--numpy-steps", type=int, default=20)
+    ap.add_argument("--verify-steps", type=int, default=20)
+    ap.add_argument("--cache-dir", default="/tmp/csl_fem_bench")
+    ap.add_argument("--no-yade", action="store_true")
+    ap.add_argument("--yade-radius", type=float, default=1.05e-3)
+    ap.add_argument("--yade-steps", type=int, default=300)
+    ap.add_argument("--no-stream", action="store_true")
+    ap.add_argument("--no-numpy", action="store_true", help="skip the NumPy baseline, its checks and the glue breakdown")
+    ap.add_argument("--states", default="elastic,damaged")
+    ap.add_argument("--pair-yade", type=int, default=0, metavar="K",
+                    help="also K interleaved pairs per thread count: one quick lattice run (cube100, elastic and "
+                         "damaged, no NumPy) then one Yade run, so both see the same machine load")
+    ap.add_argument("--json")
+    ap.add_argument("--merge", nargs="+", metavar="JSON",
+                    help="combine result files (cases of all; stream/yade of the first that has them) into --json")
+    ap.add_argument("--markdown", nargs="+", metavar="JSON", help="print the docs/performance.md table rows")
+    ap.add_argument("--one", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.markdown:
+        print(render_markdown(a.markdown))
+        return
+    if a.merge:
+        out = {"merged_from": a.merge, "runs": [], "cases": []}
+        for p in a.merge:
+            with open(p) as f:
+                d = json.load(f)
+            out["runs"].append({k: d.get(k) for k in ("date", "command", "git", "load_start", "load_end")})
+            out["cases"] += d["cases"]
+            for k in ("stream", "yade"):
+                if k in d and k not in out:
+                    out[k] = d[k]
+        summarize(out)
+        if a.json:
+            with open(a.json, "w") as f:
+                json.dump(out, f, indent=2)
+        return
+    if a.one:
+        case, t = a.one.split(":")
+        print(json.dumps(worker(case, int(t), a.steps, a.repeat, a.numpy_steps, a.verify_steps, a.cache_dir,
+                                not a.no_numpy, tuple(a.states.split(",")))))
+        return
+    out = {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "host_cpus": os.cpu_count(),
+           "command": " ".join([".venv/bin/python", "benchmarks/bench_step.py"] + sys.argv[1:]),
+           "git": _git_info(), "load_start": os.getloadavg(), "cases": []}
+    for case in a.cases.split(","):
+        for t in [int(x) for x in a.threads.split(",")]:
+            env = dict(os.environ, NUMBA_NUM_THREADS=str(t), OMP_NUM_THREADS=str(t), OPENBLAS_NUM_THREADS=str(t),
+                       PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+            cmd = [sys.executable, __file__, "--one", f"{case}:{t}", "--steps", str(a.steps), "--repeat",
+                   str(a.repeat), "--numpy-steps", str(a.numpy_steps), "--verify-steps", str(a.verify_steps),
+                   "--cache-dir", a.cache_dir] + (["--no-numpy"] if a.no_numpy else [])
+            p = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+            if p.returncode != 0:
+                out["cases"].append({"case": case, "threads": t, "error": f"rc={p.returncode}"})
+                continue
+            out["cases"].append(json.loads(p.stdout.strip().splitlines()[-1]))
+    if not a.no_stream:
+        sj = os.path.join(a.cache_dir, "stream.json")
+        subprocess.run([sys.executable, os.path.join(HERE, "stream.py"), "--json", sj], check=True, cwd=ROOT)
+        with open(sj) as f:
+            out["stream"] = json.load(f)
+    if not a.no_yade:
+        out["yade"] = run_yade(a.repeat, a.yade_radius, a.yade_steps)
+    if a.pair_yade:
+        out["yade_pairs"] = pair_yade(a, ROOT)
+    out["load_end"] = os.getloadavg()
+    summarize(out)
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(out, f, indent=2)
+
+
+def summarize(out):
+    """Derived figures: targets, Yade ratio, achieved bandwidth vs STREAM (printed and stored)."""
+    yb = (out.get("yade") or {}).get("best_by_threads", {})
+    st = out.get("stream")
+    dram = {}
+    cache_bw = {}
+    if st:
+        big = max(r["array_MiB"] for r in st["rows"])
+        for r in st["rows"]:
+            if r["array_MiB"] == big:
+                dram[r["numba_threads"]] = r["numba_triad_GBps"]
+            cache_bw.setdefault(r["numba_threads"], 0.0)
+            cache_bw[r["numba_threads"]] = max(cache_bw[r["numba_threads"]], r["numba_triad_GBps"])
+    rows = []
+    for c in out["cases"]:
+        if "error" in c:
+            continue
+        t = c["threads"]
+        bpss = c["bytes_touched"]["compulsory_bytes_per_strut_step"]
+        for name, s in c["states"].items():
+            r = {"case": c["case"], "state": name, "struts": c["n_struts"], "threads": t,
+                 "full_strut_steps_per_s": s["full_strut_steps_per_s"],
+                 "bare_force_strut_steps_per_s": s["bare_force_strut_steps_per_s"],
+                 "glue_fraction": s["glue_fraction"],
+                 "numpy_full_strut_steps_per_s": s.get("numpy_full_strut_steps_per_s", float("nan")),
+                 "ratio_numba_over_numpy_full": s.get("ratio_numba_over_numpy_full", float("nan")),
+                 "ratio_numba_over_numpy_force": s.get("ratio_numba_over_numpy_force", float("nan")),
+                 "bytes_held_per_strut": c["bytes_held"]["total_held_bytes_per_strut"],
+                 "bytes_held_per_strut_without_meso": c["bytes_held"]["total_without_mesostructure_bytes_per_strut"],
+                 "compulsory_bytes_per_strut_step": bpss,
+                 "achieved_GBps_full": bpss * s["full_strut_steps_per_s"] / 1e9,
+                 "achieved_GBps_force": c["bytes_touched"]["force_only_compulsory_bytes_per_strut_step"]
+                 * s["bare_force_strut_steps_per_s"] / 1e9}
+            y = yb.get(str(t))
+            if y:
+                r["yade_contact_steps_per_s"] = y["contact_steps_per_s"]
+                r["ratio_over_yade"] = s["full_strut_steps_per_s"] / y["contact_steps_per_s"]
+            if t in dram:
+                r["stream_dram_GBps"] = dram[t]
+                r["fraction_of_stream_dram"] = r["achieved_GBps_full"] / dram[t]
+                r["lower_bound_step_s_dram"] = bpss * c["n_struts"] / (dram[t] * 1e9)
+                r["stream_best_cache_GBps"] = cache_bw[t]
+                r["fraction_of_stream_cache"] = r["achieved_GBps_full"] / cache_bw[t]
+            rows.append(r)
+            print(f"{r['case']:8s} {name:8s} {r['struts']:7d} {t} thr  {r['full_strut_steps_per_s'] / 1e6:6.2f} M/s "
+                  f"(bare F {r['bare_force_strut_steps_per_s'] / 1e6:6.2f})  NumPy x{r['ratio_numba_over_numpy_full']:.1f}"
+                  + (f"  Yade x{r['ratio_over_yade']:.2f}" if "ratio_over_yade" in r else "")
+                  + f"  {r['achieved_GBps_full']:.1f} GB/s" + (f" ({r['fraction_of_stream_dram'] * 100:.0f} % STREAM)"
+                                                               if "fraction_of_stream_dram" in r else ""))
+    out["summary"] = rows
+    two = [r for r in rows if r["threads"] == 2]
+    out["targets"] = {
+        "ge_10M_strut_steps_per_s_on_2_threads": {r["case"] + ":" + r["state"]: r["full_strut_steps_per_s"] >= 1e7
+                                                  for r in two},
+        "ge_3x_yade": {f"{r['case']}:{r['state']}:{r['threads']}": r.get("ratio_over_yade", 0) >= 3 for r in rows
+                       if "ratio_over_yade" in r},
+        "le_500_bytes_per_strut_total_held": {r["case"]: r["bytes_held_per_strut"] <= 500 for r in rows},
+        "le_500_bytes_per_strut_without_mesostructure": {r["case"]: r["bytes_held_per_strut_without_meso"] <= 500
+                                                          for r in rows},
+    }
+
+
+# =============================================================================================== markdown
+def render_markdown(paths):
+    """Markdown table rows (docs/performance.md) from one or more step*.json files."""
+    lines = ["| case | state | struts | threads | full step: strut-steps/s | bare ForceEvaluator: strut-steps/s | "
+             "glue share | NumPy full step: strut-steps/s | Numba/NumPy | Yade CPM contact-steps/s | ours/Yade | "
+             "bytes held/strut (without meso) | achieved GB/s | % STREAM (DRAM) | % STREAM (best, cache) | load (1 min) |",
+             "|" + "---|" * 16]
+    for p in paths:
+        with open(p) as f:
+            d = json.load(f)
+        if "summary" not in d:
+            summarize(d)
+        loads = {(c["case"], c["threads"]): c for c in d["cases"] if "error" not in c}
+        for r in d["summary"]:
+            c = loads[(r["case"], r["threads"])]
+            ld = c["states"][r["state"]]["full_step_load1"]
+            lines.append(
+                f"| {r['case']} | {r['state']} | {r['struts']:,} | {r['threads']} | "
+                f"{r['full_strut_steps_per_s'] / 1e6:.2f} M | {r['bare_force_strut_steps_per_s'] / 1e6:.2f} M | "
+                f"{r['glue_fraction'] * 100:.0f} % | {r['numpy_full_strut_steps_per_s'] / 1e6:.3f} M | "
+                f"{r['ratio_numba_over_numpy_full']:.1f}× | "
+                + (f"{r['yade_contact_steps_per_s'] / 1e6:.2f} M | {r['ratio_over_yade']:.2f}× | "
+                   if "ratio_over_yade" in r else "– | – | ")
+                + f"{r['bytes_held_per_strut']:.0f} ({r['bytes_held_per_strut_without_meso']:.0f}) | "
+                f"{r['achieved_GBps_full']:.1f} | "
+                + (f"{r['fraction_of_stream_dram'] * 100:.0f} % | {r['fraction_of_stream_cache'] * 100:.0f} % | "
+                   if "fraction_of_stream_dram" in r else "– | – | ")
+                + f"{min(ld):.1f}–{max(ld):.1f} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
