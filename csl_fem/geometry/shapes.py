@@ -671,7 +671,8 @@ class SubRegion(Shape):
                 out.append(Feature("corner", 0.0, -1, None, f.points + self.offset))
             else:
                 s = f.sample
-                out.append(Feature(f.kind, f.measure, f.tag, (lambda s: lambda rng, n: s(rng, n) + self.offset)(s)))
+                out.append(Feature(f.kind, f.measure, f.tag, (lambda s: lambda rng, n: s(rng, n) + self.offset)(s),
+                                   spacing=f.spacing))  # keep a thin notch's finer spacing
         return out
 
     def tets_in_void(self, P, tol):

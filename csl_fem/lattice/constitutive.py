@@ -220,10 +220,9 @@ def stress_update(eN, eL, eM, lam, p, g, s):
     return sN, sL, sM
 
 
-@njit(parallel=True, **_JIT)
-def stress_update_all(eN, eL, eM, lam, P, g, S, sN, sL, sM):
-    """``stress_update`` for every strut (numba prange; strut i reads/writes only row i of S and
-    entry i of sN, sL, sM — no races, result independent of the thread count).
+def _update_all(eN, eL, eM, lam, P, g, S, sN, sL, sM):
+    """``stress_update`` for every strut (strut i reads/writes only row i of S and entry i of sN, sL, sM — no
+    races, result independent of the thread count).
 
     eN, eL, eM, lam : float64[n]; P : float64[n, NP]; g : float64[NG]; S : float64[n, NS] (in place);
     sN, sL, sM : float64[n] outputs [MPa]."""
@@ -235,15 +234,9 @@ def stress_update_all(eN, eL, eM, lam, P, g, S, sN, sL, sM):
         sM[i] = c
 
 
-@njit(**_JIT)
-def stress_update_all_serial(eN, eL, eM, lam, P, g, S, sN, sL, sM):
-    """Serial reference of ``stress_update_all`` (same arguments)."""
-    n = eN.shape[0]
-    for i in range(n):
-        a, b, c = stress_update(eN[i], eL[i], eM[i], lam[i], P[i], g, S[i])
-        sN[i] = a
-        sL[i] = b
-        sM[i] = c
+# one source, two compilations: prange runs as range in the serial reference
+stress_update_all = njit(parallel=True, **_JIT)(_update_all)
+stress_update_all_serial = njit(**_JIT)(_update_all)
 
 
 @njit(**_JIT)
