@@ -16,18 +16,21 @@ Loading arrangement (antisymmetric about the notched section; docs/validation_fo
 
 so that the bending moment vanishes at the notched section: F_1 c/2 = F_2 S/2 → F_2/F_1 = c/S (= 0.05 for c/D = 0.2,
 0.1 for c/D = 0.4; the paper prints F_1/F_2 = c/S, but its numbers F_2 = 0.05 F_1 / 0.1 F_1 are F_2/F_1 = c/S).
-The load is applied by a steel beam (condensed FE region, E = 200 GPa) glued to the specimen on two bearing strips
-centred at x_1, x_2 and pushed by the actuator through a hinge line (a knife edge across the thickness, free rotation
-about z) at x_a, the lever point F_1 (x_a − x_1) = F_2 (x_2 − x_a) → x_a = x_1 + (x_2 − x_1) c/(S + c) = x_m: the
-actuator sits exactly above the notched section. The hinge line is displaced by (0, −δ(t), 0) (soft ramp, displacement
-control) and also holds the assembly in x and z. Supports: rigid rockers (``Platen`` along y, δ = 0, free rotation
-about the support line, frictionless laterally) on the lattice nodes of a bottom strip; in partial mode the outer
-support B is an FE knife-edge line (only u_y = 0) on the left elastic end.
+The load is applied by a steel beam (condensed FE region, E = 200 GPa) resting on two steel rocker pads (triangular
+prisms glued to the specimen's top face at x_1, x_2; pad 1 is hinged to the beam, pad 2 is a roller that transmits
+only u_y) and pushed by the actuator through a hinge line (a knife edge across the thickness) at x_a, the lever point
+F_1 (x_a − x_1) = F_2 (x_2 − x_a) → x_a = x_1 + (x_2 − x_1) c/(S + c) = x_m: the actuator sits exactly above the
+notched section. The hinge line is displaced by (0, −δ(t), 0) (soft ramp, displacement control) and also holds the
+assembly in x and z. Supports: steel rocker pads glued to the bottom face at x_A, x_B, standing on knife edges (only
+u_y = 0: sliding, free rotation); in partial mode support B is a knife-edge line on the left elastic end. The beam,
+the pads (and the right elastic end in partial mode) are condensed separately and assembled into one operator
+(:func:`assemble_condensed`). docs/validation_four_point_shear.md explains why (glued strips upset the lever by 20 %,
+a horizontally fixed pad 2 ties the loading points, rigid platens on lattice nodes punch out).
 
 ``--lattice full``: the whole specimen is lattice. ``--lattice partial``: lattice only in x_m ± a (``--zone``, default
-a = D), elastic FE ends (condensed, E = --E-ends) outside; the right end carries bearing 2, so the steel beam and the
-right end are condensed into one operator (their bearing strips are meshed with identical structured nodes and the
-shared DOFs are condensed out, see :func:`assemble_condensed`).
+a = D), elastic FE ends (condensed, E = --E-ends) outside; the right end carries pad 2, so it is assembled with the
+steel beam and the pads into the same operator (pad 2's base and the end's top strip have identical structured
+nodes; the shared DOFs are condensed out).
 
 Outputs (``--out DIR``, per run ``DIR/D{D}_c{c/D}_{lattice}_seed{s}/``): ``curves.csv`` (t, δ, F, δ_1, F_1, δ_2, F_2,
 support reactions, energies), ``history.csv`` (everything the solver records), PNGs ``F1_delta1.png``,
@@ -340,6 +343,59 @@ def assemble_condensed(parts, kept, ties, kinematic_part, tol=1e-6):
 
 
 # --------------------------------------------------------------------------------------------------- scene
+def make_meso(geo, lattice="full", seed=1, zone=None):
+    """The meso-structure of the whole beam (``lattice="full"``) or of the zone x_m ± a (``"partial"``, a = zone,
+    default D); sets geo["lattice"], geo["x_lattice"]."""
+    from csl_fem.geometry.mesostructure import GenerationOptions, generate
+    from csl_fem.geometry.shapes import Notch, NotchedPrism, four_point_shear_beam
+    D, L, b, xm, wb = geo["D"], geo["L"], geo["b"], geo["x_m"], geo["bearing_width"]
+    if lattice == "full":
+        shape = four_point_shear_beam(D, thickness=b)
+        x_lo, x_hi = 0.0, L
+    elif lattice == "partial":
+        a = float(zone) if zone is not None else D
+        x_lo, x_hi = xm - a, xm + a
+        need = max(abs(geo["x_1"] - xm), abs(geo["x_A"] - xm)) + wb / 2 + 10.0
+        if a < need or x_lo < geo["x_B"] + 20.0 or x_hi > geo["x_2"] - 20.0:
+            raise ValueError(f"lattice zone x_m ± {a:g} mm: it must contain bearing 1 and support A (a ≥ {need:g} mm) "
+                             f"and leave ≥ 20 mm of FE end before support B / bearing 2 (a ≤ {geo['S'] / 2 - 20:g} mm)")
+        base = NotchedPrism((2 * a, D, b), [Notch("y0", geo["a0"], a, geo["notch_width"], along="x"),
+                                            Notch("y1", geo["a0"], a, geo["notch_width"], along="x")])
+        shape = _SubRegionKeepSpacing(base, interfaces=("x0", "x1"), offset=(x_lo, 0.0, 0.0))
+    else:
+        raise ValueError(f"lattice = {lattice!r} is invalid: use 'full' or 'partial'")
+    geo.update(lattice=lattice, x_lattice=(x_lo, x_hi))
+    return generate(shape, options=GenerationOptions(seed=int(seed)))
+
+
+def replot(run_dir):
+    """Redraw ``crack_map.png`` and recompute the crack flags of a finished run from its saved strut fields
+    (``damage_peak``, ``damage_post_peak``) and ``summary.json`` (the meso-structure is regenerated from the seed)."""
+    import meshio
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        s = json.load(f)
+    g = s["geometry"]
+    geo = geometry(g["D"], g["c_over_D"], g["b"])
+    zone = 0.5 * (g["x_lattice"][1] - g["x_lattice"][0]) if s["lattice"] == "partial" else None
+    meso = make_meso(geo, s["lattice"], s["seed"], zone)
+    diss = {}
+    for k in ("damage_peak", "damage_post_peak"):
+        m = meshio.read(os.path.join(run_dir, k, "fields", "struts_00000.vtu"))
+        diss[k] = np.asarray(m.cell_data["dissipated"][0])
+    ttl = f"D = {geo['D']:g} mm, c/D = {geo['c_over_D']:g}, {geo['lattice']}, seed {s['seed']}"
+    crack_figure(os.path.join(run_dir, "crack_map.png"), meso, geo, diss["damage_peak"], diss["damage_post_peak"],
+                 ttl, s["delta_at_peak_mm"], s.get("delta_end_mm", float("nan")))
+    _, c_end = crack_analysis(meso, geo, diss["damage_post_peak"])
+    _, c_pk = crack_analysis(meso, geo, diss["damage_peak"])
+    central = np.abs(meso.contact_point[:, 0] - geo["x_m"]) <= 0.5 * geo["D"]
+    c_end["dissipation_fraction_within_D/2_of_notches"] = float(diss["damage_post_peak"][central].sum()
+                                                                 / max(diss["damage_post_peak"].sum(), 1e-300))
+    s["crack_post_peak"], s["crack_at_peak"] = c_end, c_pk
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:       # keep the summary consistent with the map
+        json.dump(s, f, indent=1, default=float)
+    return {"crack_post_peak": c_end, "crack_at_peak": c_pk}
+
+
 def _SubRegionKeepSpacing(base, interfaces, offset):
     """``shapes.SubRegion`` whose features keep the base shape's per-feature surface-node spacing.
 
@@ -365,36 +421,21 @@ def _SubRegionKeepSpacing(base, interfaces, offset):
 def build_scene(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, zone=None, E_ends=None,
                 nu_ends=None, material=None, lc_patch=5.0, lc_end=None, lc_interface=10.0, bearing_width=None,
                 steel_height=None):
-    """Lattice (full specimen or central zone), model, boundary conditions and FE providers.
+    """Lattice (full specimen or central zone), model and FE regions.
 
-    Returns a dict: geo, meso, model, bcs, steel (the actuator provider), providers, delta2 (callable U → δ_2 at
-    the last forces() call), support names, timing."""
+    Returns a dict: geo, meso, model, bcs (none: every support is an FE region), op (the assembled steel beam + pads
+    [+ right end] operator; the actuator provider is made from it by :func:`_steel_provider`), fmap (its interface
+    groups → lattice faces), providers (support pads [+ left end]), supports (their names), delta2_dofs / recover
+    (δ_2 from the assembled operator), timing."""
     from csl_fem.fe.condensation import condense
     from csl_fem.fe.coupling import couple
     from csl_fem.fe.region import STEEL, ElasticRegionSpec, FERegion
-    from csl_fem.geometry.mesostructure import GenerationOptions, generate
-    from csl_fem.geometry.shapes import Notch, NotchedPrism, SubRegion, four_point_shear_beam
     from csl_fem.lattice.model import build_model
     geo = geometry(D, c_over_D, thickness, bearing_width=bearing_width, steel_height=steel_height)
     D, L, b, xm, wb = geo["D"], geo["L"], geo["b"], geo["x_m"], geo["bearing_width"]
     t0 = time.perf_counter()
-    if lattice == "full":
-        shape = four_point_shear_beam(D, thickness=b)
-        x_lo, x_hi = 0.0, L
-    elif lattice == "partial":
-        a = float(zone) if zone is not None else D
-        x_lo, x_hi = xm - a, xm + a
-        need = max(abs(geo["x_1"] - xm), abs(geo["x_A"] - xm)) + wb / 2 + 10.0
-        if a < need or x_lo < geo["x_B"] + 20.0 or x_hi > geo["x_2"] - 20.0:
-            raise ValueError(f"lattice zone x_m ± {a:g} mm: it must contain bearing 1 and support A (a ≥ {need:g} mm) "
-                             f"and leave ≥ 20 mm of FE end before support B / bearing 2 (a ≤ {geo['S'] / 2 - 20:g} mm)")
-        base = NotchedPrism((2 * a, D, b), [Notch("y0", geo["a0"], a, geo["notch_width"], along="x"),
-                                            Notch("y1", geo["a0"], a, geo["notch_width"], along="x")])
-        shape = _SubRegionKeepSpacing(base, interfaces=("x0", "x1"), offset=(x_lo, 0.0, 0.0))
-    else:
-        raise ValueError(f"lattice = {lattice!r} is invalid: use 'full' or 'partial'")
-    geo.update(lattice=lattice, x_lattice=(x_lo, x_hi))
-    meso = generate(shape, options=GenerationOptions(seed=int(seed)))
+    meso = make_meso(geo, lattice, seed, zone)
+    x_lo, x_hi = geo["x_lattice"]
     model = build_model(meso, material)
     timing = {"lattice_s": time.perf_counter() - t0}
     t1 = time.perf_counter()
@@ -495,9 +536,10 @@ def _steel_provider(scene, history):
 
 
 # ------------------------------------------------------------------------------------------ crack analysis
-def crack_analysis(meso, geo, dissipated, threshold=G_T, cell=None):
-    """Cracked struts (dissipated energy per contact area ≥ ``threshold`` N/mm, i.e. at least a full mode-I
-    meso fracture energy) projected on the x–y plane, binned in cells, 8-connected components.
+def crack_analysis(meso, geo, dissipated, threshold=0.5 * G_T, cell=None):
+    """Cracked struts (dissipated energy per contact area ≥ ``threshold`` N/mm, default half the mode-I meso
+    fracture energy G_t) projected on the x–y plane, binned in cells of ``cell`` mm (default max(4, D/20)),
+    8-connected components. A heuristic summary of the crack pattern; the crack maps are the evidence.
 
     Returns: points (k, 3) (x, y, dissipated per area) and flags: ``connects_notches`` (one component touches
     both notch tips), ``top_tip_to_bottom`` / ``bottom_tip_to_top`` (the component of a notch tip reaches the
@@ -526,11 +568,29 @@ def crack_analysis(meso, geo, dissipated, threshold=G_T, cell=None):
     xm, a0 = geo["x_m"], geo["a0"]
     tip_bot = comps_near(xm, a0)            # tip of the notch cut from the bottom
     tip_top = comps_near(xm, D - a0)        # tip of the notch cut from the top
-    rows_top = set(int(v) for v in np.unique(lab[:, -1]) if v > 0)    # cells touching y = D
-    rows_bot = set(int(v) for v in np.unique(lab[:, 0]) if v > 0)     # cells touching y = 0
+    # cells touching y = D / y = 0 away from the notch column (damage along the notch faces does not count)
+    xc = x_lo + (np.arange(nx) + 0.5) * h
+    away = np.abs(xc - xm) > geo["notch_width"] / 2 + 2 * h
+    rows_top = set(int(v) for v in np.unique(lab[away, -1]) if v > 0)
+    rows_bot = set(int(v) for v in np.unique(lab[away, 0]) if v > 0)
     top_to_bottom = bool(tip_top & rows_bot)
     bottom_to_top = bool(tip_bot & rows_top)
-    return pts, {"connects_notches": bool(tip_top & tip_bot), "top_tip_to_bottom": top_to_bottom,
+    # the two branches either side of the notch column: dissipated energy and how far the fully cracked struts
+    # (≥ G_t per unit area) reach towards the face opposite to their notch
+    Pall = meso.contact_point
+    dis = np.asarray(dissipated)
+    col = geo["notch_width"] / 2 + 2.0
+    branches = {}
+    for nm, side in (("left", Pall[:, 0] < xm - col), ("right", Pall[:, 0] > xm + col)):
+        full = side & (d >= G_T)
+        ys = Pall[full, 1]
+        branches[nm] = {"W_d_Nmm": float(dis[side].sum()), "n_fully_cracked": int(full.sum()),
+                        "y_min_mm": float(ys.min()) if ys.size else float("nan"),
+                        "y_max_mm": float(ys.max()) if ys.size else float("nan")}
+    wl, wr = branches["left"]["W_d_Nmm"], branches["right"]["W_d_Nmm"]
+    branches["energy_ratio_major_minor"] = float(max(wl, wr) / max(min(wl, wr), 1e-300))
+    return pts, {"branches": branches,
+                 "connects_notches": bool(tip_top & tip_bot), "top_tip_to_bottom": top_to_bottom,
                  "bottom_tip_to_top": bottom_to_top, "n_through_cracks": int(top_to_bottom) + int(bottom_to_top),
                  "n_cracked_struts": int(sel.sum()), "threshold_N_per_mm": float(threshold), "cell_mm": h}
 
@@ -541,8 +601,8 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
             stop_drop=0.3, stop_after=2.0, out=None, E_ends=None, progress=False, material=None, verbose=True,
             ):
     """One simulation; returns (summary dict, history dict)."""
-    from csl_fem.fe.coupling import coupled_static_solution, frequency_range
-    from csl_fem.io.results import FieldWriter, strut_fields
+    from csl_fem.fe.coupling import coupled_static_solution
+    from csl_fem.io.results import strut_fields
     from csl_fem.solver.explicit import ExplicitSolver
     from csl_fem.solver.loading import PiecewiseLinear
     wall0 = time.perf_counter()
@@ -673,7 +733,7 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
         "F1_at_peak_kN": float(F1[k]) / 1e3, "F2_at_peak_kN": float(F2[k]) / 1e3,
         "delta_at_peak_mm": float(delta[k]), "delta1_at_peak_mm": float(h["delta_1"][k]),
         "nominal_strength_MPa": Fp / bD, "nominal_shear_strength_MPa": float(F1[k] - F2[k]) / (geo["b"] * geo["ligament"]),
-        "F_end_over_peak": float(F[post_idx] / Fp), "softening": bool(F[post_idx] < 0.7 * Fp),
+        "F_end_over_peak": float(F[post_idx] / Fp), "delta_end_mm": float(delta[post_idx]), "softening": bool(F[post_idx] < 0.7 * Fp),
         "F2_over_F1_prepeak": ratio_el, "lever_ratio": geo["lever_ratio_F2_over_F1"],
         "lever_ratio_error_prepeak": ratio_el / geo["lever_ratio_F2_over_F1"] - 1.0,
         "equilibrium_error_prepeak": eq_el,
@@ -767,7 +827,7 @@ def crack_figure(path, meso, geo, diss_peak, diss_end, title, d_peak, d_end):
     from csl_fem.io.plots import _plt
     plt = _plt()
     D, L = geo["D"], geo["L"]
-    fig, axes = plt.subplots(2, 1, figsize=(9, 2 * (1.4 + 7 * D / L)))
+    fig, axes = plt.subplots(2, 1, figsize=(9, 2 * (1.0 + 8 * D / L)))
     xm, w, a0 = geo["x_m"], geo["notch_width"], geo["a0"]
     nb = [((xm - w / 2, 0, 0), (xm + w / 2, a0, 1)), ((xm - w / 2, D - a0, 0), (xm + w / 2, D, 1))]
     for ax, dd, lab in ((axes[0], diss_peak, f"at peak (δ = {d_peak * 1e3:.0f} µm)"),
@@ -775,7 +835,13 @@ def crack_figure(path, meso, geo, diss_peak, diss_end, title, d_peak, d_end):
         if dd is None:
             ax.set_visible(False)
             continue
-        plots.crack_map(None, meso, dd, plane=(0, 1), title=f"{title}: {lab}", ax=ax, notch_boxes=nb)
+        # colour scale capped at the 99th percentile of the cracked struts (a few crushed struts under a pad would
+        # otherwise set the scale), shown from 0.2 G_t per unit area
+        dpa = np.asarray(dd) / np.maximum(meso.area, 1e-12)
+        cr = dpa[dpa >= 0.2 * G_T]
+        cap = float(np.percentile(cr, 99)) if cr.size else 1.0
+        plots.crack_map(None, meso, np.minimum(dpa, cap) * meso.area, plane=(0, 1), title=f"{title}: {lab}", ax=ax,
+                        notch_boxes=nb, threshold=min(1.0, 0.2 * G_T / cap))
         ax.plot([0, L, L, 0, 0], [0, 0, D, D, 0], "k-", lw=0.6)
         s = 0.06 * D
         for xs in (geo["x_A"], geo["x_B"]):
@@ -793,6 +859,70 @@ def crack_figure(path, meso, geo, diss_peak, diss_end, title, d_peak, d_end):
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+# ---------------------------------------------------------------------------------------- comparison figures
+def compare_figures(run_dirs, prefix):
+    """Comparison PNGs over finished runs (their curves.csv + summary.json): ``{prefix}F1_delta1.png`` (F_1–δ_1,
+    Fig. 8b), ``{prefix}F_delta.png`` (F–δ, Fig. 10a), ``{prefix}F12.png`` (F_1–δ_1 and F_2–δ_2, Fig. 11a,b),
+    ``{prefix}size_effect.png`` (σ_N = F/(bD) against D, per c/D). Returns the list of files."""
+    from csl_fem.io.plots import _plt
+    plt = _plt()
+    runs = []
+    for d in run_dirs:
+        with open(os.path.join(d, "summary.json")) as f:
+            s = json.load(f)
+        cur = np.genfromtxt(os.path.join(d, "curves.csv"), delimiter=",", names=True)
+        runs.append((s, cur))
+    lab = lambda s: (f"D={s['D']:g}, c/D={s['c_over_D']:g}, {s['lattice']}, seed {s['seed']}, "
+                     f"v={s['rate_mm_per_s']:.0f} mm/s")
+    files = []
+    for name, xk, yk, xl, yl in (("F1_delta1", "delta1_mm", "F1_N", "δ_1 [mm]", "F_1 [kN]"),
+                                 ("F_delta", "delta_mm", "F_N", "δ (actuator) [mm]", "F = F_1 + F_2 [kN]")):
+        fig, ax = plt.subplots(figsize=(6.4, 4.4))
+        for s, c in runs:
+            ax.plot(c[xk], c[yk] / 1e3, label=lab(s))
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fn = f"{prefix}{name}.png"
+        fig.savefig(fn, dpi=120)
+        plt.close(fig)
+        files.append(fn)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for s, c in runs:
+        axes[0].plot(c["delta1_mm"], c["F1_N"] / 1e3, label=lab(s))
+        axes[1].plot(c["delta2_mm"], c["F2_N"] / 1e3, label=lab(s))
+    for ax, xl, yl in ((axes[0], "δ_1 [mm]", "F_1 [kN]"), (axes[1], "δ_2 [mm]", "F_2 [kN]")):
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fn = f"{prefix}F12.png"
+    fig.savefig(fn, dpi=120)
+    plt.close(fig)
+    files.append(fn)
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for cd in sorted({s["c_over_D"] for s, _ in runs}):
+        pts = sorted((s["D"], s["nominal_strength_MPa"], s["lattice"]) for s, _ in runs if s["c_over_D"] == cd)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o", label=f"c/D = {cd:g}")
+        for D_, sn, lt in pts:
+            ax.annotate(lt[0], (D_, sn), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    ax.set_xscale("log")
+    ax.set_xlabel("D [mm]")
+    ax.set_ylabel("σ_N = F_peak/(bD) [MPa]")
+    ax.set_title("nominal strength (f: full lattice, p: partial)", fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fn = f"{prefix}size_effect.png"
+    fig.savefig(fn, dpi=120)
+    plt.close(fig)
+    files.append(fn)
+    return files
 
 
 # ------------------------------------------------------------------------------------------------------ CLI
@@ -828,7 +958,17 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="output directory")
     ap.add_argument("--json", default=None, help="summary JSON")
     ap.add_argument("--progress", action="store_true")
+    ap.add_argument("--replot", nargs="+", metavar="RUN_DIR", help="only redraw the crack maps of finished runs")
+    ap.add_argument("--compare", nargs="+", metavar="RUN_DIR", help="only draw comparison figures of finished runs")
+    ap.add_argument("--fig-prefix", dest="fig_prefix", default="fps_", help="file prefix of the --compare figures")
     a = ap.parse_args(argv)
+    if a.compare:
+        print("\n".join(compare_figures(a.compare, a.fig_prefix)))
+        return 0
+    if a.replot:
+        for d in a.replot:
+            print(d, json.dumps(replot(d)))
+        return 0
     D, thick = a.D, a.thickness or THICKNESS
     if a.smoke:
         D, thick = SMOKE["D"], a.thickness or SMOKE["thickness"]
