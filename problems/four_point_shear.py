@@ -347,7 +347,7 @@ def make_meso(geo, lattice="full", seed=1, zone=None):
     """The meso-structure of the whole beam (``lattice="full"``) or of the zone x_m ± a (``"partial"``, a = zone,
     default D); sets geo["lattice"], geo["x_lattice"]."""
     from csl_fem.geometry.mesostructure import GenerationOptions, generate
-    from csl_fem.geometry.shapes import Notch, NotchedPrism, four_point_shear_beam
+    from csl_fem.geometry.shapes import Notch, NotchedPrism, SubRegion, four_point_shear_beam
     D, L, b, xm, wb = geo["D"], geo["L"], geo["b"], geo["x_m"], geo["bearing_width"]
     if lattice == "full":
         shape = four_point_shear_beam(D, thickness=b)
@@ -361,7 +361,7 @@ def make_meso(geo, lattice="full", seed=1, zone=None):
                              f"and leave ≥ 20 mm of FE end before support B / bearing 2 (a ≤ {geo['S'] / 2 - 20:g} mm)")
         base = NotchedPrism((2 * a, D, b), [Notch("y0", geo["a0"], a, geo["notch_width"], along="x"),
                                             Notch("y1", geo["a0"], a, geo["notch_width"], along="x")])
-        shape = _SubRegionKeepSpacing(base, interfaces=("x0", "x1"), offset=(x_lo, 0.0, 0.0))
+        shape = SubRegion(base, interfaces=("x0", "x1"), offset=(x_lo, 0.0, 0.0))
     else:
         raise ValueError(f"lattice = {lattice!r} is invalid: use 'full' or 'partial'")
     geo.update(lattice=lattice, x_lattice=(x_lo, x_hi))
@@ -394,28 +394,6 @@ def replot(run_dir):
     with open(os.path.join(run_dir, "summary.json"), "w") as f:       # keep the summary consistent with the map
         json.dump(s, f, indent=1, default=float)
     return {"crack_post_peak": c_end, "crack_at_peak": c_pk}
-
-
-def _SubRegionKeepSpacing(base, interfaces, offset):
-    """``shapes.SubRegion`` whose features keep the base shape's per-feature surface-node spacing.
-
-    ``SubRegion.features`` rebuilds each Feature without its ``spacing``, so a thin notch inside a lattice zone loses
-    its reduced spacing (notch width w instead of 2ξd_a, docs/geometry.md "Thin notches"): tetrahedra straddle the
-    notch, are removed, and leave holes in the surface next to it (the support pad at x_m + c/2 then finds no
-    lattice triangle). Requested fix in csl_fem/geometry/shapes.py (see docs/validation_four_point_shear.md)."""
-    from csl_fem.geometry.shapes import Feature, SubRegion
-
-    class _Sub(SubRegion):
-        def features(self, spacing):
-            out = []
-            for f in self.base.features(spacing):
-                if f.kind == "corner":
-                    out.append(Feature("corner", 0.0, -1, None, f.points + self.offset))
-                else:
-                    smp = (lambda s_: lambda rng, n: s_(rng, n) + self.offset)(f.sample)
-                    out.append(Feature(f.kind, f.measure, f.tag, smp, spacing=f.spacing))
-            return out
-    return _Sub(base, interfaces=interfaces, offset=offset)
 
 
 def build_scene(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, zone=None, E_ends=None,
