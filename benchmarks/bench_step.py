@@ -145,36 +145,54 @@ def bytes_held(model, fe, solver_arrays):
             "state_S_bytes_per_strut": sol["S"] / ns}
 
 
-# =============================================================================================== fused glue (recommendation)
-def _fused_kernel():
+# =============================================================================================== glue breakdown
+def _glue_kernels():
     import numba
 
     @numba.njit(parallel=True, cache=True, nogil=True)
-    def fused_update(F, Fext, mass, Jinv, V, a, b, Vn):
-        """Free-DOF central-difference update, eq. (14), in one pass (what explicit.py lines 'free DOFs' do)."""
-        for i in numba.prange(F.shape[0]):
-            im = 1.0 / mass[i]
-            for c in range(3):
-                Vn[i, c] = V[i, c] * a + b * ((Fext[i, c] - F[i, c]) * im)
+    def free_update_par(V, Vn, F, Fext, mass, Jinv, a, b):
+        """csl_fem.solver.integrator.free_update with prange (same arithmetic), to measure what a parallel
+        free-DOF update would give on 2 threads."""
+        for i in numba.prange(V.shape[0]):
+            im = b / mass[i]
+            for d in range(3):
+                Vn[i, d] = a * V[i, d] + im * (Fext[i, d] - F[i, d])
             r0 = Fext[i, 3] - F[i, 3]
             r1 = Fext[i, 4] - F[i, 4]
             r2 = Fext[i, 5] - F[i, 5]
-            for c in range(3):
-                Vn[i, 3 + c] = V[i, 3 + c] * a + b * (Jinv[i, c, 0] * r0 + Jinv[i, c, 1] * r1 + Jinv[i, c, 2] * r2)
+            for d in range(3):
+                Vn[i, 3 + d] = a * V[i, 3 + d] + b * (Jinv[i, d, 0] * r0 + Jinv[i, d, 1] * r1 + Jinv[i, d, 2] * r2)
 
     @numba.njit(parallel=True, cache=True, nogil=True)
-    def advance(U, Vn, dt):
+    def advance_par(U, Vn, dt, dU):
         for i in numba.prange(U.shape[0]):
-            for c in range(6):
-                U[i, c] += dt * Vn[i, c]
+            for d in range(6):
+                x = dt * Vn[i, d]
+                dU[i, d] = x
+                U[i, d] += x
 
-    return fused_update, advance
+    @numba.njit(cache=True, nogil=True)
+    def energies_one_pass(vol, S):
+        """W_N, W_T, D_N, D_T in one pass over the state rows (ExplicitSolver._energies does 4 strided passes)."""
+        wn = wt = dn = dtt = 0.0
+        for s in range(S.shape[0]):
+            v = vol[s]
+            wn += v * S[s, 9]
+            wt += v * S[s, 10]
+            dn += v * S[s, 11]
+            dtt += v * S[s, 12]
+        return wn, wt, dn, dtt
+
+    return free_update_par, advance_par, energies_one_pass
 
 
 def glue_breakdown(sol, F, repeat):
-    """Time each statement of the integrator/BC glue of ExplicitSolver.run (same arrays, same shapes), and the
-    recommended replacements. Seconds per call, best of ``repeat`` × inner loop."""
+    """Seconds per call (best of ``repeat`` × 20) of the pieces of ExplicitSolver.run outside ForceEvaluator, on the
+    solver's own arrays: the current kernels of csl_fem.solver.integrator, the platen steps, the energies (every
+    ``output_every`` steps), and candidate replacements defined above. Also the NumPy statements the solver used
+    before commit 529ff83 ('legacy', re-created here) for the record of what that change gained."""
     import numpy as np
+    from csl_fem.lattice.constitutive import S_DN, S_DT, S_WN, S_WT
     m = sol.m
     n = m.n_nodes
     mass, Jinv = m.mass, m.inertia_inv
@@ -184,95 +202,73 @@ def glue_breakdown(sol, F, repeat):
     R = np.zeros((n, 6))
     Vn = np.zeros((n, 6))
     acc = np.zeros((n, 6))
+    dU = np.zeros((n, 6))
     dU_prev = np.zeros((n, 6))
     V = sol.V.copy() + 1e-3
     U = sol.U.copy()
     con = sol.constrained
+    con_idx = np.flatnonzero(con)
+    Mdof_con = np.ascontiguousarray(Mdof.ravel()[con_idx])
+    load_idx = np.zeros(0, dtype=np.int64)
     a, b, dt = 1.0, sol.dt, sol.dt
     inner = 20
-    res = {}
+    cur, cand, legacy = {}, {}, {}
 
-    def T(name, f):
-        res[name] = _best(f, repeat, inner)[0]
+    def T(d, name, f):
+        f()
+        d[name] = _best(f, repeat, inner)[0]
 
-    T("external_zero (out[:] = 0)", lambda: sol._external(0.0, Fext))
-    T("subtract Fext-F -> acc", lambda: np.subtract(Fext, F, out=acc))
-    # the next two statements work in place: acc is reset from F before each (the reset is timed apart and
-    # subtracted), so that repeating them does not overflow
-    T("_reset", lambda: np.subtract(Fext, F, out=acc))
-    def div():
-        np.subtract(Fext, F, out=acc)
-        acc[:, :3] /= mass[:, None]
-    T("acc[:, :3] /= mass", div)
-    def ein():
-        np.subtract(Fext, F, out=acc)
-        acc[:, 3:] = np.einsum("nij,nj->ni", Jinv, acc[:, 3:])
-    T("einsum Jinv (n,3,3) x acc", ein)
-    reset = res.pop("_reset")
-    res["acc[:, :3] /= mass"] -= reset
-    res["einsum Jinv (n,3,3) x acc"] -= reset
-    T("Vn = a V", lambda: np.multiply(V, a, out=Vn))
-    def vpb():
-        nonlocal Vn
-        Vn += b * acc
-    T("Vn += b*acc (temporary)", vpb)
-    def rz():
-        R[:] = 0.0
-    T("R[:] = 0", rz)
-    def fixed():
-        for bc in sol.fixed:
-            for d in bc.dofs:
-                Vn[bc.nodes, d] = 0.0
-    T("fixed DOFs (fancy index)", fixed)
     def plat():
         for ps in sol.platens:
             sol._platen_step(ps, 0.0, F, Fext, a, b, Vn, R)
-    T("platen steps (2 platens)", plat)
+    try:
+        from csl_fem.solver import integrator as integ
+        T(cur, "integrator.free_update (serial)", lambda: integ.free_update(V, Vn, F, Fext, mass, Jinv, a, b))
+        T(cur, "fixed DOFs (flat index)", lambda: Vn.ravel().__setitem__(con_idx, 0.0))
+        T(cur, "platen steps (2 platens, NumPy)", plat)
+        T(cur, "integrator.reactions", lambda: integ.reactions(con_idx, Mdof_con, Vn, V, F, Fext, a, b, R))
+        T(cur, "integrator.dot_at x4 (work)", lambda: (integ.dot_at(con_idx, R, dU_prev), integ.dot_at(load_idx, Fext, dU_prev),
+                                                      integ.dot_at(con_idx, R, dU), integ.dot_at(load_idx, Fext, dU)))
+        T(cur, "integrator.advance (serial)", lambda: integ.advance(U, Vn, dt, dU))
+        cur["sum_per_step"] = sum(cur.values())
+        T(cur, "_energies + mean_kinetic (every output_every steps)",
+          lambda: (sol._energies(V, Vn), integ.mean_kinetic(V, Vn, mass, m.inertia)))
+        cur["energies_per_step_at_output_every"] = cur["_energies + mean_kinetic (every output_every steps)"] / sol.output_every
+        fpar, apar, e1 = _glue_kernels()
+        T(cand, "free_update with prange", lambda: fpar(V, Vn, F, Fext, mass, Jinv, a, b))
+        T(cand, "advance with prange", lambda: apar(U, Vn, dt, dU))
+        T(cand, "W_N, W_T, D_N, D_T in one pass (numba)", lambda: e1(m.volume, sol.S))
+        T(cand, "W_N, W_T, D_N, D_T as in _energies (4 strided vol @ S[:, c])",
+          lambda: [float(m.volume @ sol.S[:, c]) for c in (S_WN, S_WT, S_DN, S_DT)])
+    except ImportError:
+        cur["error"] = "csl_fem.solver.integrator not found (solver before 529ff83)"
+
+    # legacy NumPy statements (explicit.py before 529ff83), same arrays
+    T(legacy, "out[:] = 0 (external)", lambda: Fext.__setitem__(slice(None), 0.0))
+    T(legacy, "_reset", lambda: np.subtract(Fext, F, out=acc))
+    def div():
+        np.subtract(Fext, F, out=acc)
+        acc[:, :3] /= mass[:, None]
+    T(legacy, "np.subtract + acc[:, :3] /= mass", div)
+    def ein():
+        np.subtract(Fext, F, out=acc)
+        acc[:, 3:] = np.einsum("nij,nj->ni", Jinv, acc[:, 3:])
+    T(legacy, "einsum Jinv (n,3,3) x acc", ein)
+    legacy["einsum Jinv (n,3,3) x acc"] -= legacy.pop("_reset")   # the subtract is counted in the line above
+    T(legacy, "Vn = a V; Vn += b*acc", lambda: (np.multiply(V, a, out=Vn), Vn.__iadd__(b * acc)))
+    T(legacy, "R[:] = 0", lambda: R.__setitem__(slice(None), 0.0))
     def rcon():
         R[con] = (Mdof[con] * (Vn[con] - a * V[con]) / b - Fext[con] + F[con])
-    T("R[con] = ... (boolean masks on (n,6))", rcon)
-    holder = {}
-    def fw():
-        holder["f"] = Fext + R
-        return float(np.vdot(holder["f"], dU_prev))
-    T("f = Fext + R; vdot(f, dU_prev)", fw)
+    T(legacy, "R[con] = ... (boolean masks on (n,6))", rcon)
+    T(legacy, "f = Fext + R; vdot(f, dU_prev)", lambda: float(np.vdot(Fext + R, dU_prev)))
     def du():
-        dU = dt * Vn
-        float(np.vdot(holder["f"], dU))
-        U.__iadd__(dU)
-    T("dU = dt*Vn; vdot; U += dU", du)
-    res["sum_of_statements"] = sum(v for k, v in res.items())
-    # energies every output step (called twice there)
-    T("_energies (x1; run() calls it 2x every output_every steps)", lambda: sol._energies(V, V))
-
-    # recommended: one fused kernel for the free-DOF update, flat constrained indices, work over constrained DOFs
-    fused_update, advance = _fused_kernel()
-    Vn2 = np.zeros_like(Vn)
-    fused_update(F, Fext, mass, Jinv, V, a, b, Vn2)
-    advance(U, Vn2, dt)
-    # check: the fused update equals the solver's statements
-    np.subtract(Fext, F, out=acc)
-    acc[:, :3] /= mass[:, None]
-    acc[:, 3:] = np.einsum("nij,nj->ni", Jinv, acc[:, 3:])
-    Vn_ref = V * a + b * acc
-    fused_err = float(np.max(np.abs(Vn2 - Vn_ref)) / max(np.max(np.abs(Vn_ref)), 1e-300))
-    ci = np.flatnonzero(con.ravel())
-    Mci = Mdof.ravel()[ci]
-    new = {}
-
-    def TN(name, f):
-        new[name] = _best(f, repeat, inner)[0]
-
-    TN("fused free-DOF update (numba)", lambda: fused_update(F, Fext, mass, Jinv, V, a, b, Vn2))
-    def rflat():
-        Rf = R.reshape(-1)
-        Rf[ci] = Mci * (Vn2.reshape(-1)[ci] - a * V.reshape(-1)[ci]) / b + F.reshape(-1)[ci]
-        return float(Rf[ci] @ dU_prev.reshape(-1)[ci])
-    TN("R on flat constrained indices + work over them", rflat)
-    TN("U += dt*Vn (numba)", lambda: advance(U, Vn2, dt))
-    TN("platen steps (2 platens)", plat)
-    new["sum"] = sum(new.values())
-    return {"current_s": res, "recommended_s": new, "fused_update_rel_err": fused_err}
+        d = dt * Vn
+        float(np.vdot(Fext + R, d))
+        U.__iadd__(d)
+    T(legacy, "dU = dt*Vn; vdot; U += dU", du)
+    T(legacy, "platen steps (2 platens, NumPy)", plat)
+    legacy["sum_per_step"] = sum(legacy.values())
+    return {"current_s": cur, "candidates_s": cand, "legacy_numpy_glue_s": legacy}
 
 
 # =============================================================================================== worker
@@ -312,6 +308,7 @@ def worker(case, threads, steps, repeat, numpy_steps, verify_steps, cache_dir, n
     t0 = time.perf_counter()
     meso = load_meso(case, cache_dir)
     model = build_model(meso)
+    model_nc = build_model(meso, use_confinement=False)
     out["setup_s"] = time.perf_counter() - t0
     ns, n = model.n_struts, model.n_nodes
     out.update(n_struts=ns, n_nodes=n, n_tets=len(model.tets), n_strut_tet_pairs=int(len(model.st_idx)))
@@ -395,6 +392,10 @@ def worker(case, threads, steps, repeat, numpy_steps, verify_steps, cache_dir, n
         inner = max(3, int(0.3 / max(walls[k], 1e-4)))
         st["bare_force_s"], st["bare_force_s_median"] = _best(lambda: fe(Ub, Sb), repeat, inner)
         st["bare_force_strut_steps_per_s"] = ns / st["bare_force_s"]
+        # the same evaluation without confinement (no tet strains, λ = 0): the cost of eq. (12)'s λ
+        fe0 = ForceEvaluator(model_nc)
+        Sc = Sb.copy()
+        st["bare_force_no_confinement_s"] = _best(lambda: fe0(Ub, Sc), repeat, inner)[0]
         m = model
         st["kernel_s"] = {
             "tet_strains": _best(lambda: kin.tet_strains(Ub, m.tets, m.grads, fe.tet_eps), repeat, inner)[0],
@@ -529,7 +530,7 @@ def main():
                 d = json.load(f)
             out["runs"].append({k: d.get(k) for k in ("date", "command", "git", "load_start", "load_end")})
             out["cases"] += d["cases"]
-            for k in ("stream", "yade"):
+            for k in ("stream", "yade", "yade_pairs"):
                 if k in d and k not in out:
                     out[k] = d[k]
         summarize(out)
