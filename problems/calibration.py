@@ -282,7 +282,7 @@ def run_fracture(seed, cfg, material, mass_scale=1.0, rate=None, drop=0.02, conf
            "d_max_mm": cfg["d_max"], "notch_depth_mm": cfg["notch_depth"], "notch_width_mm": cfg["notch_width"],
            **_quasi_static(h, k, h["time"][k], transit), **_common(res, model, meso, tb)}
     curve = {"x": delta, "y": F / 1e3, "xlabel": "platen displacement δ [mm]", "ylabel": "F [kN]", "hist": h,
-             "peak": (dp, Fp / 1e3), "d_end": d_end}
+             "peak": (dp, Fp / 1e3), "d_end": d_end, "drop": drop}
     return out, curve
 
 
@@ -315,8 +315,12 @@ def _plot(path, curves, title, test):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    if test == "elastic":
+    ax2 = None
+    if test in ("elastic", "fracture"):
         fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10.5, 4.4), dpi=110)
+    else:
+        fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
+    if test == "elastic":
         for lab, cv in curves:
             zc, un, slope, Lz = cv["profile"]
             line, = ax2.plot(zc, un, "o-", ms=3, lw=1, label=lab)
@@ -328,32 +332,97 @@ def _plot(path, curves, title, test):
         ax2.set_xlabel("z [mm]")
         ax2.set_ylabel("mean u_z / (platen strain × L) [-]")
         ax2.set_title("displacement profile (dashed: interior affine fit)", fontsize=10)
-        ax2.grid(alpha=0.3)
-        ax2.legend(fontsize=8)
-    else:
-        fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
+    x_right = 0.0
     for lab, cv in curves:
         if test == "elastic":
             e_pl, e_in, sig = cv["final"]
             ax.plot([0, e_in], [0, sig], ":", color="0.4", lw=1)
             ax.plot([e_in], [sig], "s", color="0.4", ms=4,
                     label="interior strain (affine fit)" if lab == curves[0][0] else None)
-        line, = ax.plot(cv["x"][1:], cv["y"][1:], lw=1.3, label=lab)
+        ls = "--" if "half rate" in lab else "-"
+        line, = ax.plot(cv["x"][1:], cv["y"][1:], ls, lw=1.3, label=lab)
         if "peak" in cv:
             ax.plot(*cv["peak"], "o", color=line.get_color(), ms=4)
-        if test == "fracture" and "d_end" in cv:
+        if test == "fracture":
             m = cv["x"] <= cv["d_end"]
-            ax.fill_between(cv["x"][m], 0, cv["y"][m], color=line.get_color(), alpha=0.08)
+            ax.fill_between(cv["x"][m], 0, cv["y"][m], color=line.get_color(), alpha=0.06)
+            x_right = max(x_right, cv["d_end"])
+            yp = cv["peak"][1]
+            ax2.semilogy(cv["x"][1:], np.maximum(np.abs(cv["y"][1:]) / yp, 1e-4), ls, lw=1.1,
+                         color=line.get_color(), label=lab)
+            ax2.axvline(cv["d_end"], color=line.get_color(), lw=0.6, ls=":")
+    if test == "fracture":
+        ax.set_xlim(0, min(1.6 * x_right, curves[0][1]["x"][-1]))
+        frac = curves[0][1].get("drop", 0.02)
+        ax2.axhline(frac, color="k", lw=0.8, ls=":")
+        ax2.set_ylim(1e-3, 1.5)
+        ax2.set_xlabel(curves[0][1]["xlabel"])
+        ax2.set_ylabel("|F| / F_peak [-]")
+        ax2.set_title(f"tail; dotted: {100 * frac:g} % of the peak and the end of the G_F integral", fontsize=9)
+    else:
+        ax.set_xlim(left=0)
     ax.set_xlabel(curves[0][1]["xlabel"])
     ax.set_ylabel(curves[0][1]["ylabel"])
     ax.set_title(title, fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.set_xlim(left=0)
-    ax.legend(fontsize=8)
+    for a in (ax, ax2):
+        if a is not None:
+            a.grid(alpha=0.3)
+            a.legend(fontsize=8)
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path)
     plt.close(fig)
+
+
+def _read_csv(path):
+    import csv
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    return {k: np.array([float(r[i]) for r in rows[1:]]) for i, k in enumerate(rows[0])}
+
+
+def replot(json_path, out, figures=None, tag=None):
+    """Redraw the combined PNG of a finished run from its JSON summary and the history CSVs in ``out``
+    (compression, tension, fracture; the elastic figure needs the final displacement field: rerun it)."""
+    js = __import__("json").load(open(json_path))
+    test, cfg = js["test"], js["specimen"]
+    if test == "elastic":
+        raise SystemExit("--replot: the elastic figure needs the final displacements; rerun the test (30 s)")
+    runs = [(r, False) for r in js["per_seed"]]
+    if js.get("rate_check"):
+        base = {(r["seed"], r.get("lateral")): r for r in js["per_seed"]}
+        for rc in js["rate_check"]["runs"]:
+            runs.append((base[(js["rate_check"]["seed"], rc["lateral"])], True))
+    curves = []
+    for r, half in runs:
+        var = r.get("lateral") if test == "compression" else None
+        name = f"{test}_seed{r['seed']}" + (f"_{var}" if var else "") + ("_halfrate" if half else "")
+        h = _read_csv(os.path.join(out, name + ".csv"))
+        delta, F = su.platen_curve(h)
+        lab = f"seed {r['seed']}" + (f", lateral={var}" if var else "") + (", half rate" if half else "")
+        if test == "compression":
+            Lz, A = cfg["size"][2], cfg["size"][0] * cfg["size"][1]
+            k, Fp, dp = su.peak(delta, F, sign=-1.0)
+            cv = {"x": -delta / Lz, "y": -F / A, "xlabel": "platen strain δ/L [-]", "ylabel": "σ = F/A [MPa]",
+                  "peak": (dp / Lz, Fp / A)}
+        else:
+            k, Fp, dp = su.peak(delta, F)
+            cv = {"x": delta, "y": F / 1e3, "xlabel": "platen displacement δ [mm]", "ylabel": "F [kN]",
+                  "peak": (dp, Fp / 1e3)}
+            if test == "fracture":
+                _, d_end, _, _ = su.work_until_drop(delta, F, frac=r.get("drop_fraction", 0.02))
+                cv["d_end"], cv["drop"] = d_end, r.get("drop_fraction", 0.02)
+        curves.append((lab, cv))
+    n = len(js["seeds"])
+    title = (f"{test}{' (smoke)' if js['smoke'] else ''}: " +
+             ", ".join(f"{k} = {v:.3g}" + (f" ± {js['std'][k]:.2g}" if n > 1 else "")
+                       for k, v in js["mean"].items() if k in (js["key"], "f_c_frictionless_MPa")) +
+             f" ({n} seed{'s' if n > 1 else ''})")
+    tag = tag or js.get("tag")
+    for d in (out, figures):
+        if d:
+            _plot(os.path.join(d, f"calibration_{test}{'_smoke' if js['smoke'] else ''}{'_' + tag if tag else ''}.png"),
+                  curves, title + (f" [{tag}]" if tag else ""), test)
 
 
 def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both", rate_check=False,
@@ -498,11 +567,17 @@ def main(argv=None):
     ap.add_argument("--no-confinement", action="store_true", help="build the model with use_confinement=False")
     ap.add_argument("--d-max", type=float, help="final platen displacement, mm (default per test)")
     ap.add_argument("--tag", help="suffix of the PNG names (alternative material runs)")
+    ap.add_argument("--replot", action="store_true",
+                    help="only redraw the PNG from --json and the CSVs in --out of a finished run")
     ap.add_argument("--tail-factor", type=float,
                     help="fracture: platen speed after d_slow, as a multiple of --rate (default 4)")
     ap.add_argument("--d-slow", type=float, help="fracture: displacement loaded at --rate before speeding up, mm")
     ap.add_argument("--length", type=float, help="tension: prism length along the load, mm (default 200)")
     a = ap.parse_args(argv)
+    if a.replot:
+        if not (a.json and a.out):
+            raise SystemExit("--replot needs --json and --out of the finished run")
+        return replot(a.json, a.out, a.figures, a.tag)
     argv = sys.argv[1:] if argv is None else argv
     seeds = a.seeds or [a.seed]
     over = {"d_max": a.d_max, "tail_factor": a.tail_factor, "d_slow": a.d_slow}
