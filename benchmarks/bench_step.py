@@ -17,8 +17,9 @@ it measures (best of ``--repeat``; the median is stored too):
 2. the bare ``ForceEvaluator`` call, and its three kernels (tet_strains, strut_step, gather_forces) apart;
 3. the plain-NumPy step of ``benchmarks/numpy_step.py`` (forces alone, and the full step loop), verified
    against the Numba code (forces, state, and the full step over ``--verify-steps`` steps);
-4. a breakdown of the glue by statement, and the same glue written as one fused Numba kernel (defined here, for
-   the measured recommendation in docs/performance.md — the solver itself is not changed);
+4. a breakdown of the glue: the solver's integrator kernels, platen steps and energies timed on its own arrays,
+   candidate replacements defined here (prange update, one-pass energies), and the NumPy statements the solver
+   used before commit 529ff83 (for the record of that change) — the solver itself is not changed;
 5. bytes touched per strut step (compulsory: every array the step reads/writes counted once; and as indexed:
    gathers counted per access) and bytes held per strut.
 
@@ -27,7 +28,9 @@ The parent process also runs ``benchmarks/stream.py`` (STREAM triad) and ``bench
 
 Run:  .venv/bin/python benchmarks/bench_step.py --json benchmarks/results/step.json
       [--cases cube100,cube200] [--threads 1,2] [--steps 200] [--repeat 3] [--numpy-steps 20] [--no-yade]
-      [--no-stream] [--cache-dir /tmp/csl_fem_bench]
+      [--no-stream] [--no-numpy] [--states elastic,damaged] [--pair-yade K] [--cache-dir /tmp/csl_fem_bench]
+      .venv/bin/python benchmarks/bench_step.py --merge a.json b.json --json benchmarks/results/step.json
+      .venv/bin/python benchmarks/bench_step.py --markdown benchmarks/results/step.json   (table rows for the docs)
 Units: N, mm, s, tonne.
 """
 from __future__ import annotations
@@ -271,6 +274,73 @@ def glue_breakdown(sol, F, repeat):
     return {"current_s": cur, "candidates_s": cand, "legacy_numpy_glue_s": legacy}
 
 
+# =============================================================================================== locality
+def _morton(p, bits=10):
+    import numpy as np
+    q = ((p - p.min(0)) / (np.ptp(p, 0) + 1e-12) * (2**bits - 1)).astype(np.uint64)
+    k = np.zeros(len(p), np.uint64)
+    for b in range(bits):
+        for a in range(3):
+            k |= ((q[:, a] >> np.uint64(b)) & np.uint64(1)) << np.uint64(3 * b + a)
+    return k
+
+
+def locality_experiment(model, fe, U, S, repeat):
+    """The three force kernels on the model's own numbering and on a Morton (Z-curve) renumbering of the struts
+    (by mid-point) and of the tetrahedra (by centroid); nodes keep their numbering. The renumbered run must give the
+    permuted result bit for bit. Seconds per call, best of max(repeat, 11) calls each, interleaved."""
+    import numpy as np
+    from csl_fem.lattice import kinematics as kin
+    m = model
+    to = np.argsort(_morton(m.x[m.tets].mean(axis=1)), kind="stable")
+    new_t = np.empty_like(to)
+    new_t[to] = np.arange(len(to))
+    so = np.argsort(_morton(0.5 * (m.x[m.struts[:, 0]] + m.x[m.struts[:, 1]])), kind="stable")
+    new_s = np.empty_like(so)
+    new_s[so] = np.arange(len(so))
+    cnt = np.diff(m.st_ptr)
+    st_ptr2 = np.zeros(len(so) + 1, np.int64)
+    st_ptr2[1:] = np.cumsum(cnt[so])
+    rows = np.repeat(so, cnt[so])
+    pos = np.arange(st_ptr2[-1]) - np.repeat(st_ptr2[:-1], cnt[so])
+    st_idx2 = np.ascontiguousarray(new_t[m.st_idx[m.st_ptr[rows] + pos]])
+    P = lambda a: np.ascontiguousarray(a[so])  # noqa: E731
+    struts2, rel2, frame2, il2, area2, P2 = P(m.struts), P(m.rel), P(m.frame), P(m.inv_len), P(m.area), P(m.P)
+    tets2, grads2 = np.ascontiguousarray(m.tets[to]), np.ascontiguousarray(m.grads[to])
+    ns_idx2 = np.ascontiguousarray(new_s[m.ns_idx])
+    ns = m.n_struts
+    te1, te2 = np.zeros_like(fe.tet_eps), np.zeros_like(fe.tet_eps)
+    tr1, tr2 = np.zeros((ns, 3)), np.zeros((ns, 3))
+    l1, l2 = np.zeros(ns), np.zeros(ns)
+    F1, F2 = np.zeros_like(fe.F), np.zeros_like(fe.F)
+    S1, S2 = S.copy(), np.ascontiguousarray(S[so])
+    k = {
+        "tet_strains": (lambda: kin.tet_strains(U, m.tets, m.grads, te1), lambda: kin.tet_strains(U, tets2, grads2, te2)),
+        "strut_step": (lambda: kin.strut_step(U, m.struts, m.rel, m.frame, m.inv_len, m.area, te1, m.st_ptr, m.st_idx,
+                                              m.P, m.g, S1, True, tr1, l1),
+                       lambda: kin.strut_step(U, struts2, rel2, frame2, il2, area2, te2, st_ptr2, st_idx2, P2, m.g, S2,
+                                              True, tr2, l2)),
+        "gather_forces": (lambda: kin.gather_forces(tr1, m.rel, m.ns_ptr, m.ns_idx, m.ns_side, F1),
+                          lambda: kin.gather_forces(tr2, rel2, m.ns_ptr, ns_idx2, m.ns_side, F2)),
+    }
+    for a, b in k.values():
+        a()
+        b()
+    same = bool(np.array_equal(tr1[so], tr2) and np.array_equal(l1[so], l2) and np.array_equal(S1[so], S2)
+                and np.allclose(F1, F2, rtol=1e-13, atol=1e-13 * np.abs(F1).max()))
+    r = max(repeat, 11)
+    out = {"permuted_result_identical": same}
+    for name, (a, b) in k.items():
+        ta, tb = [], []
+        for _ in range(r):
+            ta.append(_best(a, 1)[0])
+            tb.append(_best(b, 1)[0])
+        out[name] = {"original_s": min(ta), "morton_s": min(tb)}
+    out["sum_original_s"] = sum(v["original_s"] for v in out.values() if isinstance(v, dict))
+    out["sum_morton_s"] = sum(v["morton_s"] for v in out.values() if isinstance(v, dict) and "morton_s" in v)
+    return out
+
+
 # =============================================================================================== worker
 class _TimedFE:
     def __init__(self, fe):
@@ -396,6 +466,7 @@ def worker(case, threads, steps, repeat, numpy_steps, verify_steps, cache_dir, n
         fe0 = ForceEvaluator(model_nc)
         Sc = Sb.copy()
         st["bare_force_no_confinement_s"] = _best(lambda: fe0(Ub, Sc), repeat, inner)[0]
+        st["locality"] = locality_experiment(model, fe, Ub, Sb, repeat)
         m = model
         st["kernel_s"] = {
             "tet_strains": _best(lambda: kin.tet_strains(Ub, m.tets, m.grads, fe.tet_eps), repeat, inner)[0],

@@ -144,7 +144,11 @@ def run_elastic(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True
     t_ramp = cfg["ramp_transits"] * transit
     t_end = t_ramp + cfg["hold_transits"] * transit
     d = -cfg["strain"] * Lz  # compression
-    hist_top = PiecewiseLinear((0.0, t_ramp, t_end), (0.0, d, d))
+    # smooth ramp δ(t) = d (1 − cos(π t/t_ramp))/2 (zero speed at both ends: no start/stop impulse, no
+    # ringing), then hold; 8 knots per transit time
+    nk = max(8, int(8 * cfg["ramp_transits"]))
+    tk = np.linspace(0.0, t_ramp, nk + 1)
+    hist_top = PiecewiseLinear(tuple(tk) + (t_end,), tuple(d * 0.5 * (1 - np.cos(np.pi * tk / t_ramp))) + (d,))
     bcs = su.platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral="free")
     # mass-proportional damping ≈ half-critical for the fundamental axial mode (ω_1 = π c / L):
     # the hold phase relaxes to the static solution (damping does no work at rest).
