@@ -86,7 +86,7 @@ def stress_update_np(eN, eL, eM, lam, P, g, S, stats=None):
         fl = np.ones_like(q)
         np.divide(1.0, 1.0 + q, out=fl, where=qp)              # eq. (12)
         K = -P[sd, M.P_KT] * fl * (1.0 - r ** P[sd, M.P_NT])   # eq. (11)
-        keff = K * (sws[d] * sws[d] + cws[d] * cws[d] * g[M.G_INV_ALPHA])
+        keff = K * (sws[d] * sws[d] + cws[d] * cws[d] * g[M.G_SLOPEC])
         s0 = sig0[d]
         sigb[sd] = s0 * np.exp(keff * k[d] / s0)
 
@@ -104,7 +104,7 @@ def stress_update_np(eN, eL, eM, lam, P, g, S, stats=None):
             omega = np.arctan2(eN[sh], sae_t[sh])
             r = np.clip((omega + _HALF_PI) * g[M.G_IW0C], 0.0, 1.0)
             K = g[M.G_KC] * (1.0 - r ** g[M.G_NC])
-            keff = K * (swh[h] * swh[h] + cwh[h] * cwh[h] * g[M.G_INV_ALPHA])
+            keff = K * (swh[h] * swh[h] + cwh[h] * cwh[h] * g[M.G_SLOPEC])
             s0 = sig0[h]
             arg = np.minimum(keff * x[h] / s0, 700.0)
             sigb[sh] = s0 * np.exp(arg)

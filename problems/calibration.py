@@ -305,7 +305,8 @@ def make_material(strength_function=None, overrides=()):
         k, _, v = item.partition("=")
         if not _:
             raise SystemExit(f"--material expects key=value, got {item!r}")
-        kw[k.strip()] = float(v)
+        k = k.strip()
+        kw[k] = v.strip() if k in ("strength_function", "slope_plane") else float(v)
     return CSLMaterial(**kw)
 
 

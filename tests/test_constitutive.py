@@ -164,6 +164,27 @@ def test_pure_shear_energy_and_peak(sf, phi):
     assert r["sT"][-1] < 1e-12 * m.sigma_s
 
 
+@pytest.mark.parametrize("length,l_a", [(5.0, 2.0), (10.0, 3.0), (15.0, 6.0)])
+def test_slope_plane_effective_literal_reading(length, l_a):
+    """slope_plane="effective" (the literal reading of eq. 11, docs/constitutive.md §2.1): K(0) = −K_s is the
+    slope of the effective curve, so pure shear dissipates ℓ[σ_s²/(2αE) + σ_s²/(αK_s)] per unit area
+    (≈ 3.8–3.9 G_s), while pure tension still dissipates G_t and the peaks are unchanged."""
+    m = MAT.replace(slope_plane="effective")
+    g = global_constants(m)
+    p = strut(m, length, l_a)
+    E, Ks = p[M.P_E], p[M.P_KS]
+    eps_f = 40 * (m.sigma_s / math.sqrt(m.alpha)) / Ks
+    r = drive_strut(radial_path(0.0, eps_f, n=40000), p, g)
+    closed = length * (m.sigma_s ** 2 / (2 * m.alpha * E) + m.sigma_s ** 2 / (m.alpha * Ks))
+    assert r["sT"].max() == pytest.approx(m.sigma_s, rel=2e-3)
+    assert r["D"][-1] * length == pytest.approx(closed, rel=1e-2)
+    assert 3.5 < r["D"][-1] * length / m.G_s < 4.0
+    rt = drive_strut(radial_path(HALF_PI, 40 * m.sigma_t / p[M.P_KT], n=40000), p, g)
+    assert rt["D"][-1] * length == pytest.approx(m.G_t, rel=1e-2)
+    with pytest.raises(ValueError, match="slope_plane"):
+        MAT.replace(slope_plane="diagonal")
+
+
 @pytest.mark.parametrize("omega", [1.3, 0.9, 0.4, 0.0, -0.3, -0.6, -0.734, -0.74, -1.0, -1.4, -HALF_PI])
 def test_kernel_yields_on_sigma0_and_follows_eq10(omega):
     """Along any radial path the stress is elastic up to σ_0(ω) and then equals eq. (10)."""

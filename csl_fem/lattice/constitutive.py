@@ -75,13 +75,13 @@ _EXP_MAX = 700.0  # cap of the (hardening) exponent: no overflow in exp
 # change here fails loudly instead of running stale machine code).
 _P_E, _P_INV_E, _P_KT, _P_NT, _P_SCALE = 0, 1, 3, 5, 6
 (_G_ALPHA, _G_INV_ALPHA, _G_SIGS2, _G_HB, _G_MU2, _G_SIGC, _G_CAPA, _G_KC, _G_NC, _G_INV_LAM0,
- _G_SW0, _G_IW0T, _G_IW0C) = 0, 1, 4, 5, 6, 7, 8, 11, 12, 14, 16, 17, 18
+ _G_SW0, _G_IW0T, _G_IW0C, _G_SLOPEC) = 0, 1, 4, 5, 6, 7, 8, 11, 12, 14, 16, 17, 18, 20
 assert (_P_E, _P_INV_E, _P_KT, _P_NT, _P_SCALE) == (_mat.P_E, _mat.P_INV_E, _mat.P_KT, _mat.P_NT,
                                                     _mat.P_SCALE), "P_* layout changed in material.py"
 assert (_G_ALPHA, _G_INV_ALPHA, _G_SIGS2, _G_HB, _G_MU2, _G_SIGC, _G_CAPA, _G_KC, _G_NC, _G_INV_LAM0,
-        _G_SW0, _G_IW0T, _G_IW0C) == (_mat.G_ALPHA, _mat.G_INV_ALPHA, _mat.G_SIGS2, _mat.G_HB, _mat.G_MU2,
+        _G_SW0, _G_IW0T, _G_IW0C, _G_SLOPEC) == (_mat.G_ALPHA, _mat.G_INV_ALPHA, _mat.G_SIGS2, _mat.G_HB, _mat.G_MU2,
                                       _mat.G_SIGC, _mat.G_CAPA, _mat.G_KC, _mat.G_NC, _mat.G_INV_LAM0,
-                                      _mat.G_SW0, _mat.G_IW0T, _mat.G_IW0C), "G_* layout changed in material.py"
+                                      _mat.G_SW0, _mat.G_IW0T, _mat.G_IW0C, _mat.G_SLOPEC), "G_* layout changed in material.py"
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
 
@@ -167,7 +167,7 @@ def stress_update(eN, eL, eM, lam, p, g, s):
             q = -lam * g[_G_INV_LAM0]
             fl = 1.0 / (1.0 + q) if q > 0.0 else 1.0   # eq. (12)
             K = -p[_P_KT] * fl * (1.0 - r ** p[_P_NT])  # eq. (11), K ≤ 0
-            keff = K * (sw * sw + cw * cw * g[_G_INV_ALPHA])
+            keff = K * (sw * sw + cw * cw * g[_G_SLOPEC])
             sigb = sig0 * math.exp(keff * kap / sig0)  # exponent ≤ 0: no overflow, → 0 at separation
         else:
             sigb = sig0
@@ -183,7 +183,7 @@ def stress_update(eN, eL, eM, lam, p, g, s):
             elif r < 0.0:
                 r = 0.0
             K = g[_G_KC] * (1.0 - r ** g[_G_NC])      # ≥ 0
-            keff = K * (sw * sw + cw * cw * g[_G_INV_ALPHA])
+            keff = K * (sw * sw + cw * cw * g[_G_SLOPEC])
             arg = keff * x / sig0
             if arg > _EXP_MAX:
                 arg = _EXP_MAX

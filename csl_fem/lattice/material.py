@@ -37,13 +37,19 @@ __all__ = [
     "P_E", "P_INV_E", "P_LEN", "P_KT", "P_KS", "P_NT", "P_SCALE", "P_ST", "P_SS", "NP",
     "G_ALPHA", "G_INV_ALPHA", "G_SIGT", "G_SIGS", "G_SIGS2", "G_HB", "G_MU2", "G_SIGC", "G_CAPA",
     "G_BETA", "G_MU", "G_KC", "G_NC", "G_LAM0", "G_INV_LAM0", "G_W0", "G_SW0", "G_IW0T", "G_IW0C",
-    "G_MODEL", "NG",
+    "G_MODEL", "G_SLOPEC", "NG", "SLOPE_PLANES",
 ]
 
 HALF_PI = 0.5 * math.pi
 
 #: Accepted values of ``CSLMaterial.strength_function`` (index = value stored in ``G_MODEL``).
 STRENGTH_FUNCTIONS = ("hyperbola_cap", "ldpm_parabola")
+
+#: Accepted values of ``CSLMaterial.slope_plane``: the plane in which K(ω) of eqs. (11)/(13) is a slope
+#: (docs/constitutive.md §2.1). "euclidean": the (ε_N, ε_T) plane, converted to the effective plane by
+#: K_eff = K (sin²ω + cos²ω/α) — pure tension dissipates G_t, pure shear G_s. "effective": the literal
+#: reading, K used directly as the slope of eq. (10) — pure shear then dissipates ≈ 3.8–3.9 G_s.
+SLOPE_PLANES = ("euclidean", "effective")
 
 #: Snap-back guard: every strut is given ℓ^cr ≥ DEFAULT_LCR_RATIO_MIN · ℓ (tension and shear).
 DEFAULT_LCR_RATIO_MIN = 2.0
@@ -85,7 +91,8 @@ G_SW0 = 16       #: sin ω_0 (branch test without atan: ω > ω_0  ⇔  sin ω >
 G_IW0T = 17      #: 1/(π/2 − ω_0)
 G_IW0C = 18      #: 1/(ω_0 + π/2)
 G_MODEL = 19     #: index of strength_function in STRENGTH_FUNCTIONS
-NG = 20
+G_SLOPEC = 20    #: c in K_eff = K (sin²ω + c cos²ω): 1/α for slope_plane "euclidean", 1 for "effective"
+NG = 21
 
 
 def _bad(name, value, valid):
@@ -131,6 +138,11 @@ class CSLMaterial:
         "hyperbola_cap" (default, spec reconstruction) or "ldpm_parabola"
         (σ_0 = 2σ_t/(sin ω + √(sin²ω + 4α cos²ω/r_st²)), r_st = σ_s/σ_t — LDPM 2011; μ is then not
         used by σ_0). Both use the elliptical cap for ω ≤ ω_0.
+    slope_plane : str
+        Plane in which K(ω) of eqs. (11)/(13) is read as a slope: "euclidean" (default; the (ε_N, ε_T)
+        plane, K_eff = K(sin²ω + cos²ω/α), pure tension dissipates G_t and pure shear G_s, as the
+        paper's §4 states) or "effective" (literal: K is the slope of eq. (10) in the effective plane;
+        pure shear then dissipates ≈ 3.9 G_s). See docs/constitutive.md §2.1.
     """
 
     E_m: float = 37000.0
@@ -148,6 +160,7 @@ class CSLMaterial:
     n_c: float = 2.0
     density: float = 2.4e-9
     strength_function: str = "hyperbola_cap"
+    slope_plane: str = "euclidean"
 
     # ------------------------------------------------------------------ construction helpers
     @classmethod
@@ -185,6 +198,8 @@ class CSLMaterial:
             raise _bad("K_c", self.K_c, ">= 0")
         if self.strength_function not in STRENGTH_FUNCTIONS:
             raise _bad("strength_function", self.strength_function, f"one of {STRENGTH_FUNCTIONS}")
+        if self.slope_plane not in SLOPE_PLANES:
+            raise _bad("slope_plane", self.slope_plane, f"one of {SLOPE_PLANES}")
         if self.strength_function == "hyperbola_cap" and not self.sigma_s > self.mu * self.sigma_t:
             raise _bad("sigma_s", self.sigma_s,
                        f"> mu*sigma_t = {self.mu * self.sigma_t!r} (hyperbola through (sigma_t,0) and "
@@ -446,4 +461,5 @@ def global_constants(mat: CSLMaterial) -> np.ndarray:
     g[G_IW0T] = 1.0 / (HALF_PI - w0)
     g[G_IW0C] = 1.0 / (w0 + HALF_PI)
     g[G_MODEL] = float(STRENGTH_FUNCTIONS.index(mat.strength_function))
+    g[G_SLOPEC] = 1.0 / mat.alpha if mat.slope_plane == "euclidean" else 1.0
     return g
