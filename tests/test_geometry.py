@@ -424,3 +424,37 @@ def test_same_geometry_on_every_mpi_rank(tmp_path):
     m = generate(nooru_mohamed_plate(), options=GenerationOptions(seed=11))
     serial = hashlib.sha256(m.x.tobytes() + m.struts.tobytes() + m.area.tobytes()).hexdigest()
     assert hashes == {serial}
+
+
+# ---------------------------------------------------------------------------------------------
+# numbering along the Morton curve (memory locality)
+# ---------------------------------------------------------------------------------------------
+def test_morton_keys_z_order_on_a_grid():
+    from csl_fem.geometry.ordering import morton_keys, spatial_order
+    # the 8 corners of a cube are visited in the order x + 2y + 4z (bit interleaving, x lowest)
+    c = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], float)
+    assert list(spatial_order(c)) == list(range(8))
+    k = morton_keys(c, lo=(0, 0, 0), hi=(2 ** 21 - 1,) * 3)   # unit steps on the 2²¹ grid: keys 0…7
+    assert list(k) == list(range(8))
+    # 4×4×4 grid: the first 8 points of the curve are the lowest octant
+    g = np.array([[x, y, z] for x in range(4) for y in range(4) for z in range(4)], float)
+    o = spatial_order(g)
+    assert np.all(g[o[:8]] <= 1) and np.all(g[o[8:16]].max(axis=0) == [3, 1, 1])
+    with pytest.raises(ValueError, match="shape"):
+        morton_keys(np.zeros((3, 2)))
+
+
+def test_numbering_is_spatially_local(cube):
+    """Nodes, tetrahedra and struts listed along the Morton curve: a strut's two nodes, and consecutive
+    tetrahedra, are close in memory (a random numbering gives spans ~ n/3)."""
+    m = cube
+    n = len(m.x)
+    span = np.abs(m.struts[:, 1] - m.struts[:, 0])
+    part = m.struts[:, 1] < m.n_particles        # both ends particles
+    assert np.median(span[part]) < 0.05 * m.n_particles
+    c = m.x[m.tets].mean(axis=1)
+    step = np.linalg.norm(np.diff(c, axis=0), axis=1)
+    assert np.median(step) < 0.1 * np.ptp(m.x, axis=0).max()
+    # the particle group keeps its sizes (same set of radii as placed, any order) and stays first
+    assert np.all(m.radius[:m.n_particles] > 0) and np.all(m.radius[m.n_particles:] == 0)
+    assert n == m.n_particles + np.count_nonzero(m.radius == 0)

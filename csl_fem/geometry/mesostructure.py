@@ -17,6 +17,7 @@ import numpy as np
 from .placement import place_particles, place_surface_nodes
 from .shapes import Shape
 from .sieve import MixDesign
+from .ordering import spatial_order
 from .tessellation import tessellate
 
 FORMAT_VERSION = 1
@@ -56,7 +57,9 @@ class GenerationOptions:
 
 @dataclass(frozen=True, eq=False)
 class Mesostructure:
-    """One specimen's meso-structure (mm). Node order: particles (largest first), then surface nodes.
+    """One specimen's meso-structure (mm). Node order: particles, then surface nodes, each group along a
+    Morton curve of the positions (memory locality, :mod:`csl_fem.geometry.ordering`); tetrahedra along the
+    Morton curve of their centroids; struts sorted by (i, j).
 
     Nodes: ``x`` (n,3), ``radius`` (n,) (0 for surface nodes), ``node_tag`` (n,) face tag of surface nodes
     laid on a face (−1: particle, corner or edge node), ``surface_zone`` (n,) influence-zone radius of
@@ -225,6 +228,12 @@ def generate(shape: Shape, mix: MixDesign | None = None, options: GenerationOpti
     t1 = time.perf_counter()
     Xs, tags, zones = place_surface_nodes(shape, 2 * options.xi * mix.da, rng_s)
     t2 = time.perf_counter()
+    # number each node group along a Morton curve over the specimen's box (locality of the step's gathers)
+    lo, hi = shape.bounds()
+    op = spatial_order(Xp, lo, hi)
+    Xp, Rp = Xp[op], Rp[op]
+    os_ = spatial_order(Xs, lo, hi)
+    Xs, tags, zones = Xs[os_], np.asarray(tags)[os_], np.asarray(zones)[os_]
     X = np.concatenate([Xp, Xs])
     R = np.concatenate([Rp, np.zeros(len(Xs))])
     node_tag = np.concatenate([np.full(len(Xp), -1, dtype=np.int64), tags])

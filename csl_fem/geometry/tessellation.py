@@ -33,6 +33,8 @@ import numba
 import numpy as np
 from scipy.spatial import Delaunay
 
+from .ordering import spatial_order
+
 # local edges of a tetrahedron (i, j) and the other two vertices (k, l)
 EDGES = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]], dtype=np.int64)
 EDGE_OTHERS = np.array([[2, 3], [1, 3], [1, 2], [0, 3], [0, 2], [0, 1]], dtype=np.int64)
@@ -376,8 +378,11 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
     void = np.zeros(len(tets), dtype=bool)
     void[keep] = shape.tets_in_void(P[keep], 1e-9 * float(np.max(np.ptp(X, axis=0))))
     keep &= ~void
-    tets = np.ascontiguousarray(tets[keep])
-    vol = np.ascontiguousarray(vol[keep])
+    # tetrahedra along the Morton curve of their centroids (locality; struts follow their first node)
+    kept = np.flatnonzero(keep)
+    kept = kept[spatial_order(X[tets[kept]].mean(axis=1))]
+    tets = np.ascontiguousarray(tets[kept])
+    vol = np.ascontiguousarray(vol[kept])
     nt = len(tets)
     used = np.zeros(n, dtype=bool)
     used[tets.ravel()] = True
