@@ -47,15 +47,48 @@ PAPER = {"0": {"peak_T_kN": 17.40, "exp": 16.82}, "shear": {"peak_S_kN": 32.80, 
 ALL_PATHS = ("0", "shear", "4a", "4b", "4c", "6a", "6b", "6c")
 
 
+FRAME_MODELS = ("sliding", "rigid-L")
+
+
 def frames(meso, size, band=12.5):
     """Node sets of the lower and upper L-frames (see the module docstring)."""
+    lower, upper, _, _ = frame_sets(meso, size, band)
+    return lower, upper
+
+
+def frame_sets(meso, size, band=12.5):
+    """(lower, upper, lower side patch, upper side patch): the L-frames and their lateral half-face patches."""
     x = meso.x
     mid = size / 2
     bottom, top = meso.nodes_on("y0"), meso.nodes_on("y1")
     right, left = meso.nodes_on("x1"), meso.nodes_on("x0")
-    lower = np.union1d(bottom, right[x[right, 1] <= mid - band])
-    upper = np.union1d(top, left[x[left, 1] >= mid + band])
-    return lower, upper
+    right_lo = right[x[right, 1] <= mid - band]
+    left_up = left[x[left, 1] >= mid + band]
+    return np.union1d(bottom, right_lo), np.union1d(top, left_up), right_lo, left_up
+
+
+def frame_bcs(meso, size, tension, shear, model="sliding", band=12.5):
+    """Boundary conditions of the two rigid L-frames (no rotation), for the frame model ``model``:
+
+    * "rigid-L": each L-frame is one rigid body glued to its top/bottom face and its lateral half-face; the upper
+      one translates in y (T) and x (S). The shear then enters mostly through the glued top/bottom faces.
+    * "sliding" (default): as "rigid-L" in y and z, but the top/bottom faces slide frictionlessly in x on their
+      frame, so the shear force F_S goes only through the lateral half-faces (left-upper pushed by the upper
+      frame, right-lower held by the lower one) and the tension F_T through the top/bottom faces (+ patches).
+    """
+    lower, upper, right_lo, left_up = frame_sets(meso, size, band)
+    if model == "rigid-L":
+        return [Fixed(lower, (0, 1, 2), name="lower_frame"),
+                Platen(upper, 1, tension, rotation="locked", lateral="free", name="T"),
+                Platen(upper, 0, shear, rotation="locked", lateral="free", name="S"),
+                Fixed(upper, (2,), name="upper_frame_z")]
+    if model == "sliding":
+        return [Fixed(lower, (1, 2), name="lower_frame"),
+                Fixed(right_lo, (0,), name="lower_frame_x"),
+                Platen(upper, 1, tension, rotation="locked", lateral="free", name="T"),
+                Platen(left_up, 0, shear, rotation="locked", lateral="free", name="S"),
+                Fixed(upper, (2,), name="upper_frame_z")]
+    raise ValueError(f"unknown frame model '{model}': use one of {list(FRAME_MODELS)}")
 
 
 def extensometer(meso, size, base=65.0, tol=2.0, side=30.0):
@@ -94,14 +127,10 @@ def loading(path, v, t_end, force_scale=1.0):
 
 
 def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progress=False, damping=0.0,
-             force_scale=1.0, checkpoint_every=None, resume=False, dt_estimate="bound"):
+             force_scale=1.0, checkpoint_every=None, resume=False, dt_estimate="bound", frame_model="sliding"):
     """One loading path; force_scale scales the held shear forces of paths 4 (ligament area ratio for the smoke plate)."""
-    lower, upper = frames(meso, size)
     tension, shear, t_stop = loading(path, v, t_end, force_scale)
-    bcs = [Fixed(lower, (0, 1, 2), name="lower_frame"),
-           Platen(upper, 1, tension, rotation="locked", lateral="free", name="T"),
-           Platen(upper, 0, shear, rotation="locked", lateral="free", name="S"),
-           Fixed(upper, (2,), name="upper_frame_z")]
+    bcs = frame_bcs(meso, size, tension, shear, frame_model)
     ck = os.path.join(out, "checkpoint.h5") if (out and (checkpoint_every or resume)) else None
     solver = ExplicitSolver(model, bcs, t_end=t_stop, damping=damping, output_every=output_every,
                             monitors={"delta_T": extensometer(meso, size)}, out_dir=out, progress=progress,
@@ -109,7 +138,7 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
                             dt_estimate=dt_estimate)
     res = solver.run(resume_from=ck if (resume and ck and os.path.exists(ck)) else None)
     h = res.history
-    d = {"path": path, "n_steps": int(res.n_steps), "wall_s": res.wall_s, "dt_s": res.dt,
+    d = {"path": path, "frames": frame_model, "n_steps": int(res.n_steps), "wall_s": res.wall_s, "dt_s": res.dt,
          "energy_balance_error": res.energy_balance_error,
          "peak_T_kN": float(h["T_force"].max()) / 1e3, "peak_S_kN": float(h["S_force"].max()) / 1e3,
          "min_T_kN_post_peak": float(h["T_force"][np.argmax(h["T_force"]):].min()) / 1e3,
@@ -145,6 +174,9 @@ def main(argv=None):
     ap.add_argument("--resume", action="store_true", help="continue each path from its checkpoint if there is one")
     ap.add_argument("--dt-estimate", dest="dt_estimate", default="bound", choices=("bound", "power"),
                     help="critical step: Gershgorin bound (safe) or power iteration (larger steps)")
+    ap.add_argument("--frames", default="sliding", choices=FRAME_MODELS,
+                    help="loading-frame model: top/bottom faces sliding in x (shear through the lateral half-faces "
+                         "only, default) or one rigid body per L-frame (rigid-L)")
     a = ap.parse_args(argv)
     paths = list(ALL_PATHS) if a.path == ["all"] else a.path
     seeds = a.seeds or [a.seed]
@@ -164,7 +196,8 @@ def main(argv=None):
             out = os.path.join(a.out, f"path_{p}_seed{seed}") if a.out else None
             res, d = run_path(meso, model, size, p, rate, t_end, out=out, progress=a.progress, damping=a.damping,
                               force_scale=(size * thick) / (200.0 * 50.0), checkpoint_every=a.checkpoint_every,
-                              resume=a.resume, dt_estimate=a.dt_estimate)
+                              resume=a.resume, dt_estimate=a.dt_estimate,
+                              frame_model=a.frames)
             d.update(seed=seed, n_struts=model.n_struts)
             rows.append(d)
             print(f"[nooru-mohamed] path {p:5s} seed {seed}: peak F_T = {d['peak_T_kN']:.2f} kN, peak F_S = "
@@ -179,7 +212,7 @@ def main(argv=None):
                 plots.energies(os.path.join(out, "energies.png"), h, h["time"] * 1e3, "time [ms]",
                                f"Nooru-Mohamed path {p}, seed {seed}")
                 crack_png(meso, res, model, size, os.path.join(out, "crack.png"), f"path {p}, seed {seed}")
-    summary = {"paths": paths, "seeds": seeds, "smoke": a.smoke, "rate_mm_s": rate, "runs": rows,
+    summary = {"paths": paths, "seeds": seeds, "smoke": a.smoke, "frames": a.frames, "rate_mm_s": rate, "runs": rows,
                "wall_s": time.perf_counter() - t0, "n_struts": rows[0]["n_struts"] if rows else 0,
                "n_steps": int(sum(r["n_steps"] for r in rows)),
                "energy_balance_error": max((r["energy_balance_error"] for r in rows), default=0.0)}
