@@ -25,7 +25,7 @@ class LatticeModel:
     meso: Mesostructure
     material: CSLMaterial
     x: np.ndarray            # (n, 3) node coordinates
-    struts: np.ndarray       # (ns, 2)
+    struts: np.ndarray       # (ns, 2) int32 (int64 beyond 2³¹ nodes); also tets, st_idx, ns_idx
     rel: np.ndarray          # (ns, 6) x_C − x_1, x_C − x_2
     frame: np.ndarray        # (ns, 9) n, l, m
     length: np.ndarray
@@ -115,6 +115,15 @@ class LatticeModel:
         return self._omega_power
 
 
+def _idx(a):
+    """Index array for the kernels: int32 when every value fits (halves the bytes the step gathers through
+    it), int64 otherwise. CSR pointers stay int64."""
+    a = np.asarray(a)
+    if a.size == 0 or int(a.max()) < 2 ** 31 - 1:
+        return np.ascontiguousarray(a, dtype=np.int32)
+    return np.ascontiguousarray(a, dtype=np.int64)
+
+
 def build_model(meso: Mesostructure, material: CSLMaterial | None = None, mass_scale: float = 1.0,
                 use_confinement: bool = True) -> LatticeModel:
     """Precompute the lattice arrays for ``meso`` with ``material`` (default: paper Section 6)."""
@@ -122,14 +131,14 @@ def build_model(meso: Mesostructure, material: CSLMaterial | None = None, mass_s
     if not (np.isfinite(mass_scale) and mass_scale > 0):
         raise ValueError(f"mass_scale = {mass_scale!r} is invalid: it must be > 0")
     x = np.ascontiguousarray(meso.x, dtype=float)
-    struts = np.ascontiguousarray(meso.struts)
+    struts = _idx(meso.struts)
     C = meso.contact_point
     rel = np.ascontiguousarray(np.concatenate([C - x[struts[:, 0]], C - x[struts[:, 1]]], axis=1))
     frame = np.ascontiguousarray(np.concatenate([meso.normal, meso.l_dir, meso.m_dir], axis=1))
     length = np.ascontiguousarray(meso.length)
     P, report = strut_constants(material, meso.length, meso.l_a, meso.l_m, return_report=True)
     g = global_constants(material)
-    tets = np.ascontiguousarray(meso.tets)
+    tets = _idx(meso.tets)
     grads = kin.tet_gradients(x, tets)
     rho = material.density * mass_scale
     mass = rho * np.asarray(meso.cell_volume)
@@ -145,8 +154,8 @@ def build_model(meso: Mesostructure, material: CSLMaterial | None = None, mass_s
     return LatticeModel(meso=meso, material=material, x=x, struts=struts, rel=rel, frame=frame, length=length,
                         inv_len=1.0 / length, area=np.ascontiguousarray(meso.area), volume=meso.area * length,
                         P=np.ascontiguousarray(P), g=np.ascontiguousarray(g), tets=tets, grads=grads,
-                        st_ptr=np.ascontiguousarray(meso.strut_tet_ptr), st_idx=np.ascontiguousarray(meso.strut_tet_idx),
-                        ns_ptr=np.ascontiguousarray(meso.node_strut_ptr), ns_idx=np.ascontiguousarray(meso.node_strut_idx),
+                        st_ptr=np.ascontiguousarray(meso.strut_tet_ptr), st_idx=_idx(meso.strut_tet_idx),
+                        ns_ptr=np.ascontiguousarray(meso.node_strut_ptr), ns_idx=_idx(meso.node_strut_idx),
                         ns_side=np.ascontiguousarray(meso.node_strut_side), mass=mass, inertia=inertia,
                         inertia_inv=np.ascontiguousarray(inertia_inv), k_rows=k_rows, snapback=report,
                         use_confinement=use_confinement)
