@@ -93,6 +93,30 @@ def test_numba_forces_match_numpy_reference_and_virtual_power(cube):
     assert np.vdot(F, dU) == pytest.approx(rhs, rel=1e-10)
 
 
+@pytest.mark.parametrize("slope_plane", ["euclidean", "effective"])
+def test_force_kernel_runs_the_same_law_as_the_single_strut_kernel(cube, slope_plane):
+    """The fused force kernel (kinematics.strut_step, which inlines the law) and the law's own array kernel
+    give the same state on a damaging, shear-dominated displacement field — for each material variant
+    (catches, among others, a stale compiled law in the force kernel)."""
+    from csl_fem.lattice.constitutive import stress_update_all_serial
+    meso, _ = cube
+    model = build_model(meso, CSLMaterial(slope_plane=slope_plane))
+    rng = np.random.default_rng(11)
+    U = np.zeros((model.n_nodes, 6))
+    U[:, 0] = 4e-4 * model.x[:, 2]                       # simple shear γ = 4e-4 (≈ 6× the elastic limit)
+    U += rng.normal(scale=2e-4, size=U.shape) * np.array([1, 1, 1, 1e-2, 1e-2, 1e-2])
+    S = model.new_state()
+    fe = ForceEvaluator(model)
+    fe(U, S)
+    eN, eL, eM, _ = kin.internal_forces_reference(U, model.x, model.struts, meso.contact_point, model.frame,
+                                                  model.length, model.area, _elastic_sigma(model))
+    S2 = model.new_state()
+    out = [np.zeros(model.n_struts) for _ in range(3)]
+    stress_update_all_serial(eN, eL, eM, fe.lam.copy(), model.P, model.g, S2, *out)
+    assert np.count_nonzero(S[:, 8] > 0) > 0.1 * model.n_struts     # damaged (κ > 0)
+    np.testing.assert_allclose(S, S2, rtol=1e-9, atol=1e-12 * np.abs(S2).max())
+
+
 def test_gershgorin_bound_is_safe_and_not_too_conservative(cube):
     meso, model = cube
     fe = ForceEvaluator(model)
