@@ -78,7 +78,9 @@ def load_meso(case, cache_dir):
     from csl_fem.geometry.mesostructure import GenerationOptions, Mesostructure, generate
     from csl_fem.geometry.shapes import Box
     from csl_fem.geometry.sieve import MixDesign
-    path = os.path.join(cache_dir, f"{case}_seed1.npz")
+    # the file name carries the numbering version: a meso-structure cached before the Morton numbering
+    # (csl_fem.geometry.ordering) is not reused
+    path = os.path.join(cache_dir, f"{case}_seed1_morton.npz")
     if os.path.exists(path):
         return Mesostructure.load(path)
     L = CASES[case][0]
