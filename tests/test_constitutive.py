@@ -38,9 +38,14 @@ def radial_path(omega, eps_max, n=20000, lam=0.0, phi=0.0):
     return path
 
 
+def slope_c(mat):
+    """c of K_eff = K(sin²ω + c cos²ω): 1/α for slope_plane "euclidean", 1 for "effective" (docs/constitutive.md §2.1)."""
+    return 1.0 / mat.alpha if mat.slope_plane == "euclidean" else 1.0
+
+
 def ref_boundary(mat, p, eps, omega, lam):
     """Independent numpy reading of eq. (10)–(12) at the CURRENT strain (the non-cyclic boundary),
-    with K_eff(ω) = K(ω)(sin²ω + cos²ω/α) as documented in docs/constitutive.md."""
+    with K_eff(ω) = K(ω)(sin²ω + c cos²ω) as documented in docs/constitutive.md §2.1."""
     E = p[M.P_E]
     s0 = p[M.P_SCALE] * mat.sigma0(omega)
     w0 = mat.omega_0
@@ -51,7 +56,7 @@ def ref_boundary(mat, p, eps, omega, lam):
     else:
         r = (omega + HALF_PI) / (w0 + HALF_PI)
         K = mat.K_c * (1.0 - r ** mat.n_c)
-    keff = K * (math.sin(omega) ** 2 + math.cos(omega) ** 2 / mat.alpha)
+    keff = K * (math.sin(omega) ** 2 + math.cos(omega) ** 2 * slope_c(mat))
     return s0 * math.exp(min(keff / s0 * max(eps - s0 / E, 0.0), 700.0))
 
 
@@ -150,7 +155,8 @@ def test_pure_tension_energy_and_peak(sf, length, l_a):
 @pytest.mark.parametrize("sf", ["hyperbola_cap", "ldpm_parabola"])
 @pytest.mark.parametrize("phi", [0.0, 0.7, HALF_PI])
 def test_pure_shear_energy_and_peak(sf, phi):
-    m = MAT.replace(strength_function=sf)
+    """slope_plane="euclidean": pure shear to full separation dissipates G_s (the paper's §4 statement)."""
+    m = MAT.replace(strength_function=sf, slope_plane="euclidean")
     g = global_constants(m)
     length = 10.0
     p = strut(m, length, 3.0)
@@ -329,9 +335,9 @@ def test_confinement_scales_post_peak_slope_by_f():
     for lam in [-0.5e-3, -1e-3, -4e-3]:
         f = 1.0 / (1.0 + (-lam / MAT.lambda0))
         assert log_slope(lam) / k0 == pytest.approx(f, rel=1e-9)
-    # shear: same factor, unconfined slope K_s/α in the effective plane
+    # shear: same factor, unconfined slope c K_s in the effective plane (c = 1 for the default reading)
     ks0 = log_slope(0.0, 0.0)
-    assert ks0 == pytest.approx(-p[M.P_KS] / MAT.alpha, rel=1e-9)
+    assert ks0 == pytest.approx(-p[M.P_KS] * slope_c(MAT), rel=1e-9)
     assert log_slope(-2e-3, 0.0) / ks0 == pytest.approx(1.0 / 3.0, rel=1e-9)
     # λ ≥ 0: bit-identical to λ = 0
     base = drive_strut(radial_path(HALF_PI, 20 * e0, n=2000, lam=0.0), p, G)
@@ -548,8 +554,12 @@ def test_snapback_guard_counts_and_keeps_fracture_energy():
         assert r["sN"].max() == pytest.approx(st, rel=2e-3)
         assert r["D"][-1] * L[i] == pytest.approx(MAT.G_t, rel=1e-2)     # G_t per unit area kept
         ss0 = p[M.P_SS] / math.sqrt(MAT.alpha)
-        r = drive_strut(radial_path(0.0, 40 * ss0 / (p[M.P_KS] / MAT.alpha), n=40000), p, G)
-        assert r["D"][-1] * L[i] == pytest.approx(MAT.G_s, rel=1e-2)     # and G_s
+        r = drive_strut(radial_path(0.0, 40 * ss0 / (p[M.P_KS] * slope_c(MAT)), n=40000), p, G)
+        ss = p[M.P_SS]                                                       # and the shear energy
+        closed = L[i] * (ss ** 2 / (2 * MAT.alpha * p[M.P_E]) + ss ** 2 / (MAT.alpha * slope_c(MAT) * p[M.P_KS]))
+        assert r["D"][-1] * L[i] == pytest.approx(closed, rel=1e-2)
+        if MAT.slope_plane == "euclidean":
+            assert closed == pytest.approx(MAT.G_s, rel=1e-9)
     # the guard scales the whole σ_0 (also the cap), so ω_0 is unchanged
     p = P[1]
     e0c = p[M.P_SCALE] * MAT.sigma_c / p[M.P_E]

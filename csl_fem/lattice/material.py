@@ -46,9 +46,9 @@ HALF_PI = 0.5 * math.pi
 STRENGTH_FUNCTIONS = ("hyperbola_cap", "ldpm_parabola")
 
 #: Accepted values of ``CSLMaterial.slope_plane``: the plane in which K(ω) of eqs. (11)/(13) is a slope
-#: (docs/constitutive.md §2.1). "euclidean": the (ε_N, ε_T) plane, converted to the effective plane by
-#: K_eff = K (sin²ω + cos²ω/α) — pure tension dissipates G_t, pure shear G_s. "effective": the literal
-#: reading, K used directly as the slope of eq. (10) — pure shear then dissipates ≈ 3.8–3.9 G_s.
+#: (docs/constitutive.md §2.1). "effective" (default): the literal reading, K used directly as the slope
+#: of eq. (10) — pure shear then dissipates ≈ 3.8–3.9 G_s; reproduces Table 1's G_F. "euclidean": the
+#: (ε_N, ε_T) plane, converted by K_eff = K (sin²ω + cos²ω/α) — pure tension G_t, pure shear exactly G_s.
 SLOPE_PLANES = ("euclidean", "effective")
 
 #: Snap-back guard: every strut is given ℓ^cr ≥ DEFAULT_LCR_RATIO_MIN · ℓ (tension and shear).
@@ -139,10 +139,12 @@ class CSLMaterial:
         (σ_0 = 2σ_t/(sin ω + √(sin²ω + 4α cos²ω/r_st²)), r_st = σ_s/σ_t — LDPM 2011; μ is then not
         used by σ_0). Both use the elliptical cap for ω ≤ ω_0.
     slope_plane : str
-        Plane in which K(ω) of eqs. (11)/(13) is read as a slope: "euclidean" (default; the (ε_N, ε_T)
-        plane, K_eff = K(sin²ω + cos²ω/α), pure tension dissipates G_t and pure shear G_s, as the
-        paper's §4 states) or "effective" (literal: K is the slope of eq. (10) in the effective plane;
-        pure shear then dissipates ≈ 3.9 G_s). See docs/constitutive.md §2.1.
+        Plane in which K(ω) of eqs. (11)/(13) is read as a slope. "effective" (default): literally, K is
+        the slope of eq. (10) in the effective (ε, σ) plane; pure tension dissipates G_t, pure shear
+        ≈ 3.8–3.9 G_s. With it the Section 6 parameters give the paper's Table 1 G_F (90 N/m vs 91.5).
+        "euclidean": K is a slope in the (ε_N, ε_T) plane, K_eff = K(sin²ω + cos²ω/α); pure shear then
+        dissipates exactly G_s, as §4's text says, but G_F comes out at half of Table 1 (47 N/m).
+        See docs/constitutive.md §2.1.
     """
 
     E_m: float = 37000.0
@@ -160,7 +162,7 @@ class CSLMaterial:
     n_c: float = 2.0
     density: float = 2.4e-9
     strength_function: str = "hyperbola_cap"
-    slope_plane: str = "euclidean"
+    slope_plane: str = "effective"
 
     # ------------------------------------------------------------------ construction helpers
     @classmethod
