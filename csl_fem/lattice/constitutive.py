@@ -13,10 +13,9 @@ The law, equation by equation (paper numbering; [R] = reconstructed, see docs/co
 * σ_0(ω) [R]: hyperbola through (σ_t, 0), (0, σ_s) with asymptote slope μ for ω > ω_0 (or the LDPM
   parabola = its μ → 0 limit), elliptical cap σ_c/√(sin²ω + α cos²ω/β²) for ω ≤ ω_0.
 * K(ω), eq. (11), with f(λ) of eq. (12) on the tensile branch and K_t, K_s, n_t of eq. (13).
-  [R] K(ω) is read as the slope in the Euclidean (ε_N, ε_T) plane — the plane in which eq. (13)
-  (K_s = 2αE/(ℓ_s^cr/ℓ − 1)) makes the pure-shear curve dissipate G_s. In the effective plane of
-  eq. (10) it becomes K_eff(ω) = K(ω)·(sin²ω + cos²ω/α): K_eff(π/2) = −K_t f(λ), K_eff(0) = −K_s f(λ)/α,
-  K_eff(−π/2) = K_c, K_eff(ω_0) = 0.
+  [R] K_eff(ω) = K(ω)·(sin²ω + c cos²ω) is the slope in the effective plane of eq. (10): c = 1 for
+  ``slope_plane="effective"`` (default, the literal reading; reproduces Table 1's G_F), c = 1/α for
+  "euclidean" (K a slope in the (ε_N, ε_T) plane; pure shear dissipates exactly G_s). docs/constitutive.md §2.1.
 * History [R] (LDPM-style stress–strain boundary): elastic predictor in the effective plane,
   σ_trial = σ_old + E(ε − ε_old), σ = min(max(σ_trial, 0), σ_b). Softening side (ω > ω_0):
   ε_b − ε_0 is the history variable κ = max over the past of ⟨ε − σ_0(ω)/E⟩ (maximum inelastic
