@@ -163,10 +163,12 @@ def reference_solution(L, W, H, E, nu, strain=1e-6, lateral="free", lc=None):
 # -------------------------------------------------------------------------------------------------- run
 def run(L=100.0, W=50.0, H=50.0, seed=1, strain=1e-6, lateral="free", E=None, nu=None, lc=None, lc_interface=None,
         xi=0.5, ramp_periods=3.0, hold_periods=5.0, damping_factor=1.0, dt_factor=0.9, output_every=20,
-        out=None, op=None, reference=True, verbose=False):
+        out=None, op=None, reference=True, verbose=False, tie="auto", fe_mass=False):
     """Build and run the coupled prism; returns a dict of results (see the module docstring).
 
     op: an already condensed operator of the FE half (e.g. condensed under MPI), else it is condensed here.
+    tie, fe_mass: see :func:`csl_fem.fe.coupling.couple` ("auto": the lattice face is tied to the FE interface when
+    the FE interface is much coarser than it).
     """
     from csl_fem.solver.bcs import Platen
     from csl_fem.solver.explicit import ExplicitSolver
@@ -197,7 +199,8 @@ def run(L=100.0, W=50.0, H=50.0, seed=1, strain=1e-6, lateral="free", E=None, nu
     fixed_dyn = np.concatenate([np.asarray(f, dtype=np.int64).ravel() for f in fixed_dyn])
     fixed = np.concatenate([fixed_dyn, np.asarray(pins, dtype=np.int64)])
     # the static problem first (also gives ω_min for the damping and the ramp duration)
-    prov0 = couple(meso, op if op is not None else spec, "interface_x1", kinematic_history=delta, axis=0, name="fe")
+    prov0 = couple(model, op if op is not None else spec, "interface_x1", kinematic_history=delta, axis=0, name="fe",
+                   tie=tie, fe_mass=fe_mass)
     op = prov0.op
     timing["condense_s"] = time.perf_counter() - t1
     w_min, w_max = frequency_range(model, [prov0], fixed_dyn)
@@ -206,10 +209,10 @@ def run(L=100.0, W=50.0, H=50.0, seed=1, strain=1e-6, lateral="free", E=None, nu
     t_ramp = ramp_periods * T1
     t_end = t_ramp + hold_periods * T1
     hist = PiecewiseLinear((0.0, t_ramp), (0.0, delta))
-    prov = couple(meso, op, "interface_x1", kinematic_history=hist, axis=0, name="fe")
-    U_st = coupled_static_solution(model, [prov0], fixed, t=0.0)
+    prov = couple(model, op, "interface_x1", kinematic_history=hist, axis=0, name="fe", tie=tie, fe_mass=fe_mass)
+    U_st, ufe_st = coupled_static_solution(model, [prov0], fixed, t=0.0, return_fe=True)
     wi = planar_nodal_weights(op.interface_coords, 0)
-    u3_st = prov0.ties.phi() @ U_st[:, :3]
+    u3_st = prov0.ties.phi() @ U_st[:, :3] if ufe_st[0] is None else ufe_st[0]
     u_int_static = float(wi @ u3_st[:, 0] / wi.sum())
     solver = ExplicitSolver(model, bcs, t_end, dt_factor=dt_factor, damping=C, output_every=output_every,
                             providers=[prov], out_dir=out)
@@ -227,11 +230,14 @@ def run(L=100.0, W=50.0, H=50.0, seed=1, strain=1e-6, lateral="free", E=None, nu
     out_d = {
         "params": dict(L=L, W=W, H=H, seed=seed, strain=strain, lateral=lateral, lc=lc, lc_interface=lc_interface,
                        xi=xi, ramp_periods=ramp_periods, hold_periods=hold_periods, damping_factor=damping_factor,
-                       dt_factor=dt_factor),
+                       dt_factor=dt_factor, tie=tie, fe_mass=fe_mass),
         "lattice": {"n_nodes": int(model.n_nodes), "n_struts": int(model.n_struts),
                     "n_interface_triangles": int(len(_face_tris(meso, "interface_x1")))},
         "fe": {"n1": op.n1, "n3": op.n3, "n_interface_nodes": op.n3 // 3, "n_masters": int(len(prov.ties.master_ids)),
-               "E": float(E), "nu": float(nu)},
+               "E": float(E), "nu": float(nu), "tie": prov.tie, "n_tied_lattice_nodes": int(
+                   len(prov.slave_nodes) if prov.tie == "lattice_slaves" else len(prov.ties.master_ids)),
+               "n_lattice_face_nodes": int(len(np.unique(_face_tris(meso, "interface_x1")))),
+               "face_coverage": float(prov.face_coverage)},
         "macroscopic": mac,
         "omega_min": w_min, "omega_max_exact": w_max, "damping_C": C, "dt": res.dt, "dt_critical": res.dt_critical,
         "dt_critical_lattice_only": float(model.critical_time_step()), "dt_exact": 2.0 / w_max,
@@ -278,10 +284,15 @@ def main(argv=None):
     p.add_argument("--lc-interface", type=float, default=None, help="FE element size on the interface [mm]")
     p.add_argument("--xi", type=float, default=0.5, help="lattice surface-node spacing factor ξ (2ξd_a apart)")
     p.add_argument("--hold-periods", type=float, default=5.0)
+    p.add_argument("--tie", choices=("auto", "fe_slaves", "lattice_slaves"), default="auto",
+                   help="interface tie direction (auto: lattice face nodes follow a much coarser FE interface)")
+    p.add_argument("--fe-mass", action="store_true", help="reverse tie: add the FE interface lumped mass")
+    p.add_argument("--undamped", action="store_true", help="no damping (energy-balance check; no static end state)")
     a = p.parse_args(argv)
     size = SMOKE if a.smoke else FULL
     r = run(**size, seed=a.seed, strain=a.strain, lateral=a.lateral, E=a.E, nu=a.nu, lc=a.lc,
-            lc_interface=a.lc_interface, xi=a.xi, hold_periods=a.hold_periods, out=a.out)
+            lc_interface=a.lc_interface, xi=a.xi, hold_periods=a.hold_periods, out=a.out, tie=a.tie,
+            fe_mass=a.fe_mass, damping_factor=0.0 if a.undamped else 1.0)
     pub = _public(r)
     txt = json.dumps(pub, indent=1, default=float)
     print(txt)

@@ -272,12 +272,14 @@ def test_coarse_fe_interface_on_fine_lattice(xi, tol):
     deformation around them makes the coupled prism more compliant than the continuum: measured +4.8 % / −6.5 %
     (interface displacement / force) for 0.46 FE nodes per lattice face node, +33 % / −35 % for 0.10.  Hence the
     relaxed tolerances (10 %, and 50 % for the extreme case), the sign check (always more compliant, never
-    stiffer), and the warning that ``couple`` gives below 0.5 FE nodes per lattice face node."""
+    stiffer), and the warning that ``couple`` gives below 0.5 FE nodes per lattice face node.  This is the FE-slave
+    tie forced with ``tie="fe_slaves"``; ``couple``'s default (``"auto"``) ties the lattice face to such a coarse
+    FE interface instead (tests/test_fe_reverse_tie.py: −0.8 % / +0.6 % for the 12 / 116 case)."""
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
-        r = pp.run(**PRISM, seed=1, xi=xi, lc=25.0, lc_interface=25.0, hold_periods=3.0)
+        r = pp.run(**PRISM, seed=1, xi=xi, lc=25.0, lc_interface=25.0, hold_periods=3.0, tie="fe_slaves")
     pv = r["_provider"]
-    assert pv.ties.n_slaves == 12 and pv.slave_density < 0.5
+    assert pv.tie == "fe_slaves" and pv.ties.n_slaves == 12 and pv.slave_density < 0.5
     assert any("much coarser than the lattice surface" in str(x.message) for x in w)
     assert r["force_spread"] < 0.01
     assert abs(r["u_interface_vs_static"]) < 1e-4

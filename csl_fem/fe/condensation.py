@@ -102,6 +102,10 @@ class CondensedOperator:
         kinematic_components: prescribed components of each set-1 node (DOF k ↔ node k // nc,
             component kinematic_components[k % nc]).
         info: timings [s], memory [MB], sizes and diagnostics of the condensation.
+        interface_triangles: (m, 3) the FE surface triangles of the interface groups, as indices into
+            ``interface_nodes`` (the P1 trace used by the reverse tie, lattice nodes as slaves of the FE
+            interface); None for operators that do not know them (e.g. older npz files).
+        interface_triangle_group: (m,) index into ``group_names`` of each triangle (None with the above).
     """
 
     A11: np.ndarray
@@ -119,6 +123,8 @@ class CondensedOperator:
     kinematic_gmsh_tags: np.ndarray
     kinematic_components: typing.Tuple[int, ...]
     info: dict
+    interface_triangles: typing.Optional[np.ndarray] = None
+    interface_triangle_group: typing.Optional[np.ndarray] = None
 
     # ------------------------------------------------------------------------------------------ sizes
     @property
@@ -201,7 +207,10 @@ class CondensedOperator:
                  kinematic_nodes=self.kinematic_nodes, kinematic_coords=self.kinematic_coords,
                  kinematic_gmsh_tags=self.kinematic_gmsh_tags,
                  kinematic_components=np.array(self.kinematic_components, dtype=np.int64),
-                 info=np.array(json.dumps(self.info, default=str)))
+                 info=np.array(json.dumps(self.info, default=str)),
+                 **({} if self.interface_triangles is None else
+                    {"interface_triangles": self.interface_triangles,
+                     "interface_triangle_group": self.interface_triangle_group}))
 
     @classmethod
     def load_npz(cls, path) -> "CondensedOperator":
@@ -215,7 +224,10 @@ class CondensedOperator:
                    kinematic_nodes=d["kinematic_nodes"], kinematic_coords=d["kinematic_coords"],
                    kinematic_gmsh_tags=d["kinematic_gmsh_tags"],
                    kinematic_components=tuple(int(c) for c in d["kinematic_components"]),
-                   info=json.loads(str(d["info"])))
+                   info=json.loads(str(d["info"])),
+                   interface_triangles=d["interface_triangles"] if "interface_triangles" in d.files else None,
+                   interface_triangle_group=(d["interface_triangle_group"] if "interface_triangle_group" in d.files
+                                             else None))
 
 
 # ---------------------------------------------------------------------------------------- partition
@@ -435,6 +447,26 @@ def condense(region: FERegion, *, memory_limit: int = DEFAULT_MEMORY_LIMIT, chun
         A31[...] = S.T
         del S
     mass3 = region.lumped_mass()[nodes3] if spec.density > 0 else np.zeros(nodes3.size)
+    # the FE surface triangles of the interface groups, in interface-node numbering (None if a group has none,
+    # e.g. a group of points or lines)
+    loc = np.full(region.n_nodes, -1, dtype=np.int64)
+    loc[nodes3] = np.arange(nodes3.size)
+    facets = getattr(region, "group_facets", None) or {}
+    tri3, trig3 = [], []
+    for gi, name in enumerate(spec.interface_groups):
+        Tg = facets.get(name)
+        if Tg is None or len(Tg) == 0:
+            tri3 = None
+            break
+        tri3.append(loc[np.asarray(Tg, dtype=np.int64)])
+        trig3.append(np.full(len(Tg), gi, dtype=np.int64))
+    if tri3 is not None:
+        tri3 = np.concatenate(tri3)
+        trig3 = np.concatenate(trig3)
+        if np.any(tri3 < 0):   # pragma: no cover - a group's triangles use only its own nodes
+            tri3 = trig3 = None
+    else:
+        trig3 = None
     rss1 = _rss_mb()
     t_total = time.perf_counter() - t_start
     info = {
@@ -464,4 +496,5 @@ def condense(region: FERegion, *, memory_limit: int = DEFAULT_MEMORY_LIMIT, chun
         group_names=tuple(spec.interface_groups), interface_mass=np.asarray(mass3, dtype=float),
         kinematic_nodes=nodes1, kinematic_coords=region.x[nodes1].copy(),
         kinematic_gmsh_tags=region.gmsh_tags[nodes1].copy(),
-        kinematic_components=tuple(int(c) for c in comps1), info=info)
+        kinematic_components=tuple(int(c) for c in comps1), info=info,
+        interface_triangles=tri3, interface_triangle_group=trig3)

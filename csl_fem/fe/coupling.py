@@ -45,10 +45,14 @@ from csl_fem.fe.master_slave import (MasterSlaveTies, build_ties, master_stiffne
                                      slave_displacements)
 from csl_fem.solver.explicit import ForceProvider
 
-__all__ = ["CondensedFERegion", "couple", "InterfaceMismatchError", "lattice_stiffness", "lattice_mass_matrix",
+__all__ = ["CondensedFERegion", "LatticeSlaveFERegion", "couple", "InterfaceMismatchError", "lattice_stiffness", "lattice_mass_matrix",
            "coupled_static_solution", "frequency_range", "face_mean", "planar_nodal_weights"]
 
 _COMP = "xyz"
+
+#: ``couple(tie="auto")`` ties the lattice face to the FE interface below this many FE interface nodes per lattice
+#: face node (docs/fe_coupling.md, "Reverse tie")
+AUTO_TIE_DENSITY = 0.5
 
 
 
@@ -91,6 +95,8 @@ def _as_scalar_history(h):
 class CondensedFERegion(ForceProvider):
     """A statically condensed linear-elastic FE region tied to lattice masters (ForceProvider).
 
+    (The FE-slave tie, ``tie = "fe_slaves"``; see :class:`LatticeSlaveFERegion` for the reverse one.)
+
     Args:
         op: the :class:`~csl_fem.fe.condensation.CondensedOperator` of the region.
         ties: master–slave ties whose slaves are the interface nodes of ``op`` in its order (slave s ↔
@@ -120,6 +126,8 @@ class CondensedFERegion(ForceProvider):
     Sign convention: P_1, P_3 are forces applied *to* the FE region; in equilibrium Σ P_1 + Σ P_3 = 0.
     """
 
+    tie = "fe_slaves"
+
     def __init__(self, op, ties: MasterSlaveTies, kinematic_history=None, *, axis: typing.Optional[int] = None,
                  direction: typing.Optional[np.ndarray] = None, name: str = "fe", rows: str = "auto",
                  space: str = "auto"):
@@ -137,6 +145,40 @@ class CondensedFERegion(ForceProvider):
         self.ties = ties
         self.name = str(name)
         self.n_nodes = int(ties.n_nodes)
+        self._setup_kinematics(op, kinematic_history, axis, direction, name)
+        n1, n3 = op.n1, op.n3
+
+        # ---- interface basis: slave DOFs (U3) or master translation DOFs (u_M)
+        self._mids = np.ascontiguousarray(ties.master_ids)
+        self._cols = (6 * self._mids[:, None] + np.arange(3)[None, :]).ravel()   # master DOFs in U.ravel()
+        nm3 = self._cols.size
+        if space == "auto":
+            space = "master" if nm3 < n3 else "slave"
+        self.space = space
+        if space == "master":
+            Pm, _, _ = self.static_terms(0.0, need_f3=False)
+            sub = Pm.tocsc()[:, self._cols].toarray()          # Φ on the master DOFs, (n3, 3 n_M)
+            self._Phi = sub
+            A_int = sub.T @ (op.A33 @ sub)                     # K_M = Φᵀ A33 Φ
+            A_int = 0.5 * (A_int + A_int.T)
+            B_int = sub.T @ op.A31 if n1 else np.zeros((nm3, 0))   # Φᵀ A31
+            ni = nm3
+        else:
+            A_int, B_int, ni = op.A33, op.A31, n3
+        self._setup_matvec(A_int, B_int, ni)
+        self._F = np.zeros((self.n_nodes, 6))
+        self._Fflat = self._F.reshape(-1)
+        self._groups = [(g, op.interface_slice(g)) for g in op.group_names] if len(op.group_names) > 1 else []
+        if space == "slave":
+            self._u3 = self._x.reshape(k, 3)                      # view, filled by the tie gather
+            self._P3v = self._px.reshape(k, 3)
+            # compile the tie kernels now, not in the first step
+            slave_displacements(ties, np.zeros((self.n_nodes, 6)), out=self._u3)
+            scatter_to_masters(ties, self._P3v, self._F, 0.0)
+        self.reset()
+
+    def _setup_kinematics(self, op, kinematic_history, axis, direction, name):
+        """Set-1 history (zero / scalar h(t) d / vector), its direction and the precomputed b_3 = A_31 d, a_11."""
         n1, n3 = op.n1, op.n3
         self.n1, self.n3 = n1, n3
         comps = np.asarray(op.kinematic_components, dtype=np.int64)
@@ -182,23 +224,10 @@ class CondensedFERegion(ForceProvider):
             self._b3 = op.A31 @ d
             self._a11 = float(d @ (op.A11 @ d))
 
-        # ---- interface basis: slave DOFs (U3) or master translation DOFs (u_M)
-        self._mids = np.ascontiguousarray(ties.master_ids)
-        self._cols = (6 * self._mids[:, None] + np.arange(3)[None, :]).ravel()   # master DOFs in U.ravel()
-        nm3 = self._cols.size
-        if space == "auto":
-            space = "master" if nm3 < n3 else "slave"
-        self.space = space
-        if space == "master":
-            Pm, _, _ = self.static_terms(0.0, need_f3=False)
-            sub = Pm.tocsc()[:, self._cols].toarray()          # Φ on the master DOFs, (n3, 3 n_M)
-            self._Phi = sub
-            A_int = sub.T @ (op.A33 @ sub)                     # K_M = Φᵀ A33 Φ
-            A_int = 0.5 * (A_int + A_int.T)
-            B_int = sub.T @ op.A31 if n1 else np.zeros((nm3, 0))   # Φᵀ A31
-            ni = nm3
-        else:
-            A_int, B_int, ni = op.A33, op.A31, n3
+    def _setup_matvec(self, A_int, B_int, ni):
+        """The per-step matrix [g | A_int] (scalar), [[A11, B_intᵀ], [B_int, A_int]] (vector) or A_int (zero) and
+        its buffers [head; x] → [P1 or nothing; P_int]."""
+        mode, n1 = self.mode, self.n1
         self._ni = ni
         if mode == "scalar":
             g = B_int @ self._d
@@ -206,7 +235,7 @@ class CondensedFERegion(ForceProvider):
             self._A = np.ascontiguousarray(np.column_stack([g, A_int]))
             nh = 1
         elif mode == "vector":
-            top = np.hstack([op.A11, B_int.T])
+            top = np.hstack([self.op.A11, B_int.T])
             self._A = np.ascontiguousarray(np.vstack([top, np.hstack([B_int, A_int])]))   # rows [P1; P_int]
             nh = n1
         else:
@@ -217,16 +246,6 @@ class CondensedFERegion(ForceProvider):
         self._x = self._ub[nh:]
         self._pb = np.zeros(self._A.shape[0])
         self._px = self._pb[-ni:] if ni else self._pb[:0]         # P3 (slave) or Φᵀ P3 (master)
-        self._F = np.zeros((self.n_nodes, 6))
-        self._Fflat = self._F.reshape(-1)
-        self._groups = [(g, op.interface_slice(g)) for g in op.group_names] if len(op.group_names) > 1 else []
-        if space == "slave":
-            self._u3 = self._x.reshape(k, 3)                      # view, filled by the tie gather
-            self._P3v = self._px.reshape(k, 3)
-            # compile the tie kernels now, not in the first step
-            slave_displacements(ties, np.zeros((self.n_nodes, 6)), out=self._u3)
-            scatter_to_masters(ties, self._P3v, self._F, 0.0)
-        self.reset()
 
     # ------------------------------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -265,6 +284,18 @@ class CondensedFERegion(ForceProvider):
             slave_displacements(ties, U, out=self._u3)
         else:
             np.take(U.reshape(-1), self._cols, out=self._x)
+        self._evaluate(t, first)
+        F = self._F
+        if slave:
+            F[self._mids, :3] = 0.0
+            scatter_to_masters(ties, self._P3v, F, 1.0)
+        else:
+            self._Fflat[self._cols] = self._px
+        return F
+
+    def _evaluate(self, t, first):
+        """P_int = [g | A_int] [h; x] (or the vector / zero forms), E_FE and the trapezoidal W_1 at time t, with the
+        interface vector x already in its buffer."""
         mode = self.mode
         if mode == "scalar":
             h = float(self._h(t))
@@ -292,13 +323,6 @@ class CondensedFERegion(ForceProvider):
             np.dot(self._A, self._ub, out=self._pb)
             self._E = 0.5 * float(self._ub @ self._pb)
         self._t = t
-        F = self._F
-        if slave:
-            F[self._mids, :3] = 0.0
-            scatter_to_masters(ties, self._P3v, F, 1.0)
-        else:
-            self._Fflat[self._cols] = self._px
-        return F
 
     def energy(self) -> float:
         """E_FE = ½ [U1; U3]ᵀ A [U1; U3] at the last ``forces`` call [N·mm]."""
@@ -419,6 +443,308 @@ class CondensedFERegion(ForceProvider):
         return Pm, self.op.A33, f3
 
 
+class LatticeSlaveFERegion(CondensedFERegion):
+    """The reverse tie: lattice face nodes are slaves of the FE interface (ForceProvider with DOFs of its own).
+
+    For an FE interface much coarser than the lattice face, the master–slave tie of eqs. (18)–(20) (FE nodes as
+    slaves of lattice triangles) grips the lattice face at the few masters only.  Here the roles are swapped:
+
+    * every lattice face node L covered by the FE interface lies in an FE surface triangle (the P1 trace of the
+      region) and its translations follow the FE interface DOFs, u_L = N u_FE (N: the triangle's barycentric
+      coordinates = the P1 shape functions; ``ties`` holds N with slaves = lattice nodes, masters = FE interface
+      nodes).  Its rotations stay free (lattice DOFs, integrated by the solver with the lattice moments);
+    * the FE interface DOFs u_FE (n_3) are independent DOFs of the explicit system.  Their equation of motion is
+      M_FE ü_FE = Nᵀ (F_ext − F)_L − P_3,  P_3 = A_31 U_1 + A_33 u_FE,
+      with the row-sum lumped mass M_FE = Nᵀ m_L (the lattice mass of the slaves they carry; = rowsum(Nᵀ M_L N)
+      since Σ_I N_LI = 1) plus, with ``fe_mass=True``, the FE region's own lumped interface mass
+      (``op.interface_mass``);
+    * each step, right after the solver's free update (``constrain_velocities``), V_FE^{n+1/2} = a V_FE^{n−1/2}
+      + b M_FE⁻¹ f_FE (the solver's a, b: same scheme and damping) and the slaves' translational velocities are
+      set to N V_FE^{n+1/2}; u_FE advances with them.  ``forces()`` adds nothing to the lattice DOFs.
+
+    Energy: ``energy()`` = E_FE + (½ V_FE^{n−1/2}ᵀ M_FE V_FE^{n+1/2} − the slaves' share of the solver's product-form
+    kinetic energy, relative to t = 0) + the matching damping-work correction, so that the solver's balance
+    closes for the reduced system.  Critical step: ``stiffness_rows()`` puts on each slave the rows that make
+    its Gershgorin quotient equal to that of the FE DOFs it follows, ω²_I ≤ (Σ_L N_LI k_L + Σ_J |A33_IJ|)/M_FE,I
+    (k_L: the lattice rows), so the solver's Δt_crit covers the new DOFs (the lattice rows of the other nodes
+    remain valid bounds of the reduced system).
+
+    Args:
+        op: the condensed operator.
+        ties: :class:`~csl_fem.fe.master_slave.MasterSlaveTies` with ``n_nodes`` = FE interface nodes (masters) and
+            one slave per entry of ``slave_nodes``.
+        slave_nodes: (n_s,) lattice node indices of the slaves (slave s ↔ lattice node ``slave_nodes[s]``).
+        n_nodes: number of lattice nodes.
+        kinematic_history, axis, direction, name: as :class:`CondensedFERegion`.
+        fe_mass: add the FE region's lumped interface mass to M_FE.
+        model: the lattice model (masses, Gershgorin rows); else given by the solver through :meth:`attach`.
+
+    History columns: those of :class:`CondensedFERegion` (``<name>_u3_*`` and ``<name>_P3_*`` are u_FE and
+    P_3) plus ``<name>_lattice_x|y|z`` (Σ_L (F_ext − F)_L: the force the lattice applies to the FE interface,
+    = Σ P_3 in equilibrium), ``<name>_kinetic`` (½ V_FE^{n−1/2}ᵀ M_FE V_FE^{n+1/2}) and
+    ``<name>_energy_correction`` (what ``energy()`` adds to E_FE).
+    """
+
+    tie = "lattice_slaves"
+
+    def __init__(self, op, ties: MasterSlaveTies, slave_nodes, n_nodes: int, kinematic_history=None, *,
+                 axis: typing.Optional[int] = None, direction: typing.Optional[np.ndarray] = None, name: str = "fe",
+                 fe_mass: bool = False, model=None):
+        k = op.n3 // 3
+        if ties.n_nodes != k:
+            raise ValueError(f"FE region '{name}': the reverse ties have {ties.n_nodes} masters but the condensed "
+                             f"operator has {k} interface nodes")
+        sl = np.ascontiguousarray(slave_nodes, dtype=np.int64).ravel()
+        if sl.size != ties.n_slaves or sl.size == 0:
+            raise ValueError(f"FE region '{name}': {sl.size} slave nodes for {ties.n_slaves} tied points")
+        if np.unique(sl).size != sl.size:
+            raise ValueError(f"FE region '{name}': a lattice node is tied twice")
+        self.op = op
+        self.ties = ties
+        self.name = str(name)
+        self.n_nodes = int(n_nodes)
+        self.slave_nodes = sl
+        self.fe_mass = bool(fe_mass)
+        self.rows_method = "reverse"
+        self.space = "fe"
+        self._rows = None
+        self._setup_kinematics(op, kinematic_history, axis, direction, name)
+        self._setup_matvec(op.A33, op.A31, op.n3)
+        self._u = self._x.reshape(k, 3)           # u_FE^n (view of the matvec buffer)
+        self._P3v = self._px.reshape(k, 3)
+        self._v = np.zeros((k, 3))                # V_FE^{n−1/2}
+        self._vold = np.zeros((k, 3))             # V_FE^{n−3/2}
+        self._vn = np.zeros((k, 3))
+        self._ffe = np.zeros((k, 3))
+        ns = sl.size
+        self._fs = np.zeros((ns, 3))
+        self._sv = np.zeros((ns, 3))              # N V_FE^{n−1/2}
+        self._svold = np.zeros((ns, 3))
+        self._svn = np.zeros((ns, 3))
+        self._F = np.zeros((self.n_nodes, 6))     # nothing acts on the lattice DOFs directly
+        self._groups = [(g, op.interface_slice(g)) for g in op.group_names] if len(op.group_names) > 1 else []
+        # Nᵀ 1: how much of the lattice face each FE node carries (0 → no mass from the lattice)
+        self._ncol = np.zeros(k)
+        np.add.at(self._ncol, ties.masters, ties.coeffs)
+        self._model = None
+        self.M = None
+        # compile the tie kernels now
+        slave_displacements(ties, self._v, out=self._sv)
+        scatter_to_masters(ties, self._sv, self._ffe, 0.0)
+        self.reset()
+        if model is not None:
+            self.attach(model)
+
+    # ------------------------------------------------------------------------------------------ set-up
+    def attach(self, model) -> None:
+        """Take the lattice masses (M_FE = Nᵀ m_L [+ FE interface mass]) and Gershgorin rows from ``model``."""
+        if model is self._model:
+            return
+        if model.n_nodes != self.n_nodes:
+            raise ValueError(f"FE region '{self.name}': the model has {model.n_nodes} nodes, the ties {self.n_nodes}")
+        mL = np.asarray(model.mass, dtype=float)[self.slave_nodes]
+        M = np.zeros(self.op.n3 // 3)
+        np.add.at(M, self.ties.masters, self.ties.coeffs * mL[self.ties.slaves])
+        if self.fe_mass:
+            M = M + np.asarray(self.op.interface_mass, dtype=float)
+        bad = np.flatnonzero(~(M > 0))
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(f"FE region '{self.name}': FE interface node {i} at {self.op.interface_coords[i].tolist()} mm "
+                             f"carries no lattice node (and no FE mass), so its DOFs have no mass in the explicit loop; "
+                             "use tie='fe_slaves' (the FE interface is not coarser than the lattice face there) or "
+                             "fe_mass=True with a density")
+        self._model = model
+        self._mL = mL
+        self.M = M
+        self._Minv = 1.0 / M
+        self._rows = None
+
+    def _need_model(self):
+        if self._model is None:
+            raise RuntimeError(f"FE region '{self.name}': call attach(model) first (the solver does it), or give the "
+                               "lattice model to couple()")
+
+    def controlled_dofs(self):
+        """The translational DOFs of the slave lattice nodes (their velocities are N V_FE)."""
+        return (6 * self.slave_nodes[:, None] + np.arange(3)[None, :]).ravel()
+
+    def fe_dof_omega2(self) -> np.ndarray:
+        """(k, 3) Gershgorin bounds of ω² of the FE interface DOFs in the reduced system [1/s²]."""
+        self._need_model()
+        t = self.ties
+        kr = np.asarray(self._model.k_rows, dtype=float)[self.slave_nodes, :3]
+        absc = np.abs(t.coeffs)
+        factor = max(1.0, float(np.add.reduceat(absc, t.offsets[:-1]).max()))
+        R = np.zeros((self.op.n3 // 3, 3))
+        np.add.at(R, t.masters, absc[:, None] * kr[t.slaves])
+        R = factor * R + self.op.stiffness_bounds().reshape(-1, 3)
+        return R * self._Minv[:, None]
+
+    def stiffness_rows(self):
+        """(n_nodes, 6) rows on the slaves' translations such that (k_L + rows_L)/m_L = max ω²_I over the FE nodes I
+        that slave L follows (:meth:`fe_dof_omega2`); 0 where the lattice's own quotient is larger."""
+        if self._rows is None:
+            self._need_model()
+            w2 = self.fe_dof_omega2()
+            t = self.ties
+            per_entry = w2[t.masters]                                         # (3 n_s, 3)
+            w2s = np.maximum.reduceat(per_entry, t.offsets[:-1], axis=0)      # (n_s, 3)
+            kr = np.asarray(self._model.k_rows, dtype=float)[self.slave_nodes, :3]
+            rows = np.zeros((self.n_nodes, 6))
+            rows[self.slave_nodes, :3] = np.maximum(0.0, self._mL[:, None] * w2s - kr)
+            self._rows = rows
+        return self._rows.copy()
+
+    # ------------------------------------------------------------------------------------------ state
+    def reset(self) -> None:
+        super().reset()
+        for a in ("_v", "_vold", "_vn", "_sv", "_svold", "_svn"):
+            getattr(self, a)[...] = 0.0
+        self._u[...] = 0.0
+        self._pending = 0.0
+        self._dt_pend = 0.0
+        self._dKE = 0.0
+        self._dKE0 = 0.0
+        self._Wd = 0.0
+        self._KE = 0.0
+        self._fl = np.zeros(3)
+
+    _RSTATE = ("_pending", "_dt_pend", "_dKE", "_dKE0", "_Wd", "_KE")
+    _RARRAYS = ("_u", "_v", "_vold", "_sv", "_svold", "_fl")
+
+    def get_state(self) -> dict:
+        st = super().get_state()
+        for k in self._RSTATE:
+            st[k] = float(getattr(self, k))
+        for k in self._RARRAYS:
+            st[k] = np.copy(getattr(self, k))
+        return st
+
+    def set_state(self, state: dict) -> None:
+        super().set_state({k: v for k, v in state.items() if k in self._STATE})
+        for k in self._RSTATE:
+            setattr(self, k, float(state[k]))
+        for k in self._RARRAYS:
+            np.copyto(getattr(self, k), np.asarray(state[k], dtype=float).reshape(getattr(self, k).shape))
+
+    # -------------------------------------------------------------------------------- ForceProvider
+    def forces(self, U, t):
+        """Zero on the lattice DOFs; evaluates P_3 = A_31 U_1(t) + A_33 u_FE^n, E_FE and W_1 at t_n (u_FE^n: the
+        provider's own DOFs, advanced by Δt V_FE^{n−1/2} when the time moves on)."""
+        t = float(t)
+        if self._t is None or t < self._t:
+            self.reset()
+        elif t > self._t and self._pending:
+            self._u += self._dt_pend * self._v
+            self._pending = 0.0
+        first = self._t is None
+        self._evaluate(t, first)
+        return self._F
+
+    def _kin(self, va, vb, sa, sb):
+        """½ va M_FE vb − ½ Σ_L m_L sa·sb (the reduced kinetic energy minus the slaves' share the solver counts)."""
+        return 0.5 * (float(np.einsum("i,ij,ij->", self.M, va, vb)) - float(np.einsum("i,ij,ij->", self._mL, sa, sb)))
+
+    def constrain_velocities(self, step, t, dt, damping, V, Vn, F, Fext, a, b) -> None:
+        """V_FE^{n+1/2} = a V_FE^{n−1/2} + b M_FE⁻¹ (Nᵀ (F_ext − F)_L − P_3); slaves: Vn_L = N V_FE^{n+1/2}."""
+        self._need_model()
+        ls = self.slave_nodes
+        ties = self.ties
+        if step == 0:
+            # V_FE^0: the lattice-mass-weighted mean of the slaves' initial velocities (exact for a rigid motion)
+            np.multiply(self._mL[:, None], V[ls, :3], out=self._fs)
+            self._ffe[...] = 0.0
+            scatter_to_masters(ties, self._fs, self._ffe, 1.0)
+            wsum = np.zeros(self._v.shape[0])
+            np.add.at(wsum, ties.masters, ties.coeffs * self._mL[ties.slaves])
+            np.divide(self._ffe, wsum[:, None], out=self._v)
+            slave_displacements(ties, self._v, out=self._sv)
+        np.subtract(Fext[ls, :3], F[ls, :3], out=self._fs)            # lattice forces on the slaves (ext − int)
+        self._fl = self._fs.sum(axis=0)
+        np.negative(self._P3v, out=self._ffe)
+        scatter_to_masters(ties, self._fs, self._ffe, 1.0)             # f_FE = Nᵀ (F_ext − F)_L − P_3
+        vn = self._vn
+        np.multiply(self._ffe, (b * self._Minv)[:, None], out=vn)
+        vn += a * self._v
+        slave_displacements(ties, vn, out=self._svn)
+        Vn[ls, :3] = self._svn
+        if step == 0:
+            self._dKE0 = self._kin(self._v, self._v, V[ls, :3], V[ls, :3])
+            self._dKE = self._dKE0
+            self._KE = 0.5 * float(np.einsum("i,ij,ij->", self.M, self._v, self._v))
+        else:
+            self._dKE = self._kin(self._v, vn, self._sv, self._svn)
+            self._KE = 0.5 * float(np.einsum("i,ij,ij->", self.M, self._v, vn))
+            if damping > 0:
+                # the solver's damping work of step n, (CΔt/4) V^{n−1/2}ᵀ M (V^{n−3/2} + 2V^{n−1/2} + V^{n+1/2}) (its
+                # first step without the V^{n−3/2} term), for the difference of the two mass matrices
+                kk = self._kin(self._v, self._v, self._sv, self._sv) + self._kin(self._v, vn, self._sv, self._svn)
+                if step > 1:
+                    kk += (self._kin(self._v, self._vold, self._sv, self._svold)
+                           + self._kin(self._v, self._v, self._sv, self._sv))
+                self._Wd += 0.5 * damping * dt * kk
+        # rotate the half-step velocities: V^{n−3/2} ← V^{n−1/2} ← V^{n+1/2}
+        self._vold, self._v, self._vn = self._v, vn, self._vold
+        self._svold, self._sv, self._svn = self._sv, self._svn, self._svold
+        self._pending = 1.0
+        self._dt_pend = float(dt)
+
+    def energy(self) -> float:
+        """E_FE + the kinetic-energy and damping-work corrections of the FE DOFs (see the class docstring) [N·mm]."""
+        return self._E + (self._dKE - self._dKE0) + self._Wd
+
+    def stored_energy(self) -> float:
+        """E_FE = ½ [U1; u_FE]ᵀ A [U1; u_FE] at the last ``forces`` call [N·mm]."""
+        return self._E
+
+    # ------------------------------------------------------------------------------------- queries
+    @property
+    def U3(self) -> np.ndarray:
+        """u_FE^n, the FE interface displacements [mm], (n3_nodes, 3) (a view)."""
+        return self._u
+
+    @property
+    def P3(self) -> np.ndarray:
+        """P_3 = A_31 U_1 + A_33 u_FE at the last ``forces`` call [N], (n3_nodes, 3) (a view)."""
+        return self._P3v
+
+    @property
+    def V3(self) -> np.ndarray:
+        """V_FE^{n+1/2} after the last step [mm/s], (n3_nodes, 3)."""
+        return self._v
+
+    def N(self):
+        """N (n_s × n3_nodes, scipy CSR): u_L = N u_FE for the slave lattice nodes ``slave_nodes``."""
+        import scipy.sparse as sp
+        t = self.ties
+        return sp.csr_matrix((t.coeffs, t.masters, t.offsets), shape=(t.n_slaves, t.n_nodes))
+
+    def record(self) -> dict:
+        out = super().record()
+        nm = self.name
+        for c in range(3):
+            out[f"{nm}_lattice_{_COMP[c]}"] = float(self._fl[c])
+        out[f"{nm}_energy"] = self._E
+        out[f"{nm}_kinetic"] = self._KE
+        out[f"{nm}_energy_correction"] = (self._dKE - self._dKE0) + self._Wd
+        return out
+
+    def static_terms(self, t: float = 0.0, need_f3: bool = True):
+        raise TypeError(f"FE region '{self.name}' ties the lattice to the FE interface (tie='lattice_slaves'): its "
+                        "static terms are reverse_static_terms(); use coupled_static_solution / frequency_range")
+
+    def reverse_static_terms(self, t: float = 0.0):
+        """(N, slave_nodes, A33, f3): u_L = N u_FE (n_s × k per component, CSR), f3 = A_31 U_1(t) [N]."""
+        if self.mode == "scalar":
+            f3 = float(self._h(t)) * self._b3
+        elif self.mode == "vector":
+            f3 = self.op.A31 @ np.asarray(self._h(t), dtype=float)
+        else:
+            f3 = np.zeros(self.n3)
+        return self.N(), self.slave_nodes, self.op.A33, f3
+
+
 # ------------------------------------------------------------------------------------------- builder
 def _bbox(P):
     return P.min(axis=0), P.max(axis=0)
@@ -432,8 +758,14 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
            direction=None, name: typing.Optional[str] = None, comm=None, condense_kwargs: typing.Optional[dict] = None,
            match: str = "exact", tol: typing.Optional[float] = None, bary_tol: float = 1e-6,
            dist_tol: typing.Optional[float] = None, rows: str = "auto", space: str = "auto",
-           coverage_warn: float = 0.5) -> CondensedFERegion:
-    """Condense an FE region and tie it to a named lattice face; return the :class:`CondensedFERegion`.
+           coverage_warn: float = 0.5, tie: str = "auto", fe_mass: bool = False,
+           tie_density: float = AUTO_TIE_DENSITY) -> CondensedFERegion:
+    """Condense an FE region and tie it to a named lattice face; return the provider.
+
+    The provider is a :class:`CondensedFERegion` (FE interface nodes are slaves of lattice surface triangles,
+    eqs. (18)–(20)) or, for an FE interface much coarser than the lattice face, a :class:`LatticeSlaveFERegion`
+    (the lattice face nodes are slaves of the FE surface triangles, and the FE interface DOFs get mass and become
+    DOFs of the explicit loop).  ``provider.tie`` says which.
 
     Args:
         meso: the lattice :class:`~csl_fem.geometry.mesostructure.Mesostructure` (or a LatticeModel).
@@ -454,7 +786,14 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
         rows, space: see :class:`CondensedFERegion` and :meth:`CondensedFERegion.stiffness_rows`.
         coverage_warn: with ``match="exact"``, warn when less than this fraction of the lattice face nodes are masters
             (``provider.face_coverage``) or the FE interface has fewer nodes than this fraction of the lattice face
-            nodes (``provider.slave_density``).
+            nodes (``provider.slave_density``) — with the FE-slave tie only.
+        tie: ``"fe_slaves"`` — FE interface nodes follow lattice triangles (:class:`CondensedFERegion`);
+            ``"lattice_slaves"`` — lattice face nodes follow FE triangles (:class:`LatticeSlaveFERegion`);
+            ``"auto"`` (default) — ``"lattice_slaves"`` when the FE interface has fewer than ``tie_density`` nodes per
+            lattice face node it covers and every FE interface node carries at least one lattice node, else
+            ``"fe_slaves"`` (docs/fe_coupling.md, "Reverse tie").
+        fe_mass: with the reverse tie, add the FE region's lumped interface mass to the FE interface DOFs.
+        tie_density: the FE-nodes-per-lattice-face-node ratio below which ``"auto"`` takes the reverse tie.
 
     Raises:
         InterfaceMismatchError: unknown or empty lattice face, an FE interface node outside the lattice face
@@ -462,6 +801,9 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
             a bounding-box mismatch.
     """
     from csl_fem.fe.condensation import CondensedOperator
+    if tie not in ("auto", "fe_slaves", "lattice_slaves"):
+        raise ValueError(f"tie = {tie!r} is invalid: use 'auto', 'fe_slaves' or 'lattice_slaves'")
+    model = meso if (hasattr(meso, "k_rows") and hasattr(meso, "mass")) else None
     meso = getattr(meso, "meso", meso)
     if isinstance(spec_or_region, CondensedOperator):
         op = spec_or_region
@@ -537,22 +879,104 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
     except ValueError as e:
         raise InterfaceMismatchError(f"FE region '{label}': its interface does not match the lattice face(s) "
                                      f"{[fmap[g] for g in groups]}: {e}") from e
+    # how much of the lattice face the FE actually grips with the FE-slave tie: only the masters (vertices of the
+    # triangles that contain FE nodes) receive force; an FE interface much coarser than the lattice surface spacing
+    # samples the face at a few points and makes the coupling locally too compliant (docs/fe_coupling.md)
+    face_nodes = np.unique(T_all)
+    face_coverage = float(np.isin(face_nodes, ties.master_ids).mean())
+    slave_density = float(ties.n_slaves / face_nodes.size)
+    rev, why = None, ""
+    if tie == "lattice_slaves":
+        rev, why = _reverse_ties(op, X, tri_list, faces, fmap, groups, match, dist_tol, bary_tol, label)
+    elif tie == "auto":
+        try:
+            rev, why = _reverse_ties(op, X, tri_list, faces, fmap, groups, match, dist_tol, bary_tol, label)
+        except ValueError as e:   # pragma: no cover - auto falls back to the FE-slave tie
+            rev, why = None, str(e)
+        if rev is None and tie == "lattice_slaves":
+            raise InterfaceMismatchError(why)
+    use_rev = tie == "lattice_slaves"
+    if tie == "auto" and rev is not None:
+        ties_r, slaves_r = rev
+        carried = np.zeros(ties_r.n_nodes)
+        np.add.at(carried, ties_r.masters, ties_r.coeffs)
+        use_rev = bool(ties.n_slaves < tie_density * slaves_r.size and np.all(carried > 0))
+    if use_rev:
+        ties_r, slaves_r = rev
+        pv = LatticeSlaveFERegion(op, ties_r, slaves_r, X.shape[0], kinematic_history, axis=axis, direction=direction,
+                                  name=name, fe_mass=fe_mass, model=model)
+        pv.forward_ties = ties
+        pv.face_coverage = float(slaves_r.size / face_nodes.size)
+        pv.slave_density = slave_density
+        return pv
     pv = CondensedFERegion(op, ties, kinematic_history, axis=axis, direction=direction, name=name, rows=rows,
                            space=space)
-    # how much of the lattice face the FE actually grips: only the masters (vertices of the triangles that contain
-    # FE nodes) receive force; an FE interface much coarser than the lattice surface spacing samples the face at a
-    # few points and makes the coupling locally too compliant (docs/fe_coupling.md, "Coupling in the explicit loop")
-    face_nodes = np.unique(T_all)
-    pv.face_coverage = float(np.isin(face_nodes, ties.master_ids).mean())
-    pv.slave_density = float(ties.n_slaves / face_nodes.size)
+    pv.face_coverage = face_coverage
+    pv.slave_density = slave_density
     if match == "exact" and (pv.face_coverage < coverage_warn or pv.slave_density < coverage_warn):
         import warnings
         warnings.warn(f"FE region '{label}': its interface has {ties.n_slaves} nodes for the {face_nodes.size} lattice "
                       f"nodes of face(s) {faces}, of which {100 * pv.face_coverage:.0f} % are tied: the FE interface "
                       "is much coarser than the lattice surface, the face is gripped at a few points and the coupling "
                       "is too compliant (≈ +5 % at 0.5 FE nodes per lattice node, +30 % at 0.1) — refine the FE "
-                      "interface (lc_interface ≲ the lattice surface spacing 2ξd_a)", stacklevel=2)
+                      "interface (lc_interface ≲ the lattice surface spacing 2ξd_a) or tie the lattice face to the FE "
+                      "interface (tie='lattice_slaves' or 'auto')", stacklevel=2)
     return pv
+
+
+def _planar_triangulation(P):
+    """Delaunay triangles of points P (k, 3) lying in one plane, or None if they are not coplanar."""
+    from scipy.spatial import Delaunay
+    c = P.mean(axis=0)
+    _, sv, vt = np.linalg.svd(P - c, full_matrices=False)
+    ext = float(sv[0]) if sv.size else 0.0
+    if P.shape[0] < 3 or ext <= 0 or sv[2] > 1e-9 * ext:
+        return None
+    Q = (P - c) @ vt[:2].T
+    return Delaunay(Q).simplices.astype(np.int64)
+
+
+def _reverse_ties(op, X, tri_list, faces, fmap, groups, match, dist_tol, bary_tol, label):
+    """Ties of the lattice face nodes (slaves) to the FE interface triangles (masters = FE interface nodes).
+
+    Returns ((ties, slave_nodes), "") or (None, reason)."""
+    Y = np.asarray(op.interface_coords, dtype=float)
+    if op.interface_triangles is not None:
+        T_fe = np.asarray(op.interface_triangles, dtype=np.int64)
+        tg_fe = np.asarray(op.interface_triangle_group, dtype=np.int64)
+    else:   # an operator without its surface triangles (assembled, or an older npz): planar groups only
+        T_list, g_list = [], []
+        for gi in range(len(groups)):
+            idx = np.flatnonzero(op.interface_group == gi)
+            tri = _planar_triangulation(Y[idx])
+            if tri is None:
+                return None, (f"FE region '{label}': the operator does not hold its interface triangles and group "
+                              f"'{groups[gi]}' is not planar; re-condense it from its FERegion")
+            T_list.append(idx[tri])
+            g_list.append(np.full(len(tri), gi, dtype=np.int64))
+        T_fe, tg_fe = np.concatenate(T_list), np.concatenate(g_list)
+    ttag = np.array([faces.index(fmap[groups[g]]) for g in tg_fe], dtype=np.int64)
+    # each lattice face node once, tagged with the first of its faces
+    node_tag = {}
+    for fi in range(len(faces)):
+        for i in np.unique(tri_list[fi]).tolist():
+            node_tag.setdefault(i, fi)
+    cand = np.array(sorted(node_tag), dtype=np.int64)
+    ctag = np.array([node_tag[i] for i in cand.tolist()], dtype=np.int64)
+    tri, _, _ = build_ties(Y, T_fe, X[cand], triangle_tags=ttag, slave_tags=ctag, dist_tol=dist_tol,
+                           bary_tol=bary_tol, outside="skip")
+    inside = tri >= 0
+    if match == "exact" and not inside.all():
+        i = int(cand[np.flatnonzero(~inside)[0]])
+        return None, (f"FE region '{label}': lattice face node {i} at {X[i].tolist()} mm lies outside every FE "
+                      f"interface triangle ({int((~inside).sum())} of {cand.size} face nodes); the reverse tie needs "
+                      "the FE interface to cover the lattice face")
+    if not inside.any():
+        return None, f"FE region '{label}': no lattice face node lies on its interface triangles"
+    slaves = cand[inside]
+    ties_r = build_ties(Y, T_fe, X[slaves], triangle_tags=ttag, slave_tags=ctag[inside], dist_tol=dist_tol,
+                        bary_tol=bary_tol)
+    return (ties_r, slaves), ""
 
 
 # ------------------------------------------------------------------------------- static reference
@@ -597,12 +1021,19 @@ def lattice_mass_matrix(model):
     return sp.block_diag(list(blocks), format="csr")
 
 
+def _is_reverse(pv) -> bool:
+    return getattr(pv, "tie", "fe_slaves") == "lattice_slaves"
+
+
 def _coupled_K(model, providers, t):
-    """K = K_lattice + Σ Φᵀ A_33 Φ (sparse) and f = −Σ Φᵀ A_31 U_1(t) over the lattice DOFs."""
+    """K = K_lattice + Σ Φᵀ A_33 Φ (sparse) and f = −Σ Φᵀ A_31 U_1(t) over the lattice DOFs (FE-slave ties only;
+    :func:`_reduced_system` handles reverse ties)."""
     import scipy.sparse as sp
     K = lattice_stiffness(model)
     f = np.zeros(6 * model.n_nodes)
     for pv in providers:
+        if _is_reverse(pv):
+            raise TypeError(f"provider '{pv.name}' ties lattice nodes to the FE interface: use _reduced_system")
         Pm, A33, f3 = pv.static_terms(t)
         cols = np.unique(Pm.tocoo().col)             # master translation DOFs
         sub = Pm.tocsc()[:, cols].toarray()          # (n3, nc)
@@ -613,14 +1044,102 @@ def _coupled_K(model, providers, t):
     return K.tocsr(), f
 
 
-def coupled_static_solution(model, providers=(), fixed=None, t: float = 0.0, values=None):
+def _reduced_system(model, providers, t):
+    """The coupled elastic system in the coordinates of the explicit loop.
+
+    Augmented DOFs z = [lattice DOFs (6 n); u_FE of each reverse-tie provider (3 k_p)], K_aug = blockdiag(K_lattice
+    + Σ_fwd Φᵀ A_33 Φ, A_33 of each reverse provider), f_aug = [−Σ_fwd Φᵀ A_31 U_1; −A_31 U_1 of each reverse
+    provider].  The reduced DOFs q are z without the slave translations of the reverse ties (``keep``, sorted
+    indices into z), z = T q with u_L = N u_FE.  Returns (K_r = Tᵀ K_aug T, f_r = Tᵀ f_aug, T, keep, offsets) with
+    offsets[p] the first augmented index of reverse provider p's u_FE (None for the others).
+    """
+    import scipy.sparse as sp
+    providers = list(providers)
+    fwd = [pv for pv in providers if not _is_reverse(pv)]
+    rev = [pv for pv in providers if _is_reverse(pv)]
+    K_L, f_L = _coupled_K(model, fwd, t)
+    n6 = 6 * model.n_nodes
+    offsets, blocks, fs = [], [K_L], [f_L]
+    o = n6
+    for pv in providers:
+        if _is_reverse(pv):
+            offsets.append(o)
+            _, _, A33, f3 = pv.reverse_static_terms(t)
+            blocks.append(sp.csr_matrix(A33))
+            fs.append(-f3)
+            o += A33.shape[0]
+        else:
+            offsets.append(None)
+    na = o
+    K_aug = sp.block_diag(blocks, format="csr")
+    f_aug = np.concatenate(fs)
+    slave_rows = []
+    rows, cols, vals = [], [], []
+    for pv, off in zip(providers, offsets):
+        if off is None:
+            continue
+        N, sl, _, _ = pv.reverse_static_terms(t)
+        Nc = N.tocoo()
+        for c in range(3):
+            rows.append(6 * sl[Nc.row] + c)
+            cols.append(off + 3 * Nc.col + c)
+            vals.append(Nc.data)
+        slave_rows.append((6 * sl[:, None] + np.arange(3)[None, :]).ravel())
+    srows = np.concatenate(slave_rows) if slave_rows else np.zeros(0, dtype=np.int64)
+    if np.unique(srows).size != srows.size:
+        raise ValueError("a lattice node is tied to two FE regions")
+    keep = np.setdiff1d(np.arange(na), srows)
+    red = np.full(na, -1, dtype=np.int64)
+    red[keep] = np.arange(keep.size)
+    r_all = np.concatenate([keep] + rows)
+    c_all = np.concatenate([np.arange(keep.size)] + [red[c] for c in cols])
+    v_all = np.concatenate([np.ones(keep.size)] + vals)
+    T = sp.csr_matrix((v_all, (r_all, c_all)), shape=(na, keep.size))
+    K_r = (T.T @ K_aug @ T).tocsr()
+    f_r = T.T @ f_aug
+    return K_r, f_r, T, keep, offsets
+
+
+def _reduced_fixed(keep, fixed):
+    """Positions in the reduced coordinates of the lattice DOFs ``fixed`` (same order); a tied DOF raises."""
+    fixed = np.zeros(0, dtype=np.int64) if fixed is None else np.asarray(fixed, dtype=np.int64).ravel()
+    pos = np.searchsorted(keep, fixed)
+    bad = (pos >= keep.size) | (keep[np.minimum(pos, keep.size - 1)] != fixed)
+    if np.any(bad):
+        d = int(fixed[np.flatnonzero(bad)[0]])
+        raise ValueError(f"DOF {d % 6} of lattice node {d // 6} is fixed but tied to an FE interface (reverse tie)")
+    return pos
+
+
+def coupled_static_solution(model, providers=(), fixed=None, t: float = 0.0, values=None, return_fe: bool = False):
     """Static elastic solution U (n, 6) of the lattice + condensed FE regions at time t.
 
     K U = f with K = K_lattice + Σ Φᵀ A_33 Φ, f = −Σ Φᵀ A_31 U_1(t); ``fixed`` (global DOF indices 6 i + d) are
     held at ``values`` (same length, default 0).  The reduced system must be non-singular (pin rigid modes).
+    With reverse ties (lattice nodes as slaves of the FE interface) the system is solved in the loop's reduced
+    coordinates (:func:`_reduced_system`) and ``return_fe=True`` also returns the list of each provider's u_FE
+    (n3_nodes, 3) (None for FE-slave ties).
     """
     import scipy.sparse.linalg as spla
-    K, f = _coupled_K(model, list(providers), t)
+    providers = list(providers)
+    if any(_is_reverse(pv) for pv in providers):
+        K, f, T, keep, offsets = _reduced_system(model, providers, t)
+        n = K.shape[0]
+        pos = _reduced_fixed(keep, fixed)
+        q = np.zeros(n)
+        if values is not None:
+            q[pos] = np.broadcast_to(np.asarray(values, dtype=float).ravel(), pos.shape)
+        fx = np.unique(pos)
+        free = np.setdiff1d(np.arange(n), fx)
+        rhs = f[free] - K[free][:, fx] @ q[fx]
+        q[free] = spla.spsolve(K[free][:, free].tocsc(), rhs)
+        z = T @ q
+        U = z[:6 * model.n_nodes].reshape(-1, 6)
+        if not return_fe:
+            return U
+        ufe = [None if o is None else z[o:o + pv.op.n3].reshape(-1, 3) for pv, o in zip(providers, offsets)]
+        return U, ufe
+    K, f = _coupled_K(model, providers, t)
     n = K.shape[0]
     fixed = np.zeros(0, dtype=np.int64) if fixed is None else np.asarray(fixed, dtype=np.int64).ravel()
     u = np.zeros(n)
@@ -631,6 +1150,8 @@ def coupled_static_solution(model, providers=(), fixed=None, t: float = 0.0, val
     free = np.setdiff1d(np.arange(n), fixed)
     rhs = f[free] - K[free][:, fixed] @ u[fixed]
     u[free] = spla.spsolve(K[free][:, free].tocsc(), rhs)
+    if return_fe:
+        return u.reshape(-1, 6), [None] * len(providers)
     return u.reshape(-1, 6)
 
 
@@ -642,16 +1163,28 @@ def frequency_range(model, providers=(), fixed=None, t: float = 0.0, rigid_tol: 
     2/ω_max (the solver's Gershgorin step is a lower bound of it); C = 2 ω_min critically damps the lowest mode."""
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
-    K, _ = _coupled_K(model, list(providers), t)
-    n = K.shape[0]
-    fixed = np.zeros(0, dtype=np.int64) if fixed is None else np.unique(np.asarray(fixed, dtype=np.int64))
-    free = np.setdiff1d(np.arange(n), fixed)
-    # M = L Lᵀ blockwise → K̃ = L⁻¹ K L⁻ᵀ (standard symmetric problem)
+    providers = list(providers)
     nn = model.n_nodes
     Linv = np.zeros((nn, 6, 6))
     Linv[:, [0, 1, 2], [0, 1, 2]] = 1.0 / np.sqrt(model.mass)[:, None]
     Linv[:, 3:, 3:] = np.linalg.inv(np.linalg.cholesky(model.inertia))
     Li = sp.block_diag(list(Linv), format="csr")
+    if any(_is_reverse(pv) for pv in providers):
+        # reduced coordinates of the loop: the FE interface DOFs carry the lumped M_FE of the reverse provider
+        K, _, _, keep, _ = _reduced_system(model, providers, t)
+        fe_inv = []
+        for pv in providers:
+            if _is_reverse(pv):
+                pv.attach(model)
+                fe_inv.append(np.repeat(1.0 / np.sqrt(pv.M), 3))
+        Li = sp.block_diag([Li, sp.diags(np.concatenate(fe_inv))], format="csr")[keep][:, keep]
+        fixed = np.unique(_reduced_fixed(keep, fixed))
+    else:
+        K, _ = _coupled_K(model, providers, t)
+        fixed = np.zeros(0, dtype=np.int64) if fixed is None else np.unique(np.asarray(fixed, dtype=np.int64))
+    n = K.shape[0]
+    free = np.setdiff1d(np.arange(n), fixed)
+    # M = L Lᵀ blockwise → K̃ = L⁻¹ K L⁻ᵀ (standard symmetric problem)
     Kt = (Li @ K @ Li.T).tocsr()[free][:, free]
     Kt = (0.5 * (Kt + Kt.T)).tocsc()
     wmax2 = float(spla.eigsh(Kt, k=1, which="LA", return_eigenvectors=False, tol=1e-10)[0])

@@ -123,7 +123,7 @@ def point_triangle_distance(p: np.ndarray, X: np.ndarray, T: np.ndarray) -> np.n
 
 def build_ties(X: np.ndarray, T: np.ndarray, Y: np.ndarray, *, triangle_tags: typing.Optional[np.ndarray] = None,
                slave_tags: typing.Optional[np.ndarray] = None, dist_tol: typing.Optional[float] = None,
-               bary_tol: float = 1e-6, batch: int = 20000) -> MasterSlaveTies:
+               bary_tol: float = 1e-6, batch: int = 20000, outside: str = "raise") -> MasterSlaveTies:
     """Find the containing lattice surface triangle of every slave and its barycentric weights.
 
     Args:
@@ -135,6 +135,9 @@ def build_ties(X: np.ndarray, T: np.ndarray, Y: np.ndarray, *, triangle_tags: ty
         dist_tol: admissible |out-of-plane distance| [mm] (default 1e-6 × the median triangle size).
         bary_tol: admissible negative barycentric coordinate (slaves on edges / at the border).
         batch: slaves processed per vectorised batch (memory bound).
+        outside: ``"raise"`` (default) — a slave outside every triangle is an error; ``"skip"`` — only locate:
+            return ``(triangle, λ, distance)`` arrays with triangle = −1 for the slaves outside (used to find which
+            points of a face an FE interface patch covers).
 
     Candidates: all triangles whose centroid lies within (max triangle radius)(1 + 2 bary_tol) + dist_tol
     of the slave (scipy cKDTree ball query — complete, not just the nearest centroids); exact test on
@@ -144,6 +147,8 @@ def build_ties(X: np.ndarray, T: np.ndarray, Y: np.ndarray, *, triangle_tags: ty
         ValueError: a slave outside every admissible triangle — names the slave index, its coordinates and
             its exact distance to the nearest (same-tag) triangle.
     """
+    if outside not in ("raise", "skip"):
+        raise ValueError(f"outside = {outside!r} is invalid: use 'raise' or 'skip'")
     X = np.ascontiguousarray(X, dtype=np.float64).reshape(-1, 3)
     T = np.ascontiguousarray(T, dtype=np.int64).reshape(-1, 3)
     Y = np.ascontiguousarray(Y, dtype=np.float64).reshape(-1, 3)
@@ -204,6 +209,8 @@ def build_ties(X: np.ndarray, T: np.ndarray, Y: np.ndarray, *, triangle_tags: ty
             best_lam[ps[sel]] = lam[sel]
             best_dist[ps[sel]] = dist[sel]
 
+    if outside == "skip":
+        return best_tri, best_lam, best_dist
     bad = np.flatnonzero(best_tri < 0)
     if bad.size:
         s = int(bad[0])

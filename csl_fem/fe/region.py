@@ -111,6 +111,7 @@ def _read_on_root(spec: ElasticRegionSpec):
             spec.mesh(**dict(spec.builder_kwargs))
         tags, x, cells = compat.gmsh_tet_mesh_arrays(g)
         groups = {}
+        facets = {}
         for dim, ptag in g.model.getPhysicalGroups():
             name = g.model.getPhysicalName(dim, ptag) or f"{dim}:{ptag}"
             ntags, _ = g.model.mesh.getNodesForPhysicalGroup(dim, ptag)
@@ -121,8 +122,20 @@ def _read_on_root(spec: ElasticRegionSpec):
             if name in groups:
                 idx = np.union1d(groups[name], idx)
             groups[name] = idx.astype(np.int64)
+            if dim == 2:   # the surface triangles of the group (linear, gmsh type 2), as input indices
+                tri = []
+                for ent in g.model.getEntitiesForPhysicalGroup(dim, ptag):
+                    etypes, _, enodes = g.model.mesh.getElements(2, int(ent))
+                    tri += [np.asarray(en, dtype=np.int64).reshape(-1, 3) for et, en in zip(etypes, enodes)
+                            if int(et) == 2]
+                if tri:
+                    T = np.concatenate(tri)
+                    pos = np.searchsorted(tags, T)
+                    ok = np.all((pos < len(tags)) & (tags[np.minimum(pos, len(tags) - 1)] == T), axis=1)
+                    T = pos[ok]
+                    facets[name] = np.concatenate([facets[name], T]) if name in facets else T
         g.model.remove()
-    return tags, x, cells, groups
+    return tags, x, cells, groups, facets
 
 
 class FERegion:
@@ -131,6 +144,7 @@ class FERegion:
     Construction is collective over ``comm``.  The mesh is read / built on rank 0 and distributed by
     dolfinx.  Attributes identical on all ranks: ``spec``, ``n_nodes``, ``x`` (n_nodes, 3) node
     coordinates [mm] by input index, ``gmsh_tags`` (n_nodes,), ``groups`` {name: sorted input indices},
+    ``group_facets`` {surface group name: (m, 3) input indices of its mesh triangles},
     ``petsc_block`` (n_nodes,) global PETSc block (node) index of each input index, ``block_ranges``
     (size+1,) ownership ranges of PETSc blocks per rank.
     """
@@ -139,13 +153,15 @@ class FERegion:
         self.spec = spec
         self.comm = comm
         if comm.rank == 0:
-            tags, x, cells, groups = _read_on_root(spec)
+            tags, x, cells, groups, facets = _read_on_root(spec)
         else:
-            tags, x, cells, groups = None, None, np.empty((0, 4), np.int64), None
-        tags, x, groups = comm.bcast((tags, x, groups), root=0)
+            tags, x, cells, groups, facets = None, None, np.empty((0, 4), np.int64), None, None
+        tags, x, groups, facets = comm.bcast((tags, x, groups, facets), root=0)
         self.gmsh_tags = tags
         self.x = x
         self.groups = groups
+        #: {surface group name: (m, 3) input indices of its triangles} (the P1 trace of the region on that surface)
+        self.group_facets = facets
         self.n_nodes = int(len(tags))
         self.mesh = compat.create_tet_mesh(comm, cells, x if comm.rank == 0 else np.empty((0, 3)))
         self.V = compat.vector_p1_space(self.mesh)

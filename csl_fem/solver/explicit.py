@@ -77,6 +77,21 @@ class ForceProvider:
     def set_state(self, state: dict) -> None:
         """Restore what :meth:`get_state` returned."""
 
+    # Optional: providers that own DOFs of their own (e.g. an FE region whose interface DOFs carry lattice slave
+    # nodes, csl_fem.fe.coupling.LatticeSlaveFERegion).  The defaults do nothing, so plain providers are unaffected.
+    def attach(self, model) -> None:
+        """Called once by the solver, before :meth:`stiffness_rows`, with the lattice model."""
+
+    def controlled_dofs(self):
+        """Flat lattice DOF indices (6 i + d) whose velocities :meth:`constrain_velocities` sets, or None."""
+        return None
+
+    def constrain_velocities(self, step, t, dt, damping, V, Vn, F, Fext, a, b) -> None:
+        """Called every step right after the free update V^{n+1/2} = a V^{n-1/2} + b M⁻¹(F_ext − F) (eq. (14)) with
+        V = V^{n-1/2}, Vn = V^{n+1/2}, F (lattice + all providers) and F_ext at t_n: may overwrite Vn on
+        :meth:`controlled_dofs` (which carry no boundary condition).  ``energy()`` and ``external_work()`` are
+        read after this call."""
+
 
 @dataclass
 class PlatenState:
@@ -160,6 +175,9 @@ class ExplicitSolver:
         self.checkpoint_path = checkpoint_path
         rows = None
         for pv in self.providers:
+            if hasattr(pv, "attach"):
+                pv.attach(model)
+        for pv in self.providers:
             r = pv.stiffness_rows()
             rows = r if rows is None else rows + r
         self.dt_crit = model.critical_time_step(rows, method=dt_estimate)
@@ -197,6 +215,22 @@ class ExplicitSolver:
         self.S = model.new_state()
         self.fe = ForceEvaluator(model)
         self._setup_bcs(list(bcs))
+        self._constraining = []
+        taken = np.zeros(6 * n, dtype=np.int64)
+        for pv in self.providers:
+            dofs = pv.controlled_dofs() if hasattr(pv, "controlled_dofs") else None
+            if dofs is None:
+                continue
+            dofs = np.asarray(dofs, dtype=np.int64).ravel()
+            clash = dofs[self.constrained.ravel()[dofs]]
+            if clash.size:
+                raise ValueError(f"provider {getattr(pv, 'name', pv)!r} sets the velocities of DOF {int(clash[0]) % 6} "
+                                 f"of node {int(clash[0]) // 6}, which also carries a boundary condition: a lattice "
+                                 "node tied to an FE region cannot be supported or prescribed")
+            if np.any(taken[dofs]):
+                raise ValueError(f"provider {getattr(pv, 'name', pv)!r} sets velocities that another provider sets")
+            taken[dofs] = 1
+            self._constraining.append(pv)
 
     # ------------------------------------------------------------------------------------------
     def _setup_bcs(self, bcs):
@@ -344,8 +378,6 @@ class ExplicitSolver:
                     F = Ftot
                     for pv in self.providers:
                         F += pv.forces(self.U, t)
-                        E_extra += pv.energy()
-                        W_prov += pv.external_work()
                 if self.loads:
                     self._external(t, Fext)
                 if step == 0:
@@ -354,6 +386,11 @@ class ExplicitSolver:
                     a, b = (1 - nu) / (1 + nu), dt / (1 + nu)
                 # free DOFs, eq. (14)
                 integ.free_update(self.V, Vn, F, Fext, mass, Jinv, a, b)
+                for pv in self._constraining:
+                    pv.constrain_velocities(step, t, dt, self.C, self.V, Vn, F, Fext, a, b)
+                for pv in self.providers:
+                    E_extra += pv.energy()
+                    W_prov += pv.external_work()
                 # kinematic conditions, eq. (15)
                 Vflat = Vn.ravel()
                 Vflat[fixed_idx] = 0.0

@@ -1,0 +1,256 @@
+"""Reverse tie: lattice face nodes as slaves of a (much coarser) FE interface.  Units: N, mm, s, tonne.
+
+Scene: the half-lattice / half-FE prism of tests/test_coupling.py (100 × 50 × 50 mm, lattice x ∈ [0, 50], seed 1)
+with ξ = 0.2 (116 lattice face nodes) and an FE half meshed at lc = 25 mm (12 FE interface nodes) — the "very
+coarse" case where the FE-slave tie is +33 % too compliant (docs/fe_coupling.md).
+
+Physics checked: the coupled prism against a pure dolfinx solution with the lattice's macroscopic E, ν
+(measured −0.80 % displacement / +0.58 % force, tolerance 2 %); equilibrium across the interface (static
+solution: round-off; transfer Nᵀ keeps resultant and moment); a rigid-body translation gives zero force and stays
+rigid; the undamped energy balance closes with the FE DOFs' mass in it; stability at 0.9 × the provider's critical
+step and instability above the exact limit of the reduced system; checkpoint/resume; the automatic tie choice and
+its guards.
+"""
+import os
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "problems"))
+
+import partial_prism as pp  # noqa: E402
+from csl_fem.fe.coupling import (LatticeSlaveFERegion, coupled_static_solution, couple,  # noqa: E402
+                                 frequency_range, lattice_stiffness)
+from csl_fem.fe.gmsh_builders import build_elastic_block  # noqa: E402
+from csl_fem.fe.region import STEEL, ElasticRegionSpec  # noqa: E402
+from csl_fem.lattice.model import ForceEvaluator  # noqa: E402
+from csl_fem.solver.bcs import Fixed, Platen  # noqa: E402
+from csl_fem.solver.explicit import ExplicitSolver, InstabilityError  # noqa: E402
+from csl_fem.solver.loading import PiecewiseLinear  # noqa: E402
+
+PRISM = dict(L=100.0, W=50.0, H=50.0)
+COARSE = dict(xi=0.2, lc=25.0, lc_interface=25.0)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """Lattice half (ξ = 0.2), its macroscopic E, ν, and the very coarse FE half condensed once."""
+    meso, model = pp.lattice_half(**PRISM, seed=1, xi=0.2)
+    mac = pp.measure_macroscopic(meso, model)
+    spec = pp.fe_half_spec(**PRISM, E=mac["E"], nu=mac["nu"], lc=25.0, lc_interface=25.0)
+    pv = couple(model, spec, "interface_x1", name="fe", kinematic_history=1e-4, axis=0)
+    return meso, model, mac, pv.op
+
+
+@pytest.fixture(scope="module")
+def coarse_run(scene):
+    _, _, mac, op = scene
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")          # the reverse tie gives no "too coarse" warning
+        return pp.run(**PRISM, seed=1, **COARSE, E=mac["E"], nu=mac["nu"], op=op, hold_periods=3.0)
+
+
+# ------------------------------------------------------------------------------------- against dolfinx
+def test_very_coarse_fe_interface_against_dolfinx(coarse_run):
+    """12 FE interface nodes on 116 lattice face nodes: auto picks the reverse tie, all 116 face nodes are tied, and
+    the prism agrees with the pure dolfinx solution like the fine interfaces do (FE-slave tie: +33 % / −35 %)."""
+    r = coarse_run
+    pv = r["_provider"]
+    assert isinstance(pv, LatticeSlaveFERegion) and pv.tie == "lattice_slaves"
+    assert r["fe"]["n_interface_nodes"] == 12 and r["fe"]["n_lattice_face_nodes"] == 116
+    assert r["fe"]["n_tied_lattice_nodes"] == 116 and pv.face_coverage == 1.0
+    assert r["force_spread"] < 1e-6                               # lattice end = across the interface = FE end
+    assert abs(r["u_interface_vs_static"]) < 1e-6                 # the explicit loop reached the static solution
+    assert abs(r["u_interface_vs_reference"]) < 0.02              # measured −0.80 %
+    assert abs(r["force_vs_reference"]) < 0.02                    # measured +0.58 %
+    assert r["energy_error_max"] < 1e-10                          # damped run (C = 2 ω_min), measured 2e-15
+
+
+# ---------------------------------------------------------------------------------------- equilibrium
+def test_equilibrium_across_the_interface(scene):
+    """Static coupled solution in the loop's coordinates: the FE interface DOFs are in equilibrium with the lattice
+    forces on their slaves (Nᵀ F_L + P_3 = 0), and the axial force is the same at the lattice end, across the
+    interface and at the FE end, to round-off.  The transfer Nᵀ keeps the resultant and the moment of any slave
+    forces (N reproduces linear fields on the planar FE facets)."""
+    meso, model, _, op = scene
+    delta = 1e-4
+    pv = couple(model, op, "interface_x1", kinematic_history=delta, axis=0, name="fe")
+    assert pv.tie == "lattice_slaves"
+    n0 = meso.nodes_on("x0")
+    pa, pb = pp._pins(meso)
+    fixed = np.concatenate([6 * n0, [6 * pa + 1, 6 * pa + 2, 6 * pb + 2]])
+    U, (ufe,) = coupled_static_solution(model, [pv], fixed, return_fe=True)
+    # the slaves follow the FE interface
+    N = pv.N()
+    sl = pv.slave_nodes
+    np.testing.assert_allclose(U[sl, :3], N @ ufe, rtol=0, atol=1e-13 * delta)
+    FL = (lattice_stiffness(model) @ U.ravel()).reshape(-1, 6)
+    P3 = op.interface_forces(np.full(op.n1, delta), ufe)
+    P1 = op.reactions(np.full(op.n1, delta), ufe)
+    Fref = np.abs(P1).sum()
+    assert np.abs(N.T @ FL[sl, :3] + P3).max() < 1e-10 * Fref
+    free = np.setdiff1d(np.arange(model.n_nodes), np.concatenate([n0, sl]))
+    assert np.abs(FL[free]).max() < 1e-10 * Fref                   # unloaded lattice nodes in equilibrium
+    N_lat = -FL[n0, 0].sum()                                       # platen force on the lattice (tension > 0)
+    N_int = -P3[:, 0].sum()
+    N_fe = P1.sum()
+    assert N_lat > 0
+    assert abs(N_int - N_lat) < 1e-10 * N_lat and abs(N_fe - N_lat) < 1e-10 * N_lat
+    assert abs(FL[sl, 0].sum() - N_lat) < 1e-10 * N_lat             # the lattice pulls the FE with the same force
+    # Nᵀ keeps resultant and moment (about any point) of arbitrary slave forces
+    rng = np.random.default_rng(3)
+    f = rng.standard_normal((sl.size, 3))
+    g = N.T @ f
+    Xs, Xf = model.x[sl], op.interface_coords
+    c = np.array([10.0, -20.0, 30.0])
+    np.testing.assert_allclose(g.sum(axis=0), f.sum(axis=0), rtol=0, atol=1e-12 * np.abs(f).sum())
+    np.testing.assert_allclose(np.cross(Xf - c, g).sum(axis=0), np.cross(Xs - c, f).sum(axis=0), rtol=0,
+                               atol=1e-12 * np.abs(f).sum() * 100.0)
+
+
+# --------------------------------------------------------------------------------------- rigid motion
+def test_rigid_translation_gives_zero_force(scene):
+    """A free prism (no lattice supports) translating rigidly, the FE kinematic set moving with it: no force
+    anywhere, the motion stays a rigid translation (FE interface DOFs included) and the energy is constant."""
+    meso, model, _, op = scene
+    v = np.array([40.0, -25.0, 15.0])                             # mm/s
+    t_end = 400 * 1.5e-7
+    pv = couple(model, op, "interface_x1", kinematic_history=PiecewiseLinear((0.0, 2 * t_end), (0.0, 2 * v[0] * t_end)),
+                axis=0, name="fe")
+    assert pv.tie == "lattice_slaves"
+    V0 = np.zeros((model.n_nodes, 6))
+    V0[:, :3] = v
+    s = ExplicitSolver(model, [], t_end, providers=[pv], initial_velocity=V0, output_every=50)
+    res = s.run()
+    t = res.n_steps * res.dt
+    d = np.abs(v).max() * t
+    assert np.abs(res.U[:, :3] - v * t).max() < 1e-10 * d and np.abs(res.U[:, 3:]).max() < 1e-12
+    assert np.abs(pv.U3 - v * t).max() < 1e-10 * d                # FE interface DOFs moved with it
+    np.testing.assert_allclose(pv.V3, np.broadcast_to(v, pv.V3.shape), rtol=1e-10)
+    kscale = float(model.k_rows[:, :3].max()) * d                 # force of a unit-strain-like displacement d
+    F = ForceEvaluator(model)(res.U, model.new_state())
+    assert np.abs(F).max() < 1e-9 * kscale
+    assert np.abs(pv.P3).max() < 1e-9 * np.abs(op.A33).sum(axis=1).max() * d
+    assert abs(pv.reaction()) < 1e-9 * np.abs(op.A11).sum(axis=1).max() * d
+    E0 = 0.5 * model.mass.sum() * float(v @ v)
+    assert res.history["E_kin"][-1] == pytest.approx(E0, rel=1e-10)
+    assert res.energy_balance_error < 1e-10
+
+
+# ----------------------------------------------------------------------------------------- energy balance
+@pytest.mark.parametrize("fe_mass", [False, True])
+def test_energy_balance_undamped(scene, fe_mass):
+    """Undamped ramp + hold: the solver's balance closes to round-off with the FE interface DOFs' kinetic energy
+    (lumped M_FE, vs the slaves' share the solver counts) in the provider's energy; that correction is not small
+    (≫ the closure), so leaving it out would break the balance."""
+    _, _, mac, op = scene
+    r = pp.run(**PRISM, seed=1, **COARSE, E=mac["E"], nu=mac["nu"], op=op, damping_factor=0.0, ramp_periods=2.0,
+               hold_periods=1.0, reference=False, output_every=10, fe_mass=fe_mass)
+    h = r["_history"]
+    assert r["_provider"].tie == "lattice_slaves" and r["_provider"].fe_mass is fe_mass
+    assert np.abs(h["energy_error"]).max() < 1e-11                 # measured ≈ 2e-15
+    scale = np.abs(h["W_ext"]).max()
+    # measured: 1.6e-6 (lattice mass only: the lumped M_FE vs the consistent Nᵀ M_L N the slaves' velocities carry)
+    # and 2.0e-3 (with the FE interface mass, which the solver does not know at all) of the input work
+    assert np.abs(h["fe_energy_correction"]).max() > (2e-4 if fe_mass else 1e-7) * scale
+    assert 0.3 < h["fe_energy"][-1] / h["W_int"][-1] < 0.7        # the FE stored energy is about half
+
+
+# ------------------------------------------------------------------------------------------- stability
+@pytest.fixture(scope="module")
+def stiff(scene):
+    """A 20 mm block 10× stiffer than steel (E = 2 TPa) on the ξ = 0.2 face, 12 interface nodes: its FE interface
+    DOFs, not the lattice, set the critical step (Gershgorin 1.52e-7 s vs 1.90e-7 s for the lattice; exact 2.08e-7
+    s)."""
+    meso, model, _, _ = scene
+    spec = ElasticRegionSpec("stiff", build_elastic_block, E=10 * STEEL["E"], nu=STEEL["nu"],
+                             density=STEEL["density"], interface_groups=("interface",), kinematic_groups=("loaded",),
+                             builder_kwargs={"size": (20.0, 50.0, 50.0), "origin": (50.0, 0.0, 0.0),
+                                             "interface": "xmin", "loaded": "xmax", "lc": 25.0})
+    op = couple(model, spec, "interface_x1", name="stiff").op
+    n0 = meso.nodes_on("x0")
+    fixed = np.concatenate([6 * n0, 6 * n0 + 1, 6 * n0 + 2])
+    pv = couple(model, op, "interface_x1", name="stiff")
+    assert pv.tie == "lattice_slaves"
+    return meso, model, op, n0, frequency_range(model, [pv], fixed)[1]
+
+
+def _stiff_solver(meso, model, op, n0, **kw):
+    """Lattice end held by a glued platen, the stiff block's far face pulled along x (ramp, ε ≈ 1e-6)."""
+    pv = couple(model, op, "interface_x1", name="stiff", kinematic_history=PiecewiseLinear((0.0, 1e-4), (0.0, 7e-5)),
+                axis=0)
+    bcs = [Platen.displacement(n0, 0, 0.0, lateral="fixed", name="x0")]
+    return ExplicitSolver(model, bcs, providers=[pv], **kw)
+
+
+@pytest.mark.parametrize("factor", [0.9, 1.2])
+def test_stability_at_the_reported_critical_step(stiff, factor):
+    """0.9 × the solver's critical step (with the provider's rows) runs stable and balanced; the rows do lower it
+    below the lattice's own step and stay below the exact limit 2/ω_max of the reduced system (ARPACK, lumped M_FE).
+    Above that exact limit (1.2×, still below the lattice-only limit) the run blows up: the FE interface DOFs are
+    integrated with exactly the M_FE and stiffness the bound is computed from."""
+    meso, model, op, n0, w_max = stiff
+    s0 = _stiff_solver(meso, model, op, n0, t_end=1e-9)
+    dt_c = s0.dt_crit
+    assert dt_c < 0.9 * model.critical_time_step()                # the FE DOFs govern
+    assert dt_c < 2.0 / w_max
+    if factor < 1.0:
+        dt = factor * dt_c
+        r = _stiff_solver(meso, model, op, n0, t_end=800 * dt, dt=dt, output_every=50).run()
+        assert np.all(np.isfinite(r.U)) and r.energy_balance_error < 1e-10
+        assert r.history["x0_force"][-1] < 0 and abs(r.history["stiff_P3_x"][-1]) > 0
+    else:
+        dt = factor * 2.0 / w_max
+        assert dt < 2.0 / frequency_range(model, [], np.concatenate([6 * n0, 6 * n0 + 1, 6 * n0 + 2]))[1]
+        s = _stiff_solver(meso, model, op, n0, t_end=600 * dt, dt=dt, allow_supercritical=True, output_every=10)
+        with pytest.raises(InstabilityError, match="unstable"):
+            s.run()
+
+
+# ----------------------------------------------------------------------------------------- checkpoints
+def test_checkpoint_resume_with_reverse_tie(scene, tmp_path):
+    """The FE interface DOFs (u, V^{n−1/2}, V^{n−3/2}) and the energy corrections survive a checkpoint: resuming
+    gives the uninterrupted result bit for bit."""
+    meso, model, _, op = scene
+    n0 = meso.nodes_on("x0")
+
+    def solver(**kw):
+        pv = couple(model, op, "interface_x1", name="fe", kinematic_history=PiecewiseLinear((0.0, 1e-4), (0.0, 2e-4)),
+                    axis=0)
+        return ExplicitSolver(model, [Platen.displacement(n0, 0, 0.0, name="x0")], providers=[pv], t_end=1e-4,
+                              damping=2e4, output_every=20, **kw)
+
+    ref = solver().run()
+    ck = tmp_path / "ck.h5"
+    part = solver(checkpoint_path=str(ck)).run(max_steps=int(0.45 * ref.n_steps))
+    assert not part.completed
+    res = solver(checkpoint_path=str(ck)).run(resume_from=str(ck))
+    assert np.array_equal(res.U, ref.U)
+    for k in ("W_ext", "E_fe", "fe_reaction", "fe_u3_x", "energy_error"):
+        assert np.array_equal(res.history[k], ref.history[k]), k
+    assert abs(ref.history["fe_reaction"][-1]) > 0 and np.abs(ref.history["energy_error"]).max() < 1e-10
+
+
+# ------------------------------------------------------------------------------------------ tie choice
+def test_tie_choice_and_guards(scene):
+    """auto: FE-slave tie for an FE interface at least half as dense as the lattice face, reverse below; the reverse
+    tie refuses FE nodes that carry no lattice node (no mass), and BCs on tied lattice DOFs."""
+    meso, model, mac, op = scene
+    fine = couple(model, pp.fe_half_spec(**PRISM, E=mac["E"], nu=mac["nu"], lc=10.0, lc_interface=2.5),
+                  "interface_x1", name="fine")
+    assert fine.tie == "fe_slaves" and fine.slave_density > 1.0
+    with pytest.raises(ValueError, match="carries no lattice node"):
+        couple(model, fine.op, "interface_x1", name="fine", tie="lattice_slaves")
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        fwd = couple(model, op, "interface_x1", tie="fe_slaves")
+    assert fwd.tie == "fe_slaves" and any("tie='lattice_slaves'" in str(x.message) for x in w)
+    with pytest.raises(ValueError, match="tie = 'x'"):
+        couple(model, op, "interface_x1", tie="x")
+    pv = couple(model, op, "interface_x1", name="fe")
+    sl = pv.slave_nodes[:3]
+    with pytest.raises(ValueError, match="also carries a boundary condition"):
+        ExplicitSolver(model, [Fixed(sl, (0,), name="pin")], 1e-6, providers=[pv])
