@@ -93,12 +93,21 @@ def cmd_generate(a):
 
 def cmd_demo(a):
     from .demo import run_demo
-    s = run_demo(a.out, progress=not a.quiet)
-    print(f"[csl-fem] demo: {s['n_particles']} particles, {s['n_struts']} struts, tensile strength "
-          f"{s['tension_strength_MPa']:.3f} MPa, {s['n_steps']} steps, energy balance error "
-          f"{s['energy_balance_error']:.2e}, {s['wall_s']:.1f} s")
-    print(f"[csl-fem] wrote {a.out}: load_displacement.png, history.csv, struts.pvd (ParaView), "
-          "particles/facets/struts/surface.vtu, summary.json")
+    s = run_demo(a.out, scene=a.scene, seed=a.seed, progress=not a.quiet)
+    if s["scene"] == "tension":
+        print(f"[csl-fem] demo (tension): {s['n_particles']} particles, {s['n_struts']} struts, tensile strength "
+              f"{s['tension_strength_MPa']:.3f} MPa, {s['n_steps']} steps, energy balance error "
+              f"{s['energy_balance_error']:.2e}, {s['wall_s']:.1f} s")
+        print(f"[csl-fem] wrote {a.out}: load_displacement.png, history.csv, struts.pvd (ParaView), "
+              "particles/facets/struts/surface.vtu, summary.json")
+    else:
+        print(f"[csl-fem] demo (four-point shear, D = 50 mm, c/D = 0.2, steel lever beam as condensed FE): "
+              f"{s['n_struts']} struts, peak F = {s['peak_F_kN']:.2f} kN (F1 {s['F1_at_peak_kN']:.2f}, "
+              f"F2 {s['F2_at_peak_kN']:.3f} kN), crack joins the notches: {s['crack_post_peak']['connects_notches']}, "
+              f"{s['n_steps']} steps, energy balance error {s['energy_balance_error']:.2e}, {s['wall_s']:.0f} s")
+        print(f"[csl-fem] wrote {a.out}: load_displacement.png, energies.png, crack_map.png, curves.csv, "
+              "damage_peak/struts.pvd and damage_post_peak/struts.pvd (ParaView), struts.pvd (time series), "
+              "particles/facets/struts/surface.vtu, summary.json")
     return 0
 
 
@@ -124,8 +133,11 @@ def build_parser():
     g.add_argument("--json", help="write a JSON summary here")
     g.add_argument("--no-vtu", dest="no_vtu", action="store_true", help="skip the ParaView files")
     g.set_defaults(func=cmd_generate)
-    d = sub.add_parser("demo", help="run the main job on a small default scene (50 mm cube, tension to failure)")
+    d = sub.add_parser("demo", help="run the main job on a small default scene (four-point shear D = 50 mm with "
+                       "a steel FE loading beam, to past the peak; --scene tension: 50 mm cube in tension)")
     d.add_argument("--out", default="out/demo")
+    d.add_argument("--scene", choices=("four-point-shear", "tension"), default="four-point-shear")
+    d.add_argument("--seed", type=int, default=1, help="meso-structure seed")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.set_defaults(func=cmd_demo)
     return p

@@ -1,8 +1,17 @@
-"""The README's main job on a small default scene: a 50 mm cube of the paper's Section 6 concrete, generated,
-then pulled to failure between two glued platens (the top one free to rotate). Units: N, mm, s, tonne.
+"""The README's main job on a small default scene. Units: N, mm, s, tonne.
 
-Writes into ``out``: mesostructure.npz, the ParaView files of the meso-structure, history.csv/.npz,
-struts.pvd + fields/ (damage, crack opening, dissipated energy per strut), load_displacement.png, summary.json.
+Scene ``four-point-shear`` (default): the paper's Section 6 experiment at its smallest size — Ballatore's
+double-notched beam D = 50 mm, c/D = 0.2 (thickness 30 mm to keep it to about a minute), fully latticed, loaded
+through the steel lever beam (an elastic FE region, gmsh + dolfinx, statically condensed onto its bearing pads) under
+actuator displacement control, to well past the peak. ``problems/four_point_shear.py`` is the full script (all sizes,
+three seeds, partial lattice); this runs its ``run_one`` with the smoke-test scene. Writes into ``out``:
+load_displacement.png (F–δ of the actuator and the sum of the supports), F1_delta1.png, F2_delta2.png, energies.png
+(internal, dissipated normal/tangential, kinetic), crack_map.png, curves.csv, history.csv/.npz, the ParaView files
+damage_peak/struts.pvd and damage_post_peak/struts.pvd (per-strut damage, crack opening, dissipated energy),
+struts.pvd (time series), particles/facets/struts/surface.vtu of the meso-structure, summary.json.
+
+Scene ``tension``: a 50 mm cube pulled to failure between two glued platens (the top one free to rotate), lattice
+only (history.csv/.npz, struts.pvd + fields/, load_displacement.png, summary.json, the meso-structure's VTU files).
 """
 from __future__ import annotations
 
@@ -13,7 +22,53 @@ import time
 import numpy as np
 
 
-def run_demo(out="out/demo", size=50.0, seed=1, strain=6e-4, duration=1.5e-3, progress=True):
+SCENES = ("four-point-shear", "tension")
+
+
+def _problem_module(name):
+    """Import problems/<name>.py of this repository (the package is installed editable from the clone)."""
+    import importlib.util
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    path = os.path.join(root, "problems", f"{name}.py")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{path} not found: the demo runs from a clone of the csl-fem repository")
+    if os.path.join(root, "problems") not in sys.path:
+        sys.path.insert(0, os.path.join(root, "problems"))
+    spec = importlib.util.spec_from_file_location(f"csl_fem_problem_{name}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def run_demo(out="out/demo", scene="four-point-shear", seed=1, progress=True):
+    """Run the README's main job; returns the summary dict (also written to out/summary.json)."""
+    if scene not in SCENES:
+        raise ValueError(f"scene = {scene!r} is invalid: use one of {SCENES}")
+    if scene == "tension":
+        return run_demo_tension(out, seed=seed, progress=progress)
+    return run_demo_four_point_shear(out, seed=seed, progress=progress)
+
+
+def run_demo_four_point_shear(out="out/demo", seed=1, progress=True):
+    import shutil
+    from .io.paraview import write_mesostructure
+    t0 = time.perf_counter()
+    fps = _problem_module("four_point_shear")
+    os.makedirs(out, exist_ok=True)
+    s, _ = fps.run_one(D=fps.SMOKE["D"], c_over_D=0.2, lattice="full", seed=seed, thickness=fps.SMOKE["thickness"],
+                       field_every=2000, out=out, progress=progress, verbose=False)
+    shutil.copyfile(os.path.join(out, "F_delta.png"), os.path.join(out, "load_displacement.png"))
+    meso = fps.build_scene(fps.SMOKE["D"], 0.2, "full", seed, fps.SMOKE["thickness"], None)["meso"]
+    write_mesostructure(meso, out)
+    s = dict(s)
+    s.update({"scene": "four-point-shear", "wall_s": time.perf_counter() - t0})
+    with open(os.path.join(out, "summary.json"), "w") as f:
+        json.dump(s, f, indent=1, default=float)
+    return s
+
+
+def run_demo_tension(out="out/demo", size=50.0, seed=1, strain=6e-4, duration=1.5e-3, progress=True):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -63,7 +118,7 @@ def run_demo(out="out/demo", size=50.0, seed=1, strain=6e-4, duration=1.5e-3, pr
     fig.savefig(png, dpi=120)
     plt.close(fig)
     s = meso.summary()
-    s.update({"tension_strength_MPa": float(stress.max()), "n_steps": int(res.n_steps), "dt_s": res.dt,
+    s.update({"scene": "tension", "tension_strength_MPa": float(stress.max()), "n_steps": int(res.n_steps), "dt_s": res.dt,
               "dt_critical_s": res.dt_critical, "energy_balance_error": res.energy_balance_error,
               "wall_s": time.perf_counter() - t0})
     with open(os.path.join(out, "summary.json"), "w") as f:
