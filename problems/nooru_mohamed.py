@@ -6,11 +6,16 @@ Units: N, mm, s, tonne (forces reported in kN).
 Specimen: 200 × 200 × 50 mm plate, two 25 × 5 mm notches at mid-height (csl_fem.geometry.shapes.nooru_mohamed_plate):
 x horizontal (shear direction), y vertical (tension direction), z through the thickness.
 
-Loading frames (decision, docs/validation.md): the two L-shaped steel frames of the test are rigid platens glued to
-the specimen: the *lower* frame holds the bottom face and the right side below the notch band (y ≤ 100 − 12.5 mm);
-the *upper* frame holds the top face and the left side above the notch band (y ≥ 100 + 12.5 mm). The lower frame is
-fixed; the upper frame translates (no rotation) in y (tension, F_T, δ_T) and in x (shear, F_S, δ_S), each under
-displacement or load control, switchable during the run (paths 4). δ_T is measured as in the test, over a 65 mm
+Loading frames (decision, docs/validation_nooru_mohamed.md): the two L-shaped steel frames of the test are rigid
+(no rotation) and glued to the specimen: the *lower* frame holds the bottom face and the right side below the notch
+band (y ≤ 100 − 12.5 mm); the *upper* frame holds the top face and the left side above the notch band
+(y ≥ 100 + 12.5 mm). The lower frame is fixed; the upper frame translates in y (tension, F_T, δ_T) and in x (shear,
+F_S, δ_S), each under displacement or load control, switchable during the run (paths 4). Default frame model
+"sliding": the top/bottom faces slide freely in x on their frames, so the shear goes only through the lateral
+half-faces (model "rigid-L": one rigid body per L-frame, the shear then enters through the glued top/bottom faces and
+the plate fails along them). The frames hold the glued skin: the surface nodes and every node within GRIP = 5 mm
+(d_a/2) of the glued faces, i.e. the outermost aggregates (with the surface nodes only, the surface-node struts fail
+along the glued faces under the frames' restraining couple). δ_T is measured as in the test, over a 65 mm
 base across the notch band: the mean u_y of the surface nodes within 2 mm of y = 132.5 minus those near y = 67.5,
 on the front and back faces within 30 mm of the two sides.
 
@@ -48,6 +53,8 @@ ALL_PATHS = ("0", "shear", "4a", "4b", "4c", "6a", "6b", "6c")
 
 
 FRAME_MODELS = ("sliding", "rigid-L")
+FACE_ZONE = 10.0  # mm: diss_frac_faces = share of the dissipated energy within GRIP + FACE_ZONE of top/bottom
+GRIP = 5.0      # mm, depth of the glued skin the rigid frames hold: d_a/2 (docs/validation_nooru_mohamed.md)
 
 
 def frames(meso, size, band=12.5):
@@ -56,18 +63,25 @@ def frames(meso, size, band=12.5):
     return lower, upper
 
 
-def frame_sets(meso, size, band=12.5):
-    """(lower, upper, lower side patch, upper side patch): the L-frames and their lateral half-face patches."""
+def frame_sets(meso, size, band=12.5, grip=0.0):
+    """(lower, upper, lower side patch, upper side patch): the L-frames and their lateral half-face patches.
+    grip > 0 (mm) adds every node (particles included) within that depth of the glued faces."""
     x = meso.x
     mid = size / 2
     bottom, top = meso.nodes_on("y0"), meso.nodes_on("y1")
     right, left = meso.nodes_on("x1"), meso.nodes_on("x0")
+    if grip > 0:
+        all_ = np.arange(len(x))
+        bottom = np.union1d(bottom, all_[x[:, 1] <= grip])
+        top = np.union1d(top, all_[x[:, 1] >= size - grip])
+        right = np.union1d(right, all_[x[:, 0] >= size - grip])
+        left = np.union1d(left, all_[x[:, 0] <= grip])
     right_lo = right[x[right, 1] <= mid - band]
     left_up = left[x[left, 1] >= mid + band]
     return np.union1d(bottom, right_lo), np.union1d(top, left_up), right_lo, left_up
 
 
-def frame_bcs(meso, size, tension, shear, model="sliding", band=12.5):
+def frame_bcs(meso, size, tension, shear, model="sliding", band=12.5, grip=GRIP):
     """Boundary conditions of the two rigid L-frames (no rotation), for the frame model ``model``:
 
     * "rigid-L": each L-frame is one rigid body glued to its top/bottom face and its lateral half-face; the upper
@@ -76,7 +90,7 @@ def frame_bcs(meso, size, tension, shear, model="sliding", band=12.5):
       frame, so the shear force F_S goes only through the lateral half-faces (left-upper pushed by the upper
       frame, right-lower held by the lower one) and the tension F_T through the top/bottom faces (+ patches).
     """
-    lower, upper, right_lo, left_up = frame_sets(meso, size, band)
+    lower, upper, right_lo, left_up = frame_sets(meso, size, band, grip)
     if model == "rigid-L":
         return [Fixed(lower, (0, 1, 2), name="lower_frame"),
                 Platen(upper, 1, tension, rotation="locked", lateral="free", name="T"),
@@ -127,10 +141,11 @@ def loading(path, v, t_end, force_scale=1.0):
 
 
 def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progress=False, damping=0.0,
-             force_scale=1.0, checkpoint_every=None, resume=False, dt_estimate="bound", frame_model="sliding"):
+             force_scale=1.0, checkpoint_every=None, resume=False, dt_estimate="bound", frame_model="sliding",
+             grip=None):
     """One loading path; force_scale scales the held shear forces of paths 4 (ligament area ratio for the smoke plate)."""
     tension, shear, t_stop = loading(path, v, t_end, force_scale)
-    bcs = frame_bcs(meso, size, tension, shear, frame_model)
+    bcs = frame_bcs(meso, size, tension, shear, frame_model, grip=GRIP if grip is None else grip)
     ck = os.path.join(out, "checkpoint.h5") if (out and (checkpoint_every or resume)) else None
     solver = ExplicitSolver(model, bcs, t_end=t_stop, damping=damping, output_every=output_every,
                             monitors={"delta_T": extensometer(meso, size)}, out_dir=out, progress=progress,
@@ -138,11 +153,17 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
                             dt_estimate=dt_estimate)
     res = solver.run(resume_from=ck if (resume and ck and os.path.exists(ck)) else None)
     h = res.history
-    d = {"path": path, "frames": frame_model, "n_steps": int(res.n_steps), "wall_s": res.wall_s, "dt_s": res.dt,
+    d = {"path": path, "frames": frame_model, "grip_mm": GRIP if grip is None else grip,
+         "n_steps": int(res.n_steps), "wall_s": res.wall_s, "dt_s": res.dt,
          "energy_balance_error": res.energy_balance_error,
          "peak_T_kN": float(h["T_force"].max()) / 1e3, "peak_S_kN": float(h["S_force"].max()) / 1e3,
          "min_T_kN_post_peak": float(h["T_force"][np.argmax(h["T_force"]):].min()) / 1e3,
          "W_diss_N": float(h["W_diss_N"][-1]), "W_diss_T": float(h["W_diss_T"][-1])}
+    g = GRIP if grip is None else grip
+    diss = strut_fields(model, res.S)["dissipated"]
+    yc = meso.contact_point[:, 1]
+    near = (yc < g + FACE_ZONE) | (yc > size - g - FACE_ZONE)
+    d["diss_frac_faces"] = float(diss[near].sum() / max(diss.sum(), 1e-300))
     if path in PATH_SHEAR:
         t2 = 0.4 * t_end
         held = h["time"] >= t2
@@ -177,6 +198,9 @@ def main(argv=None):
     ap.add_argument("--frames", default="sliding", choices=FRAME_MODELS,
                     help="loading-frame model: top/bottom faces sliding in x (shear through the lateral half-faces "
                          "only, default) or one rigid body per L-frame (rigid-L)")
+    ap.add_argument("--grip", type=float, default=None,
+                    help=f"the frames hold every node within this depth (mm) of their faces (default {GRIP} = d_a/2: "
+                         "the surface nodes and the outermost aggregates); 0 = surface nodes only")
     a = ap.parse_args(argv)
     paths = list(ALL_PATHS) if a.path == ["all"] else a.path
     seeds = a.seeds or [a.seed]
@@ -197,7 +221,7 @@ def main(argv=None):
             res, d = run_path(meso, model, size, p, rate, t_end, out=out, progress=a.progress, damping=a.damping,
                               force_scale=(size * thick) / (200.0 * 50.0), checkpoint_every=a.checkpoint_every,
                               resume=a.resume, dt_estimate=a.dt_estimate,
-                              frame_model=a.frames)
+                              frame_model=a.frames, grip=a.grip)
             d.update(seed=seed, n_struts=model.n_struts)
             rows.append(d)
             print(f"[nooru-mohamed] path {p:5s} seed {seed}: peak F_T = {d['peak_T_kN']:.2f} kN, peak F_S = "
@@ -212,7 +236,8 @@ def main(argv=None):
                 plots.energies(os.path.join(out, "energies.png"), h, h["time"] * 1e3, "time [ms]",
                                f"Nooru-Mohamed path {p}, seed {seed}")
                 crack_png(meso, res, model, size, os.path.join(out, "crack.png"), f"path {p}, seed {seed}")
-    summary = {"paths": paths, "seeds": seeds, "smoke": a.smoke, "frames": a.frames, "rate_mm_s": rate, "runs": rows,
+    summary = {"paths": paths, "seeds": seeds, "smoke": a.smoke, "frames": a.frames,
+               "grip_mm": GRIP if a.grip is None else a.grip, "rate_mm_s": rate, "runs": rows,
                "wall_s": time.perf_counter() - t0, "n_struts": rows[0]["n_struts"] if rows else 0,
                "n_steps": int(sum(r["n_steps"] for r in rows)),
                "energy_balance_error": max((r["energy_balance_error"] for r in rows), default=0.0)}

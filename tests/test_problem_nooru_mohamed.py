@@ -3,26 +3,82 @@ import json
 import os
 import sys
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "problems"))
 import nooru_mohamed as nm  # noqa: E402
 
 
-def test_smoke_paths_0_and_4a(tmp_path):
-    js = tmp_path / "nm.json"
-    assert nm.main(["--smoke", "--path", "0", "4a", "--json", str(js), "--out", str(tmp_path / "o")]) == 0
-    s = json.loads(js.read_text())
-    for k in ("peak_loads_kN", "reductions", "energy_balance_error", "n_struts", "n_steps", "wall_s"):
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    d = tmp_path_factory.mktemp("nm")
+    js = d / "nm.json"
+    assert nm.main(["--smoke", "--path", "0", "shear", "4a", "4b", "--json", str(js), "--out", str(d / "o")]) == 0
+    return d, json.loads(js.read_text())
+
+
+def test_smoke_outputs(smoke):
+    d, s = smoke
+    for k in ("peak_loads_kN", "reductions", "energy_balance_error", "n_struts", "n_steps", "wall_s", "frames",
+              "grip_mm"):
         assert k in s
-    p0 = s["peak_loads_kN"]["0"]["peak_T_kN"]["mean"]
-    # the smoke plate (100 × 100 × 25, ligament 75 × 25 mm²) fails in tension at a nominal stress of order f_t
-    assert 1.0 < p0 * 1e3 / (75 * 25) < 4.0
-    # a pre-applied shear force lowers the tensile peak (paper: 9 % for path 4a at full size)
-    red = s["reductions"]["4a"]["mean"]
-    assert 0.0 < red < 0.5
-    run4a = [r for r in s["runs"] if r["path"] == "4a"][0]
-    assert run4a["held_shear_kN"] == pytest.approx(5.0 * 0.25, rel=0.02)  # F_S scaled by the ligament area
+    assert s["frames"] == "sliding" and s["grip_mm"] == nm.GRIP
     assert s["energy_balance_error"] < 0.02
     for f in ("tension.png", "shear.png", "energies.png", "crack.png", "history.csv"):
-        assert (tmp_path / "o" / "path_0_seed1" / f).exists()
+        assert (d / "o" / "path_0_seed1" / f).exists()
+
+
+def test_smoke_peaks_and_reductions(smoke):
+    _, s = smoke
+    p0 = s["peak_loads_kN"]["0"]["peak_T_kN"]["mean"]
+    ps = s["peak_loads_kN"]["shear"]["peak_S_kN"]["mean"]
+    # the smoke plate (100 × 100 × 25, ligament 75 × 25 mm²) fails in tension at a nominal stress of order f_t
+    assert 1.0 < p0 * 1e3 / (75 * 25) < 4.0
+    # the plate is stronger in shear than in tension (paper lattice 32.80/17.40 = 1.89, experiment 1.63)
+    assert 1.3 < ps / p0 < 2.3
+    # a pre-applied shear force lowers the tensile peak, more so for a larger force (paper 9 % / 22 % for 4a / 4b)
+    r4a, r4b = s["reductions"]["4a"]["mean"], s["reductions"]["4b"]["mean"]
+    assert 0.0 < r4a < 0.2
+    assert r4a < r4b < 0.4
+    run4a = [r for r in s["runs"] if r["path"] == "4a"][0]
+    assert run4a["held_shear_kN"] == pytest.approx(5.0 * 0.25, rel=0.02)  # F_S scaled by the ligament area
+
+
+def test_smoke_shear_goes_through_the_lateral_patches_and_cracks_between_the_notches(smoke):
+    d, s = smoke
+    h = np.genfromtxt(d / "o" / "path_shear_seed1" / "history.csv", delimiter=",", names=True)
+    # sliding frames: the top/bottom faces carry no x force, the lower frame's lateral patch takes all of F_S
+    k = int(np.argmax(h["S_force"]))
+    assert h["lower_frame_x_reaction_0"][k] == pytest.approx(-h["S_force"][k], rel=0.1)
+    # the energy is dissipated between the notches, not along the glued top/bottom faces
+    for r in s["runs"]:
+        assert r["diss_frac_faces"] < 0.3, r["path"]
+
+
+def test_rigid_L_frames_fail_along_the_glued_faces(tmp_path):
+    """The alternative frame model (one rigid body per L-frame): the shear enters through the glued top/bottom
+    faces and the plate fails along them, at a lower shear force (docs/validation_nooru_mohamed.md)."""
+    js = tmp_path / "nm.json"
+    assert nm.main(["--smoke", "--path", "shear", "--frames", "rigid-L", "--json", str(js)]) == 0
+    r = json.loads(js.read_text())["runs"][0]
+    assert r["frames"] == "rigid-L"
+    assert r["diss_frac_faces"] > 0.5
+
+
+def test_frame_sets_grip():
+    from csl_fem.geometry.mesostructure import GenerationOptions, generate
+    from csl_fem.geometry.shapes import nooru_mohamed_plate
+    meso = generate(nooru_mohamed_plate(size=100.0, thickness=25.0, notch_depth=12.5, notch_width=5.0),
+                    options=GenerationOptions(seed=1))
+    lo0, up0, rlo0, lup0 = nm.frame_sets(meso, 100.0, grip=0.0)
+    lo, up, rlo, lup = nm.frame_sets(meso, 100.0, grip=nm.GRIP)
+    x = meso.x
+    assert set(lo0) <= set(lo) and set(up0) <= set(up) and len(up) > len(up0)
+    # the grip adds aggregates (particle nodes), and only those within GRIP of a frame face
+    added = np.setdiff1d(up, up0)
+    assert np.any(added < meso.n_particles)
+    assert np.all((x[added, 1] >= 100.0 - nm.GRIP) | ((x[added, 0] <= nm.GRIP) & (x[added, 1] >= 62.5)))
+    # the lateral patches stay clear of the 12.5 mm bands next to the notches, upper and lower frames are disjoint
+    assert np.all(x[lup, 1] >= 62.5) and np.all(x[rlo, 1] <= 37.5)
+    assert len(np.intersect1d(lo, up)) == 0
