@@ -75,7 +75,7 @@ FULL = {
 SMOKE = {
     "elastic": dict(size=(40.0, 40.0, 40.0), strain=1e-6, ramp_transits=8.0, hold_transits=16.0),
     "compression": dict(size=(40.0, 40.0, 40.0), rate=150.0, d_max=0.20, ramp_transits=5.0),
-    "tension": dict(size=(40.0, 40.0, 60.0), rate=20.0, d_max=0.015, ramp_transits=3.0),
+    "tension": dict(size=(40.0, 40.0, 60.0), rate=20.0, d_max=0.03, ramp_transits=3.0),
     "fracture": dict(diameter=40.0, height=60.0, notch_depth=5.0, notch_width=3.0, rate=20.0,
                      d_slow=0.012, tail_factor=4.0, ramp_transits=3.0, d_max=0.05),
 }

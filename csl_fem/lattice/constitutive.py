@@ -28,7 +28,7 @@ The law, equation by equation (paper numbering; [R] = reconstructed, see docs/co
 
 Arrays
 ------
-P : (n, NP) per-strut constants (``material.strut_constants``), g : (NG,) ``material.global_constants``,
+P : (n, ≥ NPK) per-strut constants (``material.strut_constants``; only the first NPK columns are read), g : (NG,) ``material.global_constants``,
 S : (n, NS) state, columns S_* below, ``new_state(n)`` gives the virgin state (zeros).
 """
 from __future__ import annotations
@@ -72,7 +72,7 @@ _EXP_MAX = 700.0  # cap of the (hardening) exponent: no overflow in exp
 # Local copies of the column layout of material.py. Numba's on-disk cache only watches THIS file, so
 # the layout is frozen here and checked against material.py at import (a change there without a
 # change here fails loudly instead of running stale machine code).
-_P_E, _P_INV_E, _P_KT, _P_NT, _P_SCALE = 0, 1, 3, 5, 6
+_P_E, _P_INV_E, _P_KT, _P_NT, _P_SCALE = 0, 1, 2, 3, 4
 (_G_ALPHA, _G_INV_ALPHA, _G_SIGS2, _G_HB, _G_MU2, _G_SIGC, _G_CAPA, _G_KC, _G_NC, _G_INV_LAM0,
  _G_SW0, _G_IW0T, _G_IW0C, _G_SLOPEC) = 0, 1, 4, 5, 6, 7, 8, 11, 12, 14, 16, 17, 18, 20
 assert (_P_E, _P_INV_E, _P_KT, _P_NT, _P_SCALE) == (_mat.P_E, _mat.P_INV_E, _mat.P_KT, _mat.P_NT,

@@ -34,7 +34,7 @@ from scipy.optimize import brentq
 __all__ = [
     "CSLMaterial", "strut_constants", "global_constants", "snapback_report", "series_modulus",
     "STRENGTH_FUNCTIONS", "DEFAULT_LCR_RATIO_MIN",
-    "P_E", "P_INV_E", "P_LEN", "P_KT", "P_KS", "P_NT", "P_SCALE", "P_ST", "P_SS", "NP",
+    "P_E", "P_INV_E", "P_LEN", "P_KT", "P_KS", "P_NT", "P_SCALE", "P_ST", "P_SS", "NP", "NPK",
     "G_ALPHA", "G_INV_ALPHA", "G_SIGT", "G_SIGS", "G_SIGS2", "G_HB", "G_MU2", "G_SIGC", "G_CAPA",
     "G_BETA", "G_MU", "G_KC", "G_NC", "G_LAM0", "G_INV_LAM0", "G_W0", "G_SW0", "G_IW0T", "G_IW0C",
     "G_MODEL", "G_SLOPEC", "NG", "SLOPE_PLANES",
@@ -59,11 +59,12 @@ DEFAULT_LCR_RATIO_MIN = 2.0
 # ---------------------------------------------------------------------------------------------
 P_E = 0        #: series-coupled normal modulus E = ℓ/(ℓ_a/E_a + ℓ_m/E_m)  [MPa]
 P_INV_E = 1    #: 1/E  [1/MPa]
-P_LEN = 2      #: strut length ℓ  [mm]
-P_KT = 3       #: K_t of eq. (13) (with this strut's E, ℓ and strength)  [MPa]
-P_KS = 4       #: K_s of eq. (13)  [MPa]
-P_NT = 5       #: n_t of eq. (13)  [-]
-P_SCALE = 6    #: strength scale s ≤ 1 of the snap-back guard: σ_0 of this strut = s·σ_0(ω)  [-]
+P_KT = 2       #: K_t of eq. (13) (with this strut's E, ℓ and strength)  [MPa]
+P_NT = 3       #: n_t of eq. (13)  [-]
+P_SCALE = 4    #: strength scale s ≤ 1 of the snap-back guard: σ_0 of this strut = s·σ_0(ω)  [-]
+NPK = 5        #: the kernel reads columns 0 … NPK−1 only; LatticeModel.P holds just these
+P_LEN = 5      #: strut length ℓ  [mm] (information)
+P_KS = 6       #: K_s of eq. (13)  [MPa] (enters n_t; information)
 P_ST = 7       #: tensile strength of this strut s·σ_t  [MPa] (information; the kernel uses P_SCALE)
 P_SS = 8       #: shear strength of this strut s·σ_s  [MPa] (information)
 NP = 9

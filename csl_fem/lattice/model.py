@@ -16,7 +16,7 @@ import numpy as np
 from ..geometry.mesostructure import Mesostructure
 from . import kinematics as kin
 from .constitutive import NS, new_state
-from .material import CSLMaterial, P_E, global_constants, snapback_report, strut_constants
+from .material import NPK, CSLMaterial, P_E, global_constants, snapback_report, strut_constants
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,7 +32,7 @@ class LatticeModel:
     inv_len: np.ndarray
     area: np.ndarray         # A_p
     volume: np.ndarray       # A_p ℓ (volume attributed to a strut's constitutive point)
-    P: np.ndarray            # (ns, NP) per-strut constants (material.strut_constants)
+    P: np.ndarray            # (ns, NPK) the kernel's per-strut constants (columns P_E … P_SCALE of strut_constants)
     g: np.ndarray            # (NG,) global constants
     tets: np.ndarray
     grads: np.ndarray        # (nt, 4, 3)
@@ -58,6 +58,12 @@ class LatticeModel:
 
     def new_state(self):
         return new_state(self.n_struts)
+
+    def strut_table(self):
+        """The full per-strut constants (ns, NP) of ``material.strut_constants`` (ℓ, K_s, strengths besides the
+        kernel's columns), recomputed on demand — the model keeps only the NPK columns the kernel reads."""
+        m = self.meso
+        return strut_constants(self.material, m.length, m.l_a, m.l_m)
 
     def omega_max_bound(self, extra_rows=None):
         """Upper bound of the highest angular frequency (rad/s) by Gershgorin on M⁻¹K, per node.
@@ -153,7 +159,7 @@ def build_model(meso: Mesostructure, material: CSLMaterial | None = None, mass_s
                            material.alpha, k_rows)
     return LatticeModel(meso=meso, material=material, x=x, struts=struts, rel=rel, frame=frame, length=length,
                         inv_len=1.0 / length, area=np.ascontiguousarray(meso.area), volume=meso.area * length,
-                        P=np.ascontiguousarray(P), g=np.ascontiguousarray(g), tets=tets, grads=grads,
+                        P=np.ascontiguousarray(P[:, :NPK]), g=np.ascontiguousarray(g), tets=tets, grads=grads,
                         st_ptr=np.ascontiguousarray(meso.strut_tet_ptr), st_idx=_idx(meso.strut_tet_idx),
                         ns_ptr=np.ascontiguousarray(meso.node_strut_ptr), ns_idx=_idx(meso.node_strut_idx),
                         ns_side=np.ascontiguousarray(meso.node_strut_side), mass=mass, inertia=inertia,
