@@ -41,6 +41,7 @@ import typing
 
 import numpy as np
 
+from csl_fem.fe.master_slave import HAVE_NUMBA as _HAVE_NUMBA
 from csl_fem.fe.master_slave import (MasterSlaveTies, build_ties, master_stiffness_bounds, scatter_to_masters,
                                      slave_displacements)
 from csl_fem.solver.explicit import ForceProvider
@@ -443,6 +444,70 @@ class CondensedFERegion(ForceProvider):
         return Pm, self.op.A33, f3
 
 
+def _reverse_step_kernel(offsets, masters, coeffs, ls, F, Fext, P3, Minv, v, a, b, ffe, vn, svn, Vn, fl):  # pragma: no cover
+    """One step of the FE interface DOFs (serial, race-free): f_FE = Nᵀ (F_ext − F)_L − P_3, vn = a v + b f_FE/M_FE,
+    slaves Vn_L = N vn; fl = Σ_L (F_ext − F)_L."""
+    k = v.shape[0]
+    for i in range(k):
+        for c in range(3):
+            ffe[i, c] = -P3[i, c]
+    for c in range(3):
+        fl[c] = 0.0
+    for s in range(offsets.size - 1):
+        node = ls[s]
+        f0 = Fext[node, 0] - F[node, 0]
+        f1 = Fext[node, 1] - F[node, 1]
+        f2 = Fext[node, 2] - F[node, 2]
+        fl[0] += f0
+        fl[1] += f1
+        fl[2] += f2
+        for e in range(offsets[s], offsets[s + 1]):
+            i = masters[e]
+            w = coeffs[e]
+            ffe[i, 0] += w * f0
+            ffe[i, 1] += w * f1
+            ffe[i, 2] += w * f2
+    for i in range(k):
+        bm = b * Minv[i]
+        for c in range(3):
+            vn[i, c] = a * v[i, c] + bm * ffe[i, c]
+    for s in range(offsets.size - 1):
+        node = ls[s]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for e in range(offsets[s], offsets[s + 1]):
+            i = masters[e]
+            w = coeffs[e]
+            a0 += w * vn[i, 0]
+            a1 += w * vn[i, 1]
+            a2 += w * vn[i, 2]
+        svn[s, 0] = a0
+        svn[s, 1] = a1
+        svn[s, 2] = a2
+        Vn[node, 0] = a0
+        Vn[node, 1] = a1
+        Vn[node, 2] = a2
+
+
+def _kin_kernel(M, va, vb, mL, sa, sb):  # pragma: no cover
+    """½ Σ_I M_I va_I·vb_I − ½ Σ_L m_L sa_L·sb_L."""
+    e = 0.0
+    for i in range(M.size):
+        e += M[i] * (va[i, 0] * vb[i, 0] + va[i, 1] * vb[i, 1] + va[i, 2] * vb[i, 2])
+    for s in range(mL.size):
+        e -= mL[s] * (sa[s, 0] * sb[s, 0] + sa[s, 1] * sb[s, 1] + sa[s, 2] * sb[s, 2])
+    return 0.5 * e
+
+
+if _HAVE_NUMBA:  # pragma: no branch
+    import numba as _nb
+    _reverse_step = _nb.njit(cache=True)(_reverse_step_kernel)
+    _kin_fn = _nb.njit(cache=True)(_kin_kernel)
+else:  # pragma: no cover
+    _reverse_step, _kin_fn = _reverse_step_kernel, _kin_kernel
+
+
 class LatticeSlaveFERegion(CondensedFERegion):
     """The reverse tie: lattice face nodes are slaves of the FE interface (ForceProvider with DOFs of its own).
 
@@ -607,10 +672,9 @@ class LatticeSlaveFERegion(CondensedFERegion):
         self._dKE = 0.0
         self._dKE0 = 0.0
         self._Wd = 0.0
-        self._KE = 0.0
         self._fl = np.zeros(3)
 
-    _RSTATE = ("_pending", "_dt_pend", "_dKE", "_dKE0", "_Wd", "_KE")
+    _RSTATE = ("_pending", "_dt_pend", "_dKE", "_dKE0", "_Wd")
     _RARRAYS = ("_u", "_v", "_vold", "_sv", "_svold", "_fl")
 
     def get_state(self) -> dict:
@@ -644,7 +708,7 @@ class LatticeSlaveFERegion(CondensedFERegion):
 
     def _kin(self, va, vb, sa, sb):
         """½ va M_FE vb − ½ Σ_L m_L sa·sb (the reduced kinetic energy minus the slaves' share the solver counts)."""
-        return 0.5 * (float(np.einsum("i,ij,ij->", self.M, va, vb)) - float(np.einsum("i,ij,ij->", self._mL, sa, sb)))
+        return float(_kin_fn(self.M, va, vb, self._mL, sa, sb))
 
     def constrain_velocities(self, step, t, dt, damping, V, Vn, F, Fext, a, b) -> None:
         """V_FE^{n+1/2} = a V_FE^{n−1/2} + b M_FE⁻¹ (Nᵀ (F_ext − F)_L − P_3); slaves: Vn_L = N V_FE^{n+1/2}."""
@@ -660,22 +724,17 @@ class LatticeSlaveFERegion(CondensedFERegion):
             np.add.at(wsum, ties.masters, ties.coeffs * self._mL[ties.slaves])
             np.divide(self._ffe, wsum[:, None], out=self._v)
             slave_displacements(ties, self._v, out=self._sv)
-        np.subtract(Fext[ls, :3], F[ls, :3], out=self._fs)            # lattice forces on the slaves (ext − int)
-        self._fl = self._fs.sum(axis=0)
-        np.negative(self._P3v, out=self._ffe)
-        scatter_to_masters(ties, self._fs, self._ffe, 1.0)             # f_FE = Nᵀ (F_ext − F)_L − P_3
+        # f_FE = Nᵀ (F_ext − F)_L − P_3 (the lattice forces on the slaves, external − internal, carried by N);
+        # V_FE^{n+1/2} = a V_FE^{n−1/2} + b M_FE⁻¹ f_FE; the slaves' translational velocities N V_FE^{n+1/2}
         vn = self._vn
-        np.multiply(self._ffe, (b * self._Minv)[:, None], out=vn)
-        vn += a * self._v
-        slave_displacements(ties, vn, out=self._svn)
-        Vn[ls, :3] = self._svn
+        _reverse_step(ties.offsets, ties.masters, ties.coeffs, ls, F, Fext, self._P3v, self._Minv, self._v, float(a),
+                      float(b), self._ffe, vn, self._svn, Vn, self._fl)
         if step == 0:
-            self._dKE0 = self._kin(self._v, self._v, V[ls, :3], V[ls, :3])
+            s0 = np.ascontiguousarray(V[ls, :3])
+            self._dKE0 = self._kin(self._v, self._v, s0, s0)
             self._dKE = self._dKE0
-            self._KE = 0.5 * float(np.einsum("i,ij,ij->", self.M, self._v, self._v))
         else:
             self._dKE = self._kin(self._v, vn, self._sv, self._svn)
-            self._KE = 0.5 * float(np.einsum("i,ij,ij->", self.M, self._v, vn))
             if damping > 0:
                 # the solver's damping work of step n, (CΔt/4) V^{n−1/2}ᵀ M (V^{n−3/2} + 2V^{n−1/2} + V^{n+1/2}) (its
                 # first step without the V^{n−3/2} term), for the difference of the two mass matrices
@@ -726,7 +785,8 @@ class LatticeSlaveFERegion(CondensedFERegion):
         for c in range(3):
             out[f"{nm}_lattice_{_COMP[c]}"] = float(self._fl[c])
         out[f"{nm}_energy"] = self._E
-        out[f"{nm}_kinetic"] = self._KE
+        out[f"{nm}_kinetic"] = (0.5 * float(np.einsum("i,ij,ij->", self.M, self._vold, self._v))
+                                 if self.M is not None else 0.0)
         out[f"{nm}_energy_correction"] = (self._dKE - self._dKE0) + self._Wd
         return out
 
