@@ -22,6 +22,11 @@ Usage::
 
     .venv/bin/python problems/partial_prism.py --smoke --json out.json
     .venv/bin/python problems/partial_prism.py --lateral fixed --seed 3 --out runs/prism
+    .venv/bin/python problems/partial_prism.py --smoke --xi 0.2 --lc-interface 25 --tie lattice_slaves
+
+``--tie`` picks the interface tie (``auto`` default: the lattice face nodes follow the FE interface when it has
+fewer than 0.5 nodes per lattice face node, see docs/fe_coupling.md "Reverse tie"); ``--fe-mass`` adds the FE
+interface mass to the FE DOFs of the reverse tie; ``--undamped`` runs without damping (energy balance check).
 """
 from __future__ import annotations
 
