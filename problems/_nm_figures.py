@@ -1,0 +1,126 @@
+#!/usr/bin/env python3
+"""Figures of the Nooru-Mohamed runs (docs/validation_nooru_mohamed.md) from the histories that
+problems/nooru_mohamed.py writes under --out (path_<p>_seed<s>/history.npz, crack.png). Units: N, mm (plots kN, µm).
+
+    python problems/_nm_figures.py --out out/nm3 --seed 1 --figs docs/figures
+    python problems/_nm_figures.py --frames out/nm/path_shear_seed1 out/nm2/path_shear_seed1 ... --labels ...
+"""
+from __future__ import annotations
+
+import argparse
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.image as mpimg  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+PAPER_PEAK = {"0": 17.40, "shear": 32.80}
+
+
+def _h(out, p, seed):
+    f = os.path.join(out, f"path_{p}_seed{seed}", "history.npz")
+    return dict(np.load(f)) if os.path.exists(f) else None
+
+
+def tension_fig(out, seed, path, paths=("0", "4a", "4b", "4c")):
+    """Fig. 13b: F_T vs δ_T for path 0 and paths 4."""
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for p in paths:
+        h = _h(out, p, seed)
+        if h is None:
+            continue
+        m = h["time"] >= (0.4 * 6e-3 if p.startswith("4") else 0.0)   # tension phase of paths 4
+        ax.plot(h["delta_T"][m] * 1e3, h["T_force"][m] / 1e3, label=f"path {p}")
+    ax.axhline(PAPER_PEAK["0"], color="k", ls=":", lw=0.8, label="paper lattice, path 0 peak")
+    ax.set_xlabel("δ_T over 65 mm [µm]")
+    ax.set_ylabel("F_T [kN]")
+    ax.set_title(f"Nooru-Mohamed, tension (paths 0 and 4), seed {seed}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def shear_fig(out, seed, path):
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    h = _h(out, "shear", seed)
+    if h is not None:
+        ax.plot(h["S_disp"] * 1e3, h["S_force"] / 1e3, label="pure shear (F_T = 0)")
+    ax.axhline(PAPER_PEAK["shear"], color="k", ls=":", lw=0.8, label="paper lattice peak 32.80 kN")
+    ax.axhline(27.38, color="k", ls="--", lw=0.8, label="experiment peak 27.38 kN")
+    ax.set_xlabel("δ_S [µm]")
+    ax.set_ylabel("F_S [kN]")
+    ax.set_title(f"Nooru-Mohamed, pure shear, seed {seed}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def path6_fig(out, seed, path):
+    """Fig. 13c,d: F_S vs δ_S and F_T vs δ_T for paths 6a–c."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.2))
+    for p in ("6a", "6b", "6c"):
+        h = _h(out, p, seed)
+        if h is None:
+            continue
+        a.plot(h["S_disp"] * 1e3, h["S_force"] / 1e3, label=f"path {p}")
+        b.plot(h["delta_T"] * 1e3, h["T_force"] / 1e3, label=f"path {p}")
+    a.set_xlabel("δ_S [µm]")
+    a.set_ylabel("F_S [kN]")
+    b.set_xlabel("δ_T over 65 mm [µm]")
+    b.set_ylabel("F_T [kN]")
+    for ax, t in ((a, "shear"), (b, "tension")):
+        ax.set_title(f"paths 6, {t}, seed {seed}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.axhline(0, color="k", lw=0.5)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def panel(pngs, labels, path, ncol=4):
+    n = len(pngs)
+    nrow = (n + ncol - 1) // ncol
+    fig, axs = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 3.7 * nrow))
+    for ax in np.ravel(axs):
+        ax.axis("off")
+    for ax, f, lab in zip(np.ravel(axs), pngs, labels):
+        if os.path.exists(f):
+            ax.imshow(mpimg.imread(f))
+        ax.set_title(lab, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default="out/nm3")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--figs", default="docs/figures")
+    ap.add_argument("--frames", nargs="*", help="run folders whose crack maps make the frame-model comparison")
+    ap.add_argument("--labels", nargs="*")
+    a = ap.parse_args(argv)
+    os.makedirs(a.figs, exist_ok=True)
+    if a.frames:
+        panel([os.path.join(d, "crack.png") for d in a.frames], a.labels or a.frames,
+              os.path.join(a.figs, "nm_frames_shear.png"))
+        return 0
+    tension_fig(a.out, a.seed, os.path.join(a.figs, "nm_tension.png"))
+    shear_fig(a.out, a.seed, os.path.join(a.figs, "nm_shear.png"))
+    path6_fig(a.out, a.seed, os.path.join(a.figs, "nm_path6.png"))
+    ps = ("0", "shear", "4a", "4b", "4c", "6a", "6b", "6c")
+    panel([os.path.join(a.out, f"path_{p}_seed{a.seed}", "crack.png") for p in ps], [f"path {p}" for p in ps],
+          os.path.join(a.figs, "nm_cracks.png"))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
