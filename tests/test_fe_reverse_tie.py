@@ -254,3 +254,39 @@ def test_tie_choice_and_guards(scene):
     sl = pv.slave_nodes[:3]
     with pytest.raises(ValueError, match="also carries a boundary condition"):
         ExplicitSolver(model, [Fixed(sl, (0,), name="pin")], 1e-6, providers=[pv])
+
+
+# ------------------------------------------------------------------------------- mixed tie directions
+def test_both_tie_directions_in_one_scene(scene):
+    """The lattice half between two FE blocks: the very coarse one on x1 (reverse tie, pulled along x) and a finer
+    one on x0 (FE-slave tie, far face held).  Static solution of the reduced system with both ties: the pulling
+    force goes through the whole chain (the two FE reactions balance to round-off).  Explicit, undamped: both
+    providers in one loop keep the energy balance closed to round-off."""
+    meso, model, mac, op = scene
+    spec0 = ElasticRegionSpec("left", build_elastic_block, E=mac["E"], nu=mac["nu"], density=2.4e-9,
+                              interface_groups=("interface",), kinematic_groups=("loaded",),
+                              builder_kwargs={"size": (20.0, 50.0, 50.0), "origin": (-20.0, 0.0, 0.0),
+                                              "interface": "xmax", "loaded": "xmin", "lc": 12.5,
+                                              "lc_interface": 5.0})
+    left = couple(model, spec0, "x0", name="left")
+    assert left.tie == "fe_slaves"
+    delta = 1e-4
+    right0 = couple(model, op, "interface_x1", kinematic_history=delta, axis=0, name="fe")
+    assert right0.tie == "lattice_slaves"
+    U_st, (u0, ufe) = coupled_static_solution(model, [left, right0], return_fe=True)
+    assert u0 is None
+    np.testing.assert_allclose(U_st[right0.slave_nodes, :3], right0.N() @ ufe, rtol=0, atol=1e-13 * delta)
+    P1r = op.reactions(np.full(op.n1, delta), ufe)
+    P1l = left.op.reactions(None, left.ties.phi() @ U_st[:, :3])
+    assert P1r.sum() > 0
+    assert abs(P1r.sum() + P1l[0::3].sum()) < 1e-9 * P1r.sum()
+    w_min, w_max = frequency_range(model, [left, right0])
+    assert 0 < w_min < w_max
+    T1 = 2 * np.pi / w_min
+    right = couple(model, op, "interface_x1", kinematic_history=PiecewiseLinear((0.0, T1), (0.0, delta)), axis=0,
+                   name="fe")
+    left = couple(model, left.op, "x0", name="left")
+    res = ExplicitSolver(model, [], T1, providers=[left, right], output_every=20).run()
+    h = res.history
+    assert h["fe_reaction"][-1] > 0 and h["left_reaction_x"][-1] < 0
+    assert np.abs(h["energy_error"]).max() < 1e-10
