@@ -26,6 +26,12 @@ interface is finer than the lattice face (n_3 > 3 n_M masters), the same product
 Φᵀ(A_33 Φ u_M + A_31 U_1) = K_M u_M + (Φᵀ A_31) U_1 with K_M = Φᵀ A_33 Φ, and the step costs (3 n_M)² instead
 of n_3² (``space="master"``; ``"auto"`` picks the cheaper basis).
 
+:class:`LatticeSlaveFERegion` is the reverse tie for an FE interface much coarser than the lattice face: the lattice
+face nodes follow the FE surface triangles (u_L = N u_FE, P1 shape functions), the FE interface DOFs become DOFs of
+the explicit loop with the lumped mass M_FE = Nᵀ m_L of the slaves they carry (plus optionally the FE interface
+mass), the lattice forces on the slaves reach them through Nᵀ, and the solver's ``constrain_velocities`` hook
+integrates them (docs/fe_coupling.md, "Reverse tie").
+
 :func:`couple` builds the provider from a meso-structure, an FE region (spec, region or condensed operator)
 and the name of the lattice face it is glued to; it checks that the FE interface and the lattice face match
 and raises :class:`InterfaceMismatchError` otherwise.
