@@ -290,3 +290,26 @@ def test_both_tie_directions_in_one_scene(scene):
     h = res.history
     assert h["fe_reaction"][-1] > 0 and h["left_reaction_x"][-1] < 0
     assert np.abs(h["energy_error"]).max() < 1e-10
+
+
+def test_interface_triangles_npz_and_fallback(scene, tmp_path):
+    """The FE surface triangles travel with the operator (npz round trip); an operator without them (older npz,
+    assembled by hand) gets a planar Delaunay triangulation.  Either way N is a P1 interpolation on the face:
+    it reproduces an affine displacement field exactly at every lattice face node."""
+    import dataclasses
+    from csl_fem.fe.condensation import CondensedOperator
+    meso, model, _, op = scene
+    assert op.interface_triangles is not None and op.interface_triangles.shape[1] == 3
+    path = tmp_path / "op.npz"
+    op.save_npz(path)
+    op2 = CondensedOperator.load_npz(path)
+    np.testing.assert_array_equal(op2.interface_triangles, op.interface_triangles)
+    bare = dataclasses.replace(op, interface_triangles=None, interface_triangle_group=None)
+    G = np.array([[1.0, 0.3, -0.2], [0.1, -0.5, 0.4], [0.2, 0.1, 0.7]]) * 1e-5
+    for o in (op2, bare):
+        pv = couple(model, o, "interface_x1", tie="lattice_slaves")
+        u_fe = o.interface_coords @ G.T + np.array([1e-4, -2e-4, 3e-4])
+        u_l = pv.N() @ u_fe
+        exact = model.x[pv.slave_nodes] @ G.T + np.array([1e-4, -2e-4, 3e-4])
+        assert pv.slave_nodes.size == 116
+        np.testing.assert_allclose(u_l, exact, rtol=0, atol=1e-12 * np.abs(exact).max())
