@@ -197,6 +197,10 @@ class NumpyForces:
         m = self.m
         eN, eL, eM = self.strains(U)
         lam = self.confinement(U) if m.use_confinement else np.zeros(m.n_struts)
+        # as the Numba kernel (constitutive.needs_confinement): λ only where the law can use it
+        lim = m.P[:, M.P_SCALE] * m.g[M.G_SIG0MIN] * m.P[:, M.P_INV_E]
+        need = (S[:, C.S_KAP] > 0.0) | (eN * eN + m.g[M.G_ALPHA] * (eL * eL + eM * eM) > lim * lim)
+        lam = np.where(need, lam, 0.0)
         sN, sL, sM = stress_update_np(eN, eL, eM, lam, m.P, m.g, S)
         a = m.area
         n, l, mm = self.n, self.l, self.mm

@@ -66,13 +66,18 @@ def test_affine_field_gives_exact_tet_strain_and_confinement(cube):
     E = np.array([[1.0, 0.2, -0.3], [0.2, -0.5, 0.1], [-0.3, 0.1, 0.4]]) * 1e-4
     U = np.zeros((model.n_nodes, 6))
     U[:, :3] = model.x @ E.T
-    fe = ForceEvaluator(model)
-    fe(U, model.new_state())
+    fe = ForceEvaluator(model, lam_all=True)
+    F_all = fe(U, model.new_state()).copy()
     assert np.allclose(fe.tet_eps[:, :3], np.diag(E), atol=1e-15)
     assert np.allclose(fe.tet_eps[:, 3:], [E[0, 1], E[0, 2], E[1, 2]], atol=1e-15)
     n = model.frame[:, :3]
     lam = 0.5 * (np.trace(E) - np.einsum("si,ij,sj->s", n, E, n))
     assert np.allclose(fe.lam, lam, atol=1e-15)
+    # default: λ only where the law can use it — the same forces
+    fe2 = ForceEvaluator(model)
+    np.testing.assert_array_equal(fe2(U, model.new_state()), F_all)
+    used = fe2.lam != 0
+    assert np.allclose(fe2.lam[used], lam[used], atol=1e-15) and not np.all(used)
 
 
 def test_numba_forces_match_numpy_reference_and_virtual_power(cube):
@@ -110,11 +115,26 @@ def test_force_kernel_runs_the_same_law_as_the_single_strut_kernel(cube, slope_p
     fe(U, S)
     eN, eL, eM, _ = kin.internal_forces_reference(U, model.x, model.struts, meso.contact_point, model.frame,
                                                   model.length, model.area, _elastic_sigma(model))
+    # λ of every strut, independently: mean strain tensor of the tetrahedra sharing it, projected ⟂ to it
+    te = np.zeros((len(model.tets), 6))
+    kin.tet_strains(U, model.tets, model.grads, te)
+    cnt = np.diff(model.st_ptr)
+    mean = np.add.reduceat(te[model.st_idx], model.st_ptr[:-1], axis=0) / cnt[:, None]
+    n = model.frame[:, :3]
+    nen = (mean[:, 0] * n[:, 0] ** 2 + mean[:, 1] * n[:, 1] ** 2 + mean[:, 2] * n[:, 2] ** 2
+           + 2 * (mean[:, 3] * n[:, 0] * n[:, 1] + mean[:, 4] * n[:, 0] * n[:, 2] + mean[:, 5] * n[:, 1] * n[:, 2]))
+    lam_ref = 0.5 * (mean[:, :3].sum(axis=1) - nen)
     S2 = model.new_state()
     out = [np.zeros(model.n_struts) for _ in range(3)]
-    stress_update_all_serial(eN, eL, eM, fe.lam.copy(), model.P, model.g, S2, *out)
-    assert np.count_nonzero(S[:, 8] > 0) > 0.1 * model.n_struts     # damaged (κ > 0)
+    stress_update_all_serial(eN, eL, eM, lam_ref, model.P, model.g, S2, *out)
+    kap = S2[:, 8]
+    assert np.count_nonzero(kap > 0) > 0.1 * model.n_struts                 # damaged (κ > 0) ...
+    assert np.count_nonzero((kap > 0) & (lam_ref < -1e-5)) > 10             # ... and confined: f(λ) < 1 matters
     np.testing.assert_allclose(S, S2, rtol=1e-9, atol=1e-12 * np.abs(S2).max())
+    # the force kernel computed λ only where the law can use it (the rest skipped the tetrahedra gather)
+    used = fe.lam != 0
+    np.testing.assert_allclose(fe.lam[used], lam_ref[used], rtol=1e-12, atol=1e-18)
+    assert np.all(used[kap > 0]) and np.count_nonzero(~used) > 0.1 * model.n_struts
 
 
 def test_gershgorin_bound_is_safe_and_not_too_conservative(cube):

@@ -42,7 +42,7 @@ from numba import njit, prange
 from . import material as _mat
 
 __all__ = [
-    "stress_update", "stress_update_all", "stress_update_all_serial", "new_state", "drive_strut",
+    "stress_update", "needs_confinement", "stress_update_all", "stress_update_all_serial", "new_state", "drive_strut",
     "omega_of", "S_EN", "S_EL", "S_EM", "S_SN", "S_SL", "S_SM", "S_EPS", "S_SIG", "S_KAP",
     "S_WN", "S_WT", "S_DN", "S_DT", "NS", "EPS_TINY",
 ]
@@ -74,13 +74,13 @@ _EXP_MAX = 700.0  # cap of the (hardening) exponent: no overflow in exp
 # change here fails loudly instead of running stale machine code).
 _P_E, _P_INV_E, _P_KT, _P_NT, _P_SCALE = 0, 1, 2, 3, 4
 (_G_ALPHA, _G_INV_ALPHA, _G_SIGS2, _G_HB, _G_MU2, _G_SIGC, _G_CAPA, _G_KC, _G_NC, _G_INV_LAM0,
- _G_SW0, _G_IW0T, _G_IW0C, _G_SLOPEC) = 0, 1, 4, 5, 6, 7, 8, 11, 12, 14, 16, 17, 18, 20
+ _G_SW0, _G_IW0T, _G_IW0C, _G_SLOPEC, _G_SIG0MIN) = 0, 1, 4, 5, 6, 7, 8, 11, 12, 14, 16, 17, 18, 20, 21
 assert (_P_E, _P_INV_E, _P_KT, _P_NT, _P_SCALE) == (_mat.P_E, _mat.P_INV_E, _mat.P_KT, _mat.P_NT,
                                                     _mat.P_SCALE), "P_* layout changed in material.py"
 assert (_G_ALPHA, _G_INV_ALPHA, _G_SIGS2, _G_HB, _G_MU2, _G_SIGC, _G_CAPA, _G_KC, _G_NC, _G_INV_LAM0,
-        _G_SW0, _G_IW0T, _G_IW0C, _G_SLOPEC) == (_mat.G_ALPHA, _mat.G_INV_ALPHA, _mat.G_SIGS2, _mat.G_HB, _mat.G_MU2,
+        _G_SW0, _G_IW0T, _G_IW0C, _G_SLOPEC, _G_SIG0MIN) == (_mat.G_ALPHA, _mat.G_INV_ALPHA, _mat.G_SIGS2, _mat.G_HB, _mat.G_MU2,
                                       _mat.G_SIGC, _mat.G_CAPA, _mat.G_KC, _mat.G_NC, _mat.G_INV_LAM0,
-                                      _mat.G_SW0, _mat.G_IW0T, _mat.G_IW0C, _mat.G_SLOPEC), "G_* layout changed in material.py"
+                                      _mat.G_SW0, _mat.G_IW0T, _mat.G_IW0C, _mat.G_SLOPEC, _mat.G_SIG0MIN), "G_* layout changed in material.py"
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
 
@@ -98,6 +98,18 @@ def omega_of(eN, eL, eM, alpha):
         return _HALF_PI
     return math.atan2(eN, aeT)
 
+
+@njit(**_JIT, inline="always")
+def needs_confinement(eN, eL, eM, p, g, s):
+    """True if this step's update may use f(λ) of eq. (12): the strut has softened before (κ > 0) or its effective
+    strain exceeds the smallest elastic limit of the softening side, s·min σ_0/E. Otherwise λ cannot enter
+    ``stress_update`` (f multiplies only the post-peak slope), and the caller may pass any λ — the force kernel
+    then skips the tetrahedra gather. Conservative: it may say True where λ is not used, never the reverse."""
+    if s[S_KAP] > 0.0:
+        return True
+    eps2 = eN * eN + g[_G_ALPHA] * (eL * eL + eM * eM)
+    lim = p[_P_SCALE] * g[_G_SIG0MIN] * p[_P_INV_E]
+    return eps2 > lim * lim
 
 @njit(**_JIT)
 def stress_update(eN, eL, eM, lam, p, g, s):

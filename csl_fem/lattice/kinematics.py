@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .constitutive import stress_update
+from .constitutive import needs_confinement, stress_update
 
 _JIT = dict(cache=True, nogil=True)
 
@@ -113,13 +113,17 @@ def _strains(s, U, struts, rel, frame, inv_len):
 
 @numba.njit(parallel=True, **_JIT)
 def strut_step(U, struts, rel, frame, inv_len, area, tet_eps, st_ptr, st_idx, P, g, S, use_confinement,
-               traction, lam_out):
-    """Strains → confinement λ → constitutive update → A_p·t per strut (N), for all struts (prange, race-free)."""
+               traction, lam_out, lam_all=False):
+    """Strains → confinement λ → constitutive update → A_p·t per strut (N), for all struts (prange, race-free).
+
+    λ (the gather of the 5–6 tetrahedra around the strut) is computed only for struts that can use it
+    (``constitutive.needs_confinement``: softened before, or beyond the smallest elastic limit); ``lam_out`` is 0
+    for the others. The result is the same as computing λ everywhere (``lam_all=True``, for a λ field output)."""
     for s in numba.prange(struts.shape[0]):
         eN, eL, eM = _strains(s, U, struts, rel, frame, inv_len)
         lam = 0.0
-        if use_confinement:
-            lam = _confinement(s, frame, tet_eps, st_ptr, st_idx)
+        if use_confinement and (lam_all or needs_confinement(eN, eL, eM, P[s], g, S[s])):
+            lam = _confinement(s, frame, tet_eps, st_ptr, st_idx)   # only struts beyond their elastic limit
         lam_out[s] = lam
         sN, sL, sM = stress_update(eN, eL, eM, lam, P[s], g, S[s])
         a = area[s]

@@ -37,7 +37,7 @@ __all__ = [
     "P_E", "P_INV_E", "P_LEN", "P_KT", "P_KS", "P_NT", "P_SCALE", "P_ST", "P_SS", "NP", "NPK",
     "G_ALPHA", "G_INV_ALPHA", "G_SIGT", "G_SIGS", "G_SIGS2", "G_HB", "G_MU2", "G_SIGC", "G_CAPA",
     "G_BETA", "G_MU", "G_KC", "G_NC", "G_LAM0", "G_INV_LAM0", "G_W0", "G_SW0", "G_IW0T", "G_IW0C",
-    "G_MODEL", "G_SLOPEC", "NG", "SLOPE_PLANES",
+    "G_MODEL", "G_SLOPEC", "G_SIG0MIN", "NG", "SLOPE_PLANES",
 ]
 
 HALF_PI = 0.5 * math.pi
@@ -93,7 +93,9 @@ G_IW0T = 17      #: 1/(π/2 − ω_0)
 G_IW0C = 18      #: 1/(ω_0 + π/2)
 G_MODEL = 19     #: index of strength_function in STRENGTH_FUNCTIONS
 G_SLOPEC = 20    #: c in K_eff = K (sin²ω + c cos²ω): 1/α for slope_plane "euclidean", 1 for "effective"
-NG = 21
+G_SIG0MIN = 21   #: lower bound of σ_0(ω) over the softening side ω_0 < ω ≤ π/2 (unscaled) [MPa]: below ε = sσ/E
+                 #: a virgin strut is elastic and its confinement λ is not needed (kinematics skips it)
+NG = 22
 
 
 def _bad(name, value, valid):
@@ -440,6 +442,15 @@ def snapback_report(P) -> dict:
     }
 
 
+def sigma0_min_softening(mat: CSLMaterial, n: int = 20001, margin: float = 0.99) -> float:
+    """A safe lower bound [MPa] of the unscaled σ_0(ω) on the softening side ω_0 < ω ≤ π/2: the minimum on a
+    dense grid times ``margin`` (σ_0 is smooth there; the margin covers the grid). A strut whose effective strain
+    stays below (scale · this)/E has never left its elastic domain, so f(λ) of eq. (12) cannot enter its law."""
+    w = np.linspace(mat.omega_0, HALF_PI, n)[1:]
+    s0 = np.asarray(mat.sigma0_tension_branch(w), dtype=float)
+    return float(margin * min(np.min(s0[np.isfinite(s0)]), mat.sigma_t))
+
+
 def global_constants(mat: CSLMaterial) -> np.ndarray:
     """1D float64 array (NG,) of the material constants read by the kernel; indices G_*."""
     g = np.zeros(NG, dtype=np.float64)
@@ -465,4 +476,5 @@ def global_constants(mat: CSLMaterial) -> np.ndarray:
     g[G_IW0C] = 1.0 / (w0 + HALF_PI)
     g[G_MODEL] = float(STRENGTH_FUNCTIONS.index(mat.strength_function))
     g[G_SLOPEC] = 1.0 / mat.alpha if mat.slope_plane == "euclidean" else 1.0
+    g[G_SIG0MIN] = sigma0_min_softening(mat)
     return g

@@ -176,8 +176,11 @@ class ForceEvaluator:
 
     serial_below = 20_000
 
-    def __init__(self, model: LatticeModel):
+    def __init__(self, model: LatticeModel, lam_all: bool = False):
+        """lam_all: compute the confinement strain λ (``self.lam``) of every strut, not only of those whose law
+        can use it (same forces; slower; for a λ field output)."""
         self.m = model
+        self.lam_all = bool(lam_all)
         self.serial = model.n_struts < self.serial_below
         ns, nt, n = model.n_struts, len(model.tets), model.n_nodes
         self.tet_eps = np.zeros((nt, 6))
@@ -202,6 +205,6 @@ class ForceEvaluator:
         if m.use_confinement:
             kin.tet_strains(U, m.tets, m.grads, self.tet_eps)
         kin.strut_step(U, m.struts, m.rel, m.frame, m.inv_len, m.area, self.tet_eps, m.st_ptr, m.st_idx, m.P, m.g, S,
-                       m.use_confinement, self.traction, self.lam)
+                       m.use_confinement, self.traction, self.lam, self.lam_all)
         kin.gather_forces(self.traction, m.rel, m.ns_ptr, m.ns_idx, m.ns_side, self.F)
         return self.F
