@@ -73,6 +73,43 @@ NU_ENDS_DEFAULT = 0.19
 G_T = 0.03   # meso-level mode-I fracture energy [N/mm] (Section 6), the reference of the crack threshold
 
 
+#: the Section 6 (Ballatore) grading: characteristic sizes [mm] and mass fractions (csl_fem.geometry.sieve.MixDesign)
+SECTION6_SIZES = (4.75, 6.35, 10.0)
+SECTION6_FRACTIONS = (0.05, 0.10, 0.16)
+#: actuator displacements [mm] per 100 mm of depth D at which the dissipated energy is recorded (post-peak energy)
+W_DELTA_GRID = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
+
+
+def mix_for_d0(d0=None):
+    """The Section 6 mix with the smallest lattice aggregate size d_0 [mm] (``None``: the paper's 4.75 mm).
+
+    The lattice represents the aggregate coarser than d_0: the coarse mass fraction F(d_a) − F(d_0) of the Fuller
+    curve (n = 0.5, d_a = 10 mm). d_0 one of the Section 6 sizes (4.75, 6.35): the classes ≥ d_0 are kept and their
+    given mass fractions (5/10/16 %) are scaled to sum to F(d_a) − F(d_0) (their ratio kept); for d_0 = 6.35:
+    6.35/10 mm with 7.8/12.5 % (sum 20.3 % instead of 31 %). Any other d_0 < d_a: sizes (d_0, the Section 6 sizes
+    above it) with the Fuller formula of Section 2. The meso-level parameters (Section 6, calibrated with d_0 = 4.75)
+    are not changed: a coarser d_0 is a cheaper but different lattice, which is what the speed/accuracy table
+    measures (docs/speed_accuracy.md)."""
+    from csl_fem.geometry.sieve import MixDesign
+    if d0 is None:
+        return MixDesign()
+    d0 = float(d0)
+    da = SECTION6_SIZES[-1]
+    if not (0 < d0 < da):
+        raise ValueError(f"d0 = {d0!r} mm is invalid: it must be > 0 and below the maximum aggregate size "
+                         f"d_a = {da:g} mm")
+    if any(abs(d0 - x) < 1e-9 for x in SECTION6_SIZES):
+        keep = [i for i, x in enumerate(SECTION6_SIZES) if x >= d0 - 1e-9]
+        sizes = tuple(SECTION6_SIZES[i] for i in keep)
+        fr = np.array([SECTION6_FRACTIONS[i] for i in keep])
+        coarse = 1.0 - math.sqrt(sizes[0] / da)
+        if len(keep) == len(SECTION6_SIZES):
+            return MixDesign()
+        return MixDesign(sizes=sizes, fractions=tuple(fr * coarse / fr.sum()))
+    sizes = (d0,) + tuple(x for x in SECTION6_SIZES if x > d0)
+    return MixDesign(sizes=sizes, fractions=None)
+
+
 class StopRun(Exception):
     """Raised by the run monitor to end a run once the specimen has failed (the solver has no stop criterion)."""
 
@@ -343,9 +380,9 @@ def assemble_condensed(parts, kept, ties, kinematic_part, tol=1e-6):
 
 
 # --------------------------------------------------------------------------------------------------- scene
-def make_meso(geo, lattice="full", seed=1, zone=None):
+def make_meso(geo, lattice="full", seed=1, zone=None, d0=None):
     """The meso-structure of the whole beam (``lattice="full"``) or of the zone x_m ± a (``"partial"``, a = zone,
-    default D); sets geo["lattice"], geo["x_lattice"]."""
+    default D) with the smallest aggregate size ``d0`` (:func:`mix_for_d0`); sets geo["lattice"], geo["x_lattice"]."""
     from csl_fem.geometry.mesostructure import GenerationOptions, generate
     from csl_fem.geometry.shapes import Notch, NotchedPrism, SubRegion, four_point_shear_beam
     D, L, b, xm, wb = geo["D"], geo["L"], geo["b"], geo["x_m"], geo["bearing_width"]
@@ -365,7 +402,7 @@ def make_meso(geo, lattice="full", seed=1, zone=None):
     else:
         raise ValueError(f"lattice = {lattice!r} is invalid: use 'full' or 'partial'")
     geo.update(lattice=lattice, x_lattice=(x_lo, x_hi))
-    return generate(shape, options=GenerationOptions(seed=int(seed)))
+    return generate(shape, mix=mix_for_d0(d0), options=GenerationOptions(seed=int(seed)))
 
 
 def replot(run_dir):
@@ -377,7 +414,7 @@ def replot(run_dir):
     g = s["geometry"]
     geo = geometry(g["D"], g["c_over_D"], g["b"])
     zone = 0.5 * (g["x_lattice"][1] - g["x_lattice"][0]) if s["lattice"] == "partial" else None
-    meso = make_meso(geo, s["lattice"], s["seed"], zone)
+    meso = make_meso(geo, s["lattice"], s["seed"], zone, s.get("knobs", {}).get("d0_mm"))
     diss = {}
     for k in ("damage_peak", "damage_post_peak"):
         m = meshio.read(os.path.join(run_dir, k, "fields", "struts_00000.vtu"))
@@ -398,8 +435,10 @@ def replot(run_dir):
 
 def build_scene(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, zone=None, E_ends=None,
                 nu_ends=None, material=None, lc_patch=5.0, lc_end=None, lc_interface=10.0, bearing_width=None,
-                steel_height=None):
-    """Lattice (full specimen or central zone), model and FE regions.
+                steel_height=None, d0=None, mass_scale=1.0):
+    """Lattice (full specimen or central zone), model and FE regions. ``d0``: smallest aggregate size [mm] of the
+    mix (:func:`mix_for_d0`, default the Section 6 mix, 4.75 mm); ``mass_scale``: factor on the lattice density
+    (``build_model(mass_scale=...)``; the FE regions are massless anyway).
 
     Returns a dict: geo, meso, model, bcs (none: every support is an FE region), op (the assembled steel beam + pads
     [+ right end] operator; the actuator provider is made from it by :func:`_steel_provider`), fmap (its interface
@@ -412,9 +451,9 @@ def build_scene(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNE
     geo = geometry(D, c_over_D, thickness, bearing_width=bearing_width, steel_height=steel_height)
     D, L, b, xm, wb = geo["D"], geo["L"], geo["b"], geo["x_m"], geo["bearing_width"]
     t0 = time.perf_counter()
-    meso = make_meso(geo, lattice, seed, zone)
+    meso = make_meso(geo, lattice, seed, zone, d0)
     x_lo, x_hi = geo["x_lattice"]
-    model = build_model(meso, material)
+    model = build_model(meso, material, mass_scale=mass_scale)
     timing = {"lattice_s": time.perf_counter() - t0}
     t1 = time.perf_counter()
 
@@ -577,14 +616,17 @@ def crack_analysis(meso, geo, dissipated, threshold=0.5 * G_T, cell=None):
 def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, zone=None, rate=None,
             t_end=None, n_periods_peak=5.0, damping_ratio=0.05, dt_factor=0.9, output_every=None, field_every=None,
             stop_drop=0.3, stop_after=2.0, out=None, E_ends=None, progress=False, material=None, verbose=True,
-            ):
-    """One simulation; returns (summary dict, history dict)."""
+            d0=None, mass_scale=1.0):
+    """One simulation; returns (summary dict, history dict). The speed/accuracy knobs (docs/speed_accuracy.md):
+    lattice/zone (extent), d0 (smallest aggregate size), dt_factor, n_periods_peak or rate (loading rate),
+    mass_scale (lattice density factor: with a fixed ``rate`` it buys a larger Δt), damping_ratio."""
     from csl_fem.fe.coupling import coupled_static_solution
     from csl_fem.io.results import strut_fields
     from csl_fem.solver.explicit import ExplicitSolver
     from csl_fem.solver.loading import PiecewiseLinear
     wall0 = time.perf_counter()
-    sc = build_scene(D, c_over_D, lattice, seed, thickness, zone, E_ends=E_ends, material=material)
+    sc = build_scene(D, c_over_D, lattice, seed, thickness, zone, E_ends=E_ends, material=material, d0=d0,
+                     mass_scale=mass_scale)
     geo, meso, model = sc["geo"], sc["meso"], sc["model"]
     bcs = sc["bcs"]
     t2 = time.perf_counter()
@@ -615,6 +657,7 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
     # ---- loading: soft ramp of the hinge line; the rate puts the (estimated) peak at n_periods_peak × T1
     # estimated peak displacement: σ_N = F/(bD) ≈ 3.5 MPa (smoke runs), δ_peak ≈ 1.4 × the elastic δ at that load
     d_peak_est = 1.4 * 3.5 * geo["b"] * geo["D"] / out_el["stiffness_N_per_mm"]
+    rate_given = rate
     if rate is None:
         rate = d_peak_est / (n_periods_peak * T1)
     t_soft = 2.0 * T1
@@ -705,6 +748,20 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
     crack["dissipation_fraction_within_D/2_of_notches"] = float(diss[central].sum() / max(diss.sum(), 1e-300))
     _, crack_peak = crack_analysis(meso, geo, fields_peak["dissipated"]) if fields_peak else (None, {})
     bD = geo["b"] * geo["D"]
+    # post-peak energy: dissipated energy W_d = W_d,N + W_d,T at fixed actuator displacements (the grid scales with D;
+    # None where the run stopped before), and at the end of the run
+    Wd = h["W_diss_N"] + h["W_diss_T"]
+    dmono = np.maximum.accumulate(delta)
+    w_at = {}
+    for dg in W_DELTA_GRID:
+        dd = dg * geo["D"] / 100.0
+        w_at[f"{dd:g}"] = float(np.interp(dd, dmono, Wd)) if dmono[-1] >= dd else None
+    mix = mix_for_d0(d0)
+    knobs = {"lattice": lattice, "zone_mm": (0.5 * (geo["x_lattice"][1] - geo["x_lattice"][0]) if lattice == "partial"
+                                             else None),
+             "d0_mm": float(mix.d0), "mix_sizes_mm": list(mix.sizes), "mix_fractions": [float(x) for x in mix.mass_fractions()],
+             "dt_factor": float(dt_factor), "periods_to_peak": (float(n_periods_peak) if rate_given is None else None),
+             "rate_mm_per_s": float(rate), "mass_scale": float(mass_scale), "damping_ratio": float(damping_ratio)}
     summary = {
         "D": geo["D"], "c_over_D": geo["c_over_D"], "lattice": lattice, "seed": int(seed),
         "peak_F_kN": Fp / 1e3, "peak_F1_kN": float(F1.max()) / 1e3, "peak_F2_kN": float(F2.max()) / 1e3,
@@ -721,6 +778,11 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
         "E_kin_max_over_W_ext": float(np.max(h["E_kin"][1:] / np.maximum(h["W_ext"][1:], 1e-300))),
         "W_diss_N_end": float(h["W_diss_N"][-1]), "W_diss_T_end": float(h["W_diss_T"][-1]),
         "W_diss_N_peak": float(h["W_diss_N"][k]), "W_diss_T_peak": float(h["W_diss_T"][k]),
+        "W_diss_end_Nmm": float(Wd[-1]), "W_diss_at_delta_Nmm": w_at, "knobs": knobs,
+        "curve": {kk: [float(f"{v:.6g}") for v in vv[::max(1, len(t) // 200)]]   # ≤ ~200 points for figures
+                  for kk, vv in (("delta_mm", delta), ("F_kN", F / 1e3), ("F1_kN", F1 / 1e3), ("W_d_Nmm", Wd),
+                                 ("E_kin_Nmm", h["E_kin"]), ("W_ext_Nmm", h["W_ext"]))},
+        "mass_scale": float(mass_scale), "d0_mm": float(mix.d0), "dt_factor": float(dt_factor),
         "delta1_monotonic": bool(np.all(np.diff(h["delta_1"][k:]) > -0.02 * max(h["delta_1"][k], 1e-12))),
         "delta1_max_after_peak_over_end": float(h["delta_1"][k:].max() / max(h["delta_1"][-1], 1e-300)),
         "crack_post_peak": crack, "crack_at_peak": crack_peak,
@@ -929,6 +991,11 @@ def main(argv=None):
                     help="mass-proportional damping as a ratio of critical for the lowest mode")
     ap.add_argument("--dt-factor", dest="dt_factor", type=float, default=0.9,
                     help="Δt = factor × max(exact limit 2/ω_max, Gershgorin bound)")
+    ap.add_argument("--mass-scale", dest="mass_scale", type=float, default=1.0,
+                    help="factor on the lattice density (mass scaling; combine with a fixed --rate to gain a larger Δt)")
+    ap.add_argument("--d0", type=float, default=None,
+                    help="smallest aggregate size d_0 of the mix [mm] (default: the Section 6 mix, 4.75/6.35/10 mm); "
+                         "6.35 drops the 4.75 class (fractions rescaled to the Fuller coarse fraction)")
     ap.add_argument("--E-ends", dest="E_ends", type=float, default=None, help=f"partial: E of the FE ends [MPa] "
                     f"(default {E_ENDS_DEFAULT:g})")
     ap.add_argument("--field-every", dest="field_every", type=int, default=None,
@@ -953,25 +1020,45 @@ def main(argv=None):
     seeds = a.seeds or [a.seed]
     t0 = time.perf_counter()
     rows = []
+    from csl_fem.solver.explicit import InstabilityError
     for seed in seeds:
         out = None
         if a.out:
             out = os.path.join(a.out, f"D{D:g}_c{a.c_over_D:g}_{a.lattice}_seed{seed}")
             os.makedirs(out, exist_ok=True)
-        s, _ = run_one(D, a.c_over_D, a.lattice, seed, thick, a.zone, rate=a.rate, t_end=a.t_end,
-                       n_periods_peak=a.periods, damping_ratio=a.damping_ratio, dt_factor=a.dt_factor,
-                       field_every=a.field_every, stop_drop=a.stop_drop, out=out, E_ends=a.E_ends,
-                       progress=a.progress)
+        try:
+            s, _ = run_one(D, a.c_over_D, a.lattice, seed, thick, a.zone, rate=a.rate, t_end=a.t_end,
+                           n_periods_peak=a.periods, damping_ratio=a.damping_ratio, dt_factor=a.dt_factor,
+                           field_every=a.field_every, stop_drop=a.stop_drop, out=out, E_ends=a.E_ends,
+                           progress=a.progress, d0=a.d0, mass_scale=a.mass_scale)
+        except InstabilityError as e:
+            # the solver's runtime detector stopped the run (e.g. --dt-factor above 1: Δt above 2/ω_max)
+            print(f"[fps] seed {seed}: unstable: {e}", flush=True)
+            if a.json:
+                os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
+                with open(a.json, "w") as f:
+                    json.dump({"D": D, "c_over_D": a.c_over_D, "lattice": a.lattice, "thickness": thick,
+                               "smoke": a.smoke, "seeds": seeds, "seed": seed, "unstable": True, "instability": str(e),
+                               "knobs": {"lattice": a.lattice, "zone_mm": a.zone, "d0_mm": a.d0,
+                                         "dt_factor": a.dt_factor, "periods_to_peak": a.periods,
+                                         "rate_mm_per_s": a.rate, "mass_scale": a.mass_scale,
+                                         "damping_ratio": a.damping_ratio},
+                               "wall_s": time.perf_counter() - t0,
+                               "command": "problems/four_point_shear.py " + " ".join(sys.argv[1:] if argv is None
+                                                                                      else argv)}, f, indent=1)
+            return 3
         rows.append(s)
         if out:
             with open(os.path.join(out, "summary.json"), "w") as f:
                 json.dump(s, f, indent=1, default=float)
     summary = {"D": D, "c_over_D": a.c_over_D, "lattice": a.lattice, "thickness": thick, "smoke": a.smoke,
-               "seeds": seeds, "runs": rows, "wall_s": time.perf_counter() - t0,
+               "seeds": seeds, "runs": rows, "wall_s": time.perf_counter() - t0, "unstable": False,
                "n_struts": rows[0]["n_struts"], "n_steps": int(sum(r["n_steps"] for r in rows)),
-               "energy_balance_error": max(r["energy_balance_error"] for r in rows)}
+               "energy_balance_error": max(r["energy_balance_error"] for r in rows),
+               "knobs": dict(rows[0]["knobs"], rate_mm_per_s=a.rate),
+               "command": "problems/four_point_shear.py " + " ".join(sys.argv[1:] if argv is None else argv)}
     for key in ("peak_F_kN", "peak_F1_kN", "peak_F2_kN", "F1_at_peak_kN", "F2_at_peak_kN", "nominal_strength_MPa",
-                "nominal_shear_strength_MPa", "delta_at_peak_mm"):
+                "nominal_shear_strength_MPa", "delta_at_peak_mm", "W_diss_end_Nmm"):
         summary[key] = _stats(rows, key)
     summary["peak_loads_kN"] = {"F1": summary["F1_at_peak_kN"]["mean"], "F2": summary["F2_at_peak_kN"]["mean"],
                                 "F": summary["peak_F_kN"]["mean"]}

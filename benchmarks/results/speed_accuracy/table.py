@@ -1,0 +1,124 @@
+#!/usr/bin/env python3
+"""Markdown table of the four-point-shear speed/accuracy runs (docs/speed_accuracy.md) from the JSONs next to this
+file; writes table.md and, with --fig, docs/figures/fps_speed_accuracy.png.
+
+    .venv/bin/python benchmarks/results/speed_accuracy/table.py [--fig]
+
+Post-peak energy: W_d = W_d,N + W_d,T (lattice dissipation) at the fixed actuator displacement δ* = DELTA_STAR mm
+(interpolated on the recorded curve; "—" where the run stopped before δ*), and at the end of the run (δ_end:
+the stop criterion F < 0.3 F_peak after 2 δ_peak).
+"""
+import glob
+import json
+import os
+import sys
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DELTA_STAR = 0.14          # mm (D = 100: 1.8 × the base δ_peak 78 µm, before the earliest stop)
+
+#: (file stem, knob, setting) in table order; the base row is repeated in every knob group in the doc
+ROWS = [
+    ("base", "base", "partial a = D = 100 mm, d_0 4.75, Δt 0.9, 5 periods, mass ×1, ζ 0.05"),
+    ("full", "lattice extent", "full lattice"),
+    ("base", "lattice extent", "partial, a = 100 mm (default)"),
+    ("zone50", "lattice extent", "partial, a = 50 mm"),
+    ("base", "d_0", "4.75 mm (Section 6: 4.75/6.35/10)"),
+    ("d0_6.35", "d_0", "6.35 mm (6.35/10)"),
+    ("d0_8", "d_0", "8 mm (8/10, Fuller)"),
+    ("dt0.5", "Δt factor", "0.5"),
+    ("base", "Δt factor", "0.9"),
+    ("dt1.0", "Δt factor", "1.0"),
+    ("dt1.1", "Δt factor", "1.1"),
+    ("rate10", "loading rate", "peak at 10 periods"),
+    ("base", "loading rate", "5 periods"),
+    ("rate2.5", "loading rate", "2.5 periods"),
+    ("mass1_rate", "mass scale (fixed v)", "×1"),
+    ("mass4", "mass scale (fixed v)", "×4"),
+    ("mass16", "mass scale (fixed v)", "×16"),
+    ("damp0", "damping ratio", "0"),
+    ("base", "damping ratio", "0.05"),
+    ("damp0.2", "damping ratio", "0.2"),
+]
+
+
+def load(stem):
+    p = os.path.join(HERE, f"{stem}.json")
+    if not os.path.exists(p):
+        return None
+    with open(p) as f:
+        return json.load(f)
+
+
+def w_at(r, d):
+    c = r["curve"]
+    x = np.maximum.accumulate(np.asarray(c["delta_mm"]))
+    if x[-1] < d:
+        return None
+    return float(np.interp(d, x, np.asarray(c["W_d_Nmm"])))
+
+
+def row(stem, knob, setting, base):
+    s = load(stem)
+    if s is None:
+        return f"| {knob} | {setting} | (not run) |" + " |" * 11
+    cmd = s.get("command", "")
+    if s.get("unstable"):
+        st = s["instability"].split(":")[0]
+        return (f"| {knob} | {setting} | **unstable**: InstabilityError ({st}) | | | | | | | | | "
+                f"{s['wall_s']:.0f} | `{stem}` |")
+    r = s["runs"][0]
+    b = base["runs"][0] if base else r
+    Fp = r["peak_F_kN"]
+    dF = 100 * (Fp / b["peak_F_kN"] - 1)
+    w = w_at(r, DELTA_STAR)
+    wb = w_at(b, DELTA_STAR)
+    ws = f"{w:.0f} ({100 * (w / wb - 1):+.0f} %)" if (w is not None and wb) else "—"
+    return (f"| {knob} | {setting} | {Fp:.2f} ({dF:+.1f} %) | {1e3 * r['delta_at_peak_mm']:.0f} | {ws} | "
+            f"{r['W_diss_end_Nmm']:.0f} @ {1e3 * r['delta_end_mm']:.0f} | {r['energy_balance_error']:.0e} | "
+            f"{100 * r['E_kin_over_W_ext_at_peak']:.2f} | {r['n_struts']} | {r['n_steps']} | "
+            f"{1e9 * r['dt_s']:.0f} | {r['wall_s']:.0f} ({r['timing']['explicit_s']:.0f}) | `{stem}` |")
+
+
+def table():
+    base = load("base")
+    hdr = ("| knob | setting | peak F kN (vs base) | δ_pk µm | W_d(δ* = 140 µm) N·mm (vs base) | W_d end N·mm @ δ_end µm "
+           "| energy error | E_kin/W_ext at peak % | n_struts | n_steps | Δt ns | wall s (explicit) | JSON |\n"
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    return "\n".join([hdr] + [row(*x, base) for x in ROWS])
+
+
+def figure(path):
+    sys.path.insert(0, os.path.join(HERE, "..", "..", ".."))
+    from csl_fem.io.plots import _plt
+    plt = _plt()
+    groups = {}
+    for stem, knob, setting in ROWS[1:]:
+        groups.setdefault(knob, []).append((stem, setting))
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
+    for ax, (knob, items) in zip(axes.ravel(), groups.items()):
+        for stem, setting in items:
+            s = load(stem)
+            if s is None or s.get("unstable"):
+                continue
+            c = s["runs"][0]["curve"]
+            ax.plot(1e3 * np.asarray(c["delta_mm"]), c["F_kN"], label=setting, lw=1)
+        ax.set_title(knob, fontsize=9)
+        ax.set_xlabel("δ (actuator) [µm]")
+        ax.set_ylabel("F [kN]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("four-point shear D = 100 mm, c/D = 0.2, seed 1: one knob at a time", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    t = table()
+    with open(os.path.join(HERE, "table.md"), "w") as f:
+        f.write(t + "\n")
+    print(t)
+    if "--fig" in sys.argv:
+        figure(os.path.join(HERE, "..", "..", "..", "docs", "figures", "fps_speed_accuracy.png"))
