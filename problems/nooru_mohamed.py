@@ -49,6 +49,7 @@ PATH_SHEAR = {"4a": 5e3, "4b": 10e3, "4c": 27.38e3}     # N, held shear force of
 PATH_RATIO = {"6a": 1.0, "6b": 2.0, "6c": 3.0}          # δ_T/δ_S of paths 6
 PAPER = {"0": {"peak_T_kN": 17.40, "exp": 16.82}, "shear": {"peak_S_kN": 32.80, "exp": 27.38},
          "4a": {"reduction": 0.09, "exp": 0.119}, "4b": {"reduction": 0.22, "exp": 0.295}}
+PATH_DURATION = {"shear": 2.0, "6a": 2.0, "6b": 2.0, "6c": 2.0}   # × t_end: these peak (or soften) later
 ALL_PATHS = ("0", "shear", "4a", "4b", "4c", "6a", "6b", "6c")
 
 
@@ -159,6 +160,8 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
          "peak_T_kN": float(h["T_force"].max()) / 1e3, "peak_S_kN": float(h["S_force"].max()) / 1e3,
          "min_T_kN_post_peak": float(h["T_force"][np.argmax(h["T_force"]):].min()) / 1e3,
          "W_diss_N": float(h["W_diss_N"][-1]), "W_diss_T": float(h["W_diss_T"][-1])}
+    main_force = h["S_force"] if (path == "shear" or path in PATH_RATIO and PATH_RATIO[path] <= 1) else h["T_force"]
+    d["peak_reached"] = bool(np.argmax(main_force) < 0.95 * len(main_force))   # the peak is not the last point
     g = GRIP if grip is None else grip
     diss = strut_fields(model, res.S)["dissipated"]
     yc = meso.contact_point[:, 1]
@@ -185,7 +188,9 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, nargs="+", help="several meso-structures (mean and spread)")
     ap.add_argument("--smoke", action="store_true", help="tiny plate (100 mm, coarse), seconds")
     ap.add_argument("--rate", type=float, default=None, help="displacement rate of the controlled platens, mm/s")
-    ap.add_argument("--t-end", dest="t_end", type=float, default=None, help="duration of the displacement phase, s")
+    ap.add_argument("--t-end", dest="t_end", type=float, default=None,
+                    help="duration of the displacement phase, s, for every path (default 6 ms, 1 ms with --smoke; "
+                         f"× {PATH_DURATION} for those paths)")
     ap.add_argument("--damping", type=float, default=0.0, help="mass-proportional damping C, 1/s")
     ap.add_argument("--out", default=None, help="output directory (history CSV, PNGs)")
     ap.add_argument("--json", default=None, help="summary JSON")
@@ -218,11 +223,12 @@ def main(argv=None):
         model = build_model(meso)
         for p in paths:
             out = os.path.join(a.out, f"path_{p}_seed{seed}") if a.out else None
-            res, d = run_path(meso, model, size, p, rate, t_end, out=out, progress=a.progress, damping=a.damping,
+            t_p = a.t_end if a.t_end else t_end * PATH_DURATION.get(p, 1.0)
+            res, d = run_path(meso, model, size, p, rate, t_p, out=out, progress=a.progress, damping=a.damping,
                               force_scale=(size * thick) / (200.0 * 50.0), checkpoint_every=a.checkpoint_every,
                               resume=a.resume, dt_estimate=a.dt_estimate,
                               frame_model=a.frames, grip=a.grip)
-            d.update(seed=seed, n_struts=model.n_struts)
+            d.update(seed=seed, n_struts=model.n_struts, t_end_s=t_p)
             rows.append(d)
             print(f"[nooru-mohamed] path {p:5s} seed {seed}: peak F_T = {d['peak_T_kN']:.2f} kN, peak F_S = "
                   f"{d['peak_S_kN']:.2f} kN, {d['n_steps']} steps, {d['wall_s']:.1f} s, energy error "

@@ -35,6 +35,8 @@ def test_smoke_peaks_and_reductions(smoke):
     ps = s["peak_loads_kN"]["shear"]["peak_S_kN"]["mean"]
     # the smoke plate (100 × 100 × 25, ligament 75 × 25 mm²) fails in tension at a nominal stress of order f_t
     assert 1.0 < p0 * 1e3 / (75 * 25) < 4.0
+    # both peaks are reached inside the run (not the last recorded point)
+    assert all(r["peak_reached"] for r in s["runs"] if r["path"] in ("0", "shear"))
     # the plate is stronger in shear than in tension (paper lattice 32.80/17.40 = 1.89, experiment 1.63)
     assert 1.3 < ps / p0 < 2.3
     # a pre-applied shear force lowers the tensile peak, more so for a larger force (paper 9 % / 22 % for 4a / 4b)
