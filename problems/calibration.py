@@ -591,12 +591,14 @@ def main(argv=None):
             raise SystemExit("--length applies to --test tension only")
         cfg = (SMOKE if a.smoke else FULL)["tension"]
         over["size"] = (cfg["size"][0], cfg["size"][1], a.length)
+    # under mpirun every rank runs the (deterministic, lattice-only) job; only rank 0 writes and prints
+    from csl_fem.parallel import is_root, root_only
     s = run(a.test, seeds=seeds, smoke=a.smoke, mass_scale=a.mass_scale, rate=a.rate, lateral=a.lateral,
             rate_check=a.rate_check, strength_function=a.strength_function, material_overrides=a.material,
-            no_confinement=a.no_confinement, out=a.out, figures=a.figures, json_path=a.json, argv=argv, tag=a.tag,
-            **over)
+            no_confinement=a.no_confinement, out=root_only(a.out), figures=root_only(a.figures),
+            json_path=root_only(a.json), argv=argv, tag=a.tag, verbose=is_root(), **over)
     key = s["key"]
-    if s["mean"].get(key) is not None:
+    if is_root() and s["mean"].get(key) is not None:
         p = s["paper"]
         print(f"[{a.test}] {key}: {s['mean'][key]:.4g} ± {s['std'][key]:.2g} {p['unit']} over {len(seeds)} seed(s); "
               f"paper lattice {p['lattice']}, experiment {p['experiment']} "

@@ -1,0 +1,48 @@
+"""Problem scripts' --smoke runs under ``mpirun -n 2`` give the serial result (issue "The paper's experiments":
+CI runs each smoke serial and under MPI). Every rank runs the deterministic lattice loop, FE regions are condensed
+over COMM_WORLD, only rank 0 writes. Units: N, mm, s, tonne.
+"""
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _run(cmd, env):
+    for _ in range(3):  # a start-up failure of mpirun on the loaded 2-core VM is not our result
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env, cwd=ROOT)
+        if out.returncode == 0:
+            return out
+    if not (out.stdout.strip() or out.stderr.strip()):
+        pytest.skip("mpirun exited without any output three times (launcher failure)")
+    raise AssertionError(f"{' '.join(cmd)} failed:\nSTDOUT:\n{out.stdout[-3000:]}\nSTDERR:\n{out.stderr[-3000:]}")
+
+
+def _serial_and_mpi(script, args, tmp_path):
+    if shutil.which("mpirun") is None:
+        pytest.skip("mpirun not available")
+    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    res = {}
+    for mode in ("serial", "mpi"):
+        js = tmp_path / f"{mode}.json"
+        cmd = [sys.executable, os.path.join("problems", script), "--smoke", *args, "--json", str(js),
+               "--out", str(tmp_path / f"out_{mode}")]
+        if mode == "mpi":
+            cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", "2"] + cmd
+        out = _run(cmd, env)
+        res[mode] = (json.loads(js.read_text()), out.stdout)
+    return res
+
+
+@pytest.mark.mpi
+def test_calibration_tension_smoke_mpi_equals_serial(tmp_path):
+    res = _serial_and_mpi("calibration.py", ["--test", "tension"], tmp_path)
+    (s, _), (m, mout) = res["serial"], res["mpi"]
+    assert m["per_seed"][0]["f_t_MPa"] == s["per_seed"][0]["f_t_MPa"]          # bit for bit
+    assert m["n_steps"] == s["n_steps"] and m["energy_balance_error"] == s["energy_balance_error"]
+    assert mout.count("[tension] f_t_MPa:") == 1                                 # rank 0 alone reports
