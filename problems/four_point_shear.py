@@ -1007,6 +1007,10 @@ def main(argv=None):
     ap.add_argument("--compare", nargs="+", metavar="RUN_DIR", help="only draw comparison figures of finished runs")
     ap.add_argument("--fig-prefix", dest="fig_prefix", default="fps_", help="file prefix of the --compare figures")
     a = ap.parse_args(argv)
+    # under mpirun every rank runs the (deterministic) lattice loop and FE regions are condensed over COMM_WORLD;
+    # only rank 0 writes files (csl_fem.parallel)
+    from csl_fem.parallel import root_only
+    a.out, a.json = root_only(a.out), root_only(a.json)
     if a.compare:
         print("\n".join(compare_figures(a.compare, a.fig_prefix)))
         return 0

@@ -207,6 +207,10 @@ def main(argv=None):
                     help=f"the frames hold every node within this depth (mm) of their faces (default {GRIP} = d_a/2: "
                          "the surface nodes and the outermost aggregates); 0 = surface nodes only")
     a = ap.parse_args(argv)
+    # under mpirun every rank runs the (deterministic) lattice loop and FE regions are condensed over COMM_WORLD;
+    # only rank 0 writes files (csl_fem.parallel)
+    from csl_fem.parallel import root_only
+    a.out, a.json = root_only(a.out), root_only(a.json)
     paths = list(ALL_PATHS) if a.path == ["all"] else a.path
     seeds = a.seeds or [a.seed]
     if a.smoke:

@@ -46,3 +46,21 @@ def test_calibration_tension_smoke_mpi_equals_serial(tmp_path):
     assert m["per_seed"][0]["f_t_MPa"] == s["per_seed"][0]["f_t_MPa"]          # bit for bit
     assert m["n_steps"] == s["n_steps"] and m["energy_balance_error"] == s["energy_balance_error"]
     assert mout.count("[tension] f_t_MPa:") == 1                                 # rank 0 alone reports
+
+
+@pytest.mark.mpi
+def test_four_point_shear_smoke_mpi_equals_serial(tmp_path):
+    """The steel lever beam is condensed over 2 ranks (MUMPS), the lattice loop runs on both: same curve."""
+    res = _serial_and_mpi("four_point_shear.py", [], tmp_path)
+    (s, _), (m, _) = res["serial"], res["mpi"]
+    for k in ("peak_F_kN", "peak_F1_kN", "peak_F2_kN", "nominal_strength_MPa"):
+        assert m[k]["mean"] == pytest.approx(s[k]["mean"], rel=1e-8), k
+    assert m["n_steps"] == s["n_steps"]
+
+
+@pytest.mark.mpi
+def test_nooru_mohamed_smoke_mpi_equals_serial(tmp_path):
+    res = _serial_and_mpi("nooru_mohamed.py", ["--path", "0"], tmp_path)
+    (s, _), (m, _) = res["serial"], res["mpi"]
+    assert m["peak_loads_kN"]["0"]["peak_T_kN"]["mean"] == s["peak_loads_kN"]["0"]["peak_T_kN"]["mean"]
+    assert m["n_steps"] == s["n_steps"]
