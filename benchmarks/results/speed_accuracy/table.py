@@ -62,11 +62,11 @@ def w_at(r, d):
 def row(stem, knob, setting, base):
     s = load(stem)
     if s is None:
-        return f"| {knob} | {setting} | (not run) |" + " |" * 11
+        return f"| {knob} | {setting} | (not run) |" + " |" * 13
     cmd = s.get("command", "")
     if s.get("unstable"):
         st = s["instability"].split(":")[0]
-        return (f"| {knob} | {setting} | **unstable**: InstabilityError ({st}) | | | | | | | | | "
+        return (f"| {knob} | {setting} | **unstable**: InstabilityError ({st}) | | | | | | | | | | | "
                 f"{s['wall_s']:.0f} | `{stem}` |")
     r = s["runs"][0]
     b = base["runs"][0] if base else r
@@ -77,16 +77,46 @@ def row(stem, knob, setting, base):
     ws = f"{w:.0f} ({100 * (w / wb - 1):+.0f} %)" if (w is not None and wb) else "—"
     return (f"| {knob} | {setting} | {Fp:.2f} ({dF:+.1f} %) | {1e3 * r['delta_at_peak_mm']:.0f} | {ws} | "
             f"{r['W_diss_end_Nmm']:.0f} @ {1e3 * r['delta_end_mm']:.0f} | {r['energy_balance_error']:.0e} | "
-            f"{100 * r['E_kin_over_W_ext_at_peak']:.2f} | {r['n_struts']} | {r['n_steps']} | "
-            f"{1e9 * r['dt_s']:.0f} | {r['wall_s']:.0f} ({r['timing']['explicit_s']:.0f}) | `{stem}` |")
+            f"{100 * r['E_kin_over_W_ext_at_peak']:.2f} | {r['n_struts']} | {r['n_steps']} | {steps_to_peak(r)} | "
+            f"{1e9 * r['dt_s']:.0f} | {r['n_struts'] * r['n_steps'] / 1e6:.0f} | "
+            f"{r['wall_s']:.0f} ({r['timing']['explicit_s']:.0f}) | `{stem}` |")
+
+
+def steps_to_peak(r):
+    return int(round(r["t_peak_over_T_loading"] * r["T_loading_s"] / r["dt_s"]))
 
 
 def table():
     base = load("base")
     hdr = ("| knob | setting | peak F kN (vs base) | δ_pk µm | W_d(δ* = 140 µm) N·mm (vs base) | W_d end N·mm @ δ_end µm "
-           "| energy error | E_kin/W_ext at peak % | n_struts | n_steps | Δt ns | wall s (explicit) | JSON |\n"
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+           "| energy error | E_kin/W_ext at peak % | n_struts | n_steps | steps to peak | Δt ns | strut-steps ×1e6 "
+           "| wall s (explicit) | JSON |\n"
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     return "\n".join([hdr] + [row(*x, base) for x in ROWS])
+
+
+def seeds_table():
+    """Seed scatter (meso-structures 1, 2, 3) of the settings that change the meso-structure."""
+    out = ["| setting | seeds | peak F kN (mean ± std) | per seed | W_d(δ*) N·mm (mean ± std) | n_struts | "
+           "strut-steps ×1e6 (mean) | wall s (mean) |", "|---|---|---|---|---|---|---|---|"]
+    for stem, lab in (("base", "partial a = 100, d_0 4.75 (base)"), ("zone50", "partial a = 50"),
+                      ("d0_6.35", "d_0 6.35"), ("d0_8", "d_0 8"), ("full", "full lattice")):
+        rs = [load(stem)] + [load(f"{stem}_s{k}") for k in (2, 3)]
+        if stem == "full":
+            v = load("validation_full_s23")
+            rs = [rs[0]] + ([{"runs": [x]} for x in v["runs"]] if v else [])
+        rs = [x["runs"][0] for x in rs if x is not None and not x.get("unstable")]
+        if not rs:
+            continue
+        F = np.array([r["peak_F_kN"] for r in rs])
+        W = np.array([w_at(r, DELTA_STAR) or np.nan for r in rs])
+        sd = lambda a: float(np.std(a, ddof=1)) if len(a) > 1 else float("nan")
+        out.append(f"| {lab} | {','.join(str(r['seed']) for r in rs)} | {F.mean():.2f} ± {sd(F):.2f} | "
+                   f"{' / '.join(f'{x:.2f}' for x in F)} | {np.nanmean(W):.0f} ± {sd(W):.0f} | "
+                   f"{int(np.mean([r['n_struts'] for r in rs]))} | "
+                   f"{np.mean([r['n_struts'] * r['n_steps'] for r in rs]) / 1e6:.0f} | "
+                   f"{np.mean([r['wall_s'] for r in rs]):.0f} |")
+    return "\n".join(out)
 
 
 def figure(path):
@@ -116,7 +146,7 @@ def figure(path):
 
 
 if __name__ == "__main__":
-    t = table()
+    t = table() + "\n\n" + seeds_table()
     with open(os.path.join(HERE, "table.md"), "w") as f:
         f.write(t + "\n")
     print(t)
