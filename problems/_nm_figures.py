@@ -127,7 +127,7 @@ def panel(pngs, labels, path, ncol=4):
             ax.imshow(mpimg.imread(f))
         ax.set_title(lab, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
