@@ -119,6 +119,31 @@ def seeds_table():
     return "\n".join(out)
 
 
+def validation_rows():
+    """Rows of docs/validation_four_point_shear.md table 5.1 (D = 100, c/D = 0.2, current law) from the runs
+    full (seed 1), validation_full_s23 (seeds 2, 3), validation_partial_s1 (+ _halfrate)."""
+    runs = []
+    for stem, lab in (("full", "full"), ("validation_full_s23", "full"), ("validation_partial_s1", "partial"),
+                      ("validation_partial_s1_halfrate", "partial (½ rate)")):
+        s = load(stem)
+        if s is None:
+            continue
+        runs += [(lab, r) for r in s["runs"]]
+    out = []
+    for lab, r in runs:
+        tau = (r["F1_at_peak_kN"] - r["F2_at_peak_kN"]) * 1e3 / (r["geometry"]["b"] * r["geometry"]["ligament"])
+        out.append(
+            f"| 100 | 0.2 | {lab} | {r['seed']} | {r['peak_F_kN']:.2f} | {r['F1_at_peak_kN']:.2f} | "
+            f"{r['F2_at_peak_kN']:.3f} | {r['nominal_strength_MPa']:.3f} | {tau:.2f} | {1e3 * r['delta_at_peak_mm']:.0f} | "
+            f"{r['F2_over_F1_prepeak']:.4f} | {100 * r['equilibrium_error_prepeak']:.2f} | "
+            f"{r['energy_balance_error']:.0e} | {100 * r['E_kin_over_W_ext_at_peak']:.2f} | "
+            f"{100 * r['E_kin_max_over_W_ext']:.0f} | {r['W_diss_N_peak']:.0f}/{r['W_diss_T_peak']:.0f} | "
+            f"{r['W_diss_N_end']:.0f}/{r['W_diss_T_end']:.0f} | {r['F_end_over_peak']:.2f} | {r['n_nodes']} | "
+            f"{r['n_struts']} | {r['n_steps']} | {1e9 * r['dt_s']:.0f} | {r['t_peak_over_T_loading']:.1f} | "
+            f"{r['wall_s']:.0f} ({r['timing']['explicit_s']:.0f}) |")
+    return "\n".join(out)
+
+
 def figure(path):
     sys.path.insert(0, os.path.join(HERE, "..", "..", ".."))
     from csl_fem.io.plots import _plt
@@ -150,5 +175,7 @@ if __name__ == "__main__":
     with open(os.path.join(HERE, "table.md"), "w") as f:
         f.write(t + "\n")
     print(t)
+    if "--validation" in sys.argv:
+        print(validation_rows())
     if "--fig" in sys.argv:
         figure(os.path.join(HERE, "..", "..", "..", "docs", "figures", "fps_speed_accuracy.png"))
