@@ -24,6 +24,7 @@ ROWS = [
     ("full", "lattice extent", "full lattice"),
     ("base", "lattice extent", "partial, a = 100 mm (default)"),
     ("zone50", "lattice extent", "partial, a = 50 mm"),
+    ("zone30", "lattice extent", "partial, a = 30 mm"),
     ("base", "d_0", "4.75 mm (Section 6: 4.75/6.35/10)"),
     ("d0_6.35", "d_0", "6.35 mm (6.35/10)"),
     ("d0_8", "d_0", "8 mm (8/10, Fuller)"),
@@ -99,7 +100,7 @@ def seeds_table():
     """Seed scatter (meso-structures 1, 2, 3) of the settings that change the meso-structure."""
     out = ["| setting | seeds | peak F kN (mean ± std) | per seed | W_d(δ*) N·mm (mean ± std) | n_struts | "
            "strut-steps ×1e6 (mean) | wall s (mean) |", "|---|---|---|---|---|---|---|---|"]
-    for stem, lab in (("base", "partial a = 100, d_0 4.75 (base)"), ("zone50", "partial a = 50"),
+    for stem, lab in (("base", "partial a = 100, d_0 4.75 (base)"), ("zone50", "partial a = 50"), ("zone30", "partial a = 30"),
                       ("d0_6.35", "d_0 6.35"), ("d0_8", "d_0 8"), ("full", "full lattice")):
         rs = [load(stem)] + [load(f"{stem}_s{k}") for k in (2, 3)]
         if stem == "full":
