@@ -44,6 +44,11 @@ Run::
     .venv/bin/python problems/four_point_shear.py --smoke --json /tmp/fps.json              # seconds (CI)
     NUMBA_NUM_THREADS=1 .venv/bin/python problems/four_point_shear.py --D 100 --c-over-D 0.2 --lattice full \\
         --seeds 1 2 3 --out out/fps --json out/fps/D100_c0.2.json
+
+Speed/accuracy knobs (docs/speed_accuracy.md measures each on D = 100, c/D = 0.2): ``--lattice``/``--zone``,
+``--d0`` (smallest aggregate size, :func:`mix_for_d0`), ``--dt-factor``, ``--periods-to-peak``/``--rate``,
+``--mass-scale``, ``--damping-ratio``; the JSON records them under ``knobs``. A run that the solver's detector stops
+(``InstabilityError``, e.g. ``--dt-factor`` > 1) exits with status 3 and writes the message into the JSON.
 """
 from __future__ import annotations
 
@@ -619,7 +624,8 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
             d0=None, mass_scale=1.0):
     """One simulation; returns (summary dict, history dict). The speed/accuracy knobs (docs/speed_accuracy.md):
     lattice/zone (extent), d0 (smallest aggregate size), dt_factor, n_periods_peak or rate (loading rate),
-    mass_scale (lattice density factor: with a fixed ``rate`` it buys a larger Δt), damping_ratio."""
+    mass_scale (lattice density factor; with a fixed ``rate`` it buys a larger Δt but is exactly a faster loading
+    rate, v √mass_scale, on a stretched time axis), damping_ratio."""
     from csl_fem.fe.coupling import coupled_static_solution
     from csl_fem.io.results import strut_fields
     from csl_fem.solver.explicit import ExplicitSolver
@@ -992,7 +998,8 @@ def main(argv=None):
     ap.add_argument("--dt-factor", dest="dt_factor", type=float, default=0.9,
                     help="Δt = factor × max(exact limit 2/ω_max, Gershgorin bound)")
     ap.add_argument("--mass-scale", dest="mass_scale", type=float, default=1.0,
-                    help="factor on the lattice density (mass scaling; combine with a fixed --rate to gain a larger Δt)")
+                    help="factor on the lattice density (mass scaling; with a fixed --rate: Δt × √M, the same run as "
+                         "mass 1 at rate × √M, docs/speed_accuracy.md; without --rate the rate follows T_load ∝ √M)")
     ap.add_argument("--d0", type=float, default=None,
                     help="smallest aggregate size d_0 of the mix [mm] (default: the Section 6 mix, 4.75/6.35/10 mm); "
                          "6.35 drops the 4.75 class (fractions rescaled to the Fuller coarse fraction)")
