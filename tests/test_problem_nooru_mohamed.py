@@ -84,3 +84,19 @@ def test_frame_sets_grip():
     # the lateral patches stay clear of the 12.5 mm bands next to the notches, upper and lower frames are disjoint
     assert np.all(x[lup, 1] >= 62.5) and np.all(x[rlo, 1] <= 37.5)
     assert len(np.intersect1d(lo, up)) == 0
+
+
+def test_smoke_paths_6_dilatancy(tmp_path):
+    """Proportional paths: with δ_T/δ_S = 1 (6a) the tensile force turns compressive in the post-peak (dilatancy of
+    the sheared cracks, paper Section 7); with δ_T/δ_S = 3 (6c) it stays tensile and peaks at about the path-0 value."""
+    js = tmp_path / "nm.json"
+    assert nm.main(["--smoke", "--path", "6a", "6c", "--json", str(js), "--out", str(tmp_path / "o")]) == 0
+    s = json.loads(js.read_text())
+    end = {}
+    for p in ("6a", "6c"):
+        h = np.genfromtxt(tmp_path / "o" / f"path_{p}_seed1" / "history.csv", delimiter=",", names=True)
+        end[p] = h["T_force"][-1]
+    assert end["6a"] < 0.0 < end["6c"]
+    pk = {r["path"]: r["peak_T_kN"] for r in s["runs"]}
+    assert pk["6a"] < pk["6c"]
+    assert 1.0 < pk["6c"] * 1e3 / (75 * 25) < 4.0        # a tensile failure, as path 0
