@@ -87,8 +87,8 @@ def test_frame_sets_grip():
 
 
 def test_smoke_paths_6_dilatancy(tmp_path):
-    """Proportional paths: with δ_T/δ_S = 1 (6a) the tensile force turns compressive in the post-peak (dilatancy of
-    the sheared cracks, paper Section 7); with δ_T/δ_S = 3 (6c) it stays tensile and peaks at about the path-0 value."""
+    """Proportional paths: with δ_T/δ_S = 1 (6a) the tensile force turns compressive in the post-peak (dilatancy
+    of the sheared cracks, paper Section 7); with δ_T/δ_S = 3 (6c) it stays tensile and peaks near the path-0 value."""
     js = tmp_path / "nm.json"
     assert nm.main(["--smoke", "--path", "6a", "6c", "--json", str(js), "--out", str(tmp_path / "o")]) == 0
     s = json.loads(js.read_text())
