@@ -50,11 +50,13 @@ def test_calibration_tension_smoke_mpi_equals_serial(tmp_path):
 
 @pytest.mark.mpi
 def test_four_point_shear_smoke_mpi_equals_serial(tmp_path):
-    """The steel lever beam is condensed over 2 ranks (MUMPS), the lattice loop runs on both: same curve."""
+    """The steel lever beam is condensed over 2 ranks (MUMPS), the lattice loop runs on both: same curve. The
+    condensed blocks differ from the serial ones by round-off (another factorisation order), which the softening
+    dynamics amplify to ~1e-8 in the peaks (seen 1.8e-8 on F_2); asserted to 1e-6."""
     res = _serial_and_mpi("four_point_shear.py", [], tmp_path)
     (s, _), (m, _) = res["serial"], res["mpi"]
     for k in ("peak_F_kN", "peak_F1_kN", "peak_F2_kN", "nominal_strength_MPa"):
-        assert m[k]["mean"] == pytest.approx(s[k]["mean"], rel=1e-8), k
+        assert m[k]["mean"] == pytest.approx(s[k]["mean"], rel=1e-6), k
     assert m["n_steps"] == s["n_steps"]
 
 
