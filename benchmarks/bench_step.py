@@ -100,14 +100,17 @@ def bytes_accounting(model, fe, n_tet_pairs):
     as_indexed: every load/store as the kernels issue it (gathers of U, tet_eps, traction, rel per access).
     The integrator part is the minimum a central-difference update needs (read F, V, U, mass, J⁻¹; write V, U).
     """
+    from csl_fem.lattice.constitutive import NS
     ns, n, nt = model.n_struts, model.n_nodes, len(model.tets)
-    i8 = 8
+    i8 = model.st_idx.itemsize          # index arrays (int32 since the model keeps int32 indices)
+    pb = model.P.shape[1] * 8           # the kernel's per-strut constants
+    sb = NS * 8                         # constitutive state row
     k = {}
     # tet_strains: tets, grads, U (translations: whole 48-byte rows are in the lines fetched), write tet_eps
-    k["tet_strains"] = {"compulsory": nt * (4 * i8 + 12 * 8 + 6 * 8) + n * 48,
-                        "as_indexed": nt * (4 * i8 + 12 * 8 + 6 * 8 + 4 * 3 * 8)}
+    k["tet_strains"] = {"compulsory": nt * (4 * model.tets.itemsize + 12 * 8 + 6 * 8) + n * 48,
+                        "as_indexed": nt * (4 * model.tets.itemsize + 12 * 8 + 6 * 8 + 4 * 3 * 8)}
     # strut_step: struts, rel, frame, inv_len, area, st_ptr, st_idx, tet_eps gathers, P, S r+w, traction w, lam w, U
-    per_strut_direct = 16 + 48 + 72 + 8 + 8 + 8 + 72 + 2 * 104 + 24 + 8
+    per_strut_direct = 2 * i8 + 48 + 72 + 8 + 8 + model.st_ptr.itemsize + pb + 2 * sb + 24 + 8
     k["strut_step"] = {"compulsory": ns * per_strut_direct + n_tet_pairs * i8 + nt * 48 + n * 48,
                        "as_indexed": ns * (per_strut_direct + 2 * 6 * 8 + 8) + n_tet_pairs * (i8 + 6 * 8)}
     # gather_forces: ns_ptr, ns_idx, ns_side, traction + rel (gathered), write F
@@ -177,15 +180,20 @@ def _glue_kernels():
                 U[i, d] += x
 
     @numba.njit(cache=True, nogil=True)
-    def energies_one_pass(vol, S):
-        """W_N, W_T, D_N, D_T in one pass over the state rows (ExplicitSolver._energies does 4 strided passes)."""
+    def energies_one_pass(vol, S, inv_e, alpha):
+        """W_N, W_T, D_N, D_T in one pass over the compact state rows (columns of constitutive.py: ε_N, ε_L, ε_M,
+        σ, κ, W_N, W_T; D = W − recoverable energy, recomputed as constitutive.state_fields does)."""
         wn = wt = dn = dtt = 0.0
         for s in range(S.shape[0]):
             v = vol[s]
-            wn += v * S[s, 9]
-            wt += v * S[s, 10]
-            dn += v * S[s, 11]
-            dtt += v * S[s, 12]
+            eN, eL, eM, sig = S[s, 0], S[s, 1], S[s, 2], S[s, 3]
+            e = np.sqrt(eN * eN + alpha * (eL * eL + eM * eM))
+            fac = sig * (1.0 / e) if e > 1e-150 else 0.0
+            sN, sL, sM = fac * eN, fac * alpha * eL, fac * alpha * eM
+            wn += v * S[s, 5]
+            wt += v * S[s, 6]
+            dn += v * (S[s, 5] - 0.5 * sN * sN * inv_e[s])
+            dtt += v * (S[s, 6] - 0.5 * (sL * sL + sM * sM) * inv_e[s] / alpha)
         return wn, wt, dn, dtt
 
     return free_update_par, advance_par, energies_one_pass
@@ -197,7 +205,7 @@ def glue_breakdown(sol, F, repeat):
     ``output_every`` steps), and candidate replacements defined above. Also the NumPy statements the solver used
     before commit 529ff83 ('legacy', re-created here) for the record of what that change gained."""
     import numpy as np
-    from csl_fem.lattice.constitutive import S_DN, S_DT, S_WN, S_WT
+    from csl_fem.lattice.constitutive import S_WN, S_WT, state_fields
     m = sol.m
     n = m.n_nodes
     mass, Jinv = m.mass, m.inertia_inv
@@ -242,9 +250,10 @@ def glue_breakdown(sol, F, repeat):
         fpar, apar, e1 = _glue_kernels()
         T(cand, "free_update with prange", lambda: fpar(V, Vn, F, Fext, mass, Jinv, a, b))
         T(cand, "advance with prange", lambda: apar(U, Vn, dt, dU))
-        T(cand, "W_N, W_T, D_N, D_T in one pass (numba)", lambda: e1(m.volume, sol.S))
+        T(cand, "W_N, W_T, D_N, D_T in one pass (numba)", lambda: e1(m.volume, sol.S, np.ascontiguousarray(m.P[:, 1]), m.material.alpha))
         T(cand, "W_N, W_T, D_N, D_T as in _energies (4 strided vol @ S[:, c])",
-          lambda: [float(m.volume @ sol.S[:, c]) for c in (S_WN, S_WT, S_DN, S_DT)])
+          lambda: [float(m.volume @ v) for v in (sol.S[:, S_WN], sol.S[:, S_WT],
+                                                   *(lambda f: (f["DN"], f["DT"]))(state_fields(sol.S, m.P, m.g)))])
     except ImportError:
         cur["error"] = "csl_fem.solver.integrator not found (solver before 529ff83)"
 

@@ -113,28 +113,24 @@ def stress_update_np(eN, eL, eM, lam, P, g, S, stats=None):
         for key, v in (("softening_side", so.size), ("softening_damaged", d.size), ("cap_side", ha.size),
                        ("cap_hardening", h.size if ha.size else 0)):
             stats[key] = stats.get(key, 0) + int(v)
-    sig = S[:, C.S_SIG] + E * (eps - S[:, C.S_EPS])   # elastic predictor
+    # last state, recomputed from the compact state as the kernel does (constitutive.state_fields)
+    last = C.state_fields(S, P, g)
+    sig = S[:, C.S_SIG] + E * (eps - last["eps"])   # elastic predictor
     sig = np.minimum(np.maximum(sig, 0.0), sigb)
     fac = sig * inv
     sN = fac * eN
     sL = fac * alpha * eL
     sM = fac * alpha * eM
-    wn = S[:, C.S_WN] + 0.5 * (sN + S[:, C.S_SN]) * (eN - S[:, C.S_EN])
-    wt = (S[:, C.S_WT] + 0.5 * (sL + S[:, C.S_SL]) * (eL - S[:, C.S_EL])
-          + 0.5 * (sM + S[:, C.S_SM]) * (eM - S[:, C.S_EM]))
+    wn = S[:, C.S_WN] + 0.5 * (sN + last["sN"]) * (eN - last["eN"])
+    wt = (S[:, C.S_WT] + 0.5 * (sL + last["sL"]) * (eL - last["eL"])
+          + 0.5 * (sM + last["sM"]) * (eM - last["eM"]))
     S[:, C.S_EN] = eN
     S[:, C.S_EL] = eL
     S[:, C.S_EM] = eM
-    S[:, C.S_SN] = sN
-    S[:, C.S_SL] = sL
-    S[:, C.S_SM] = sM
-    S[:, C.S_EPS] = eps
     S[:, C.S_SIG] = sig
     S[:, C.S_KAP] = kap
     S[:, C.S_WN] = wn
     S[:, C.S_WT] = wt
-    S[:, C.S_DN] = wn - 0.5 * sN * sN * inv_e
-    S[:, C.S_DT] = wt - 0.5 * (sL * sL + sM * sM) * inv_e * g[M.G_INV_ALPHA]
     return sN, sL, sM
 
 
@@ -305,12 +301,11 @@ def _rel(a, b):
 
 
 def _state_rel(Sa, Sb):
-    """max over state columns of max|ΔS_c| / max|S_c|; the dissipated densities D = W − σ²/2E are scaled by their
-    work W (they are differences, pure round-off while a strut is elastic), κ by the effective strain."""
-    scale_col = {C.S_DN: C.S_WN, C.S_DT: C.S_WT, C.S_KAP: C.S_EPS}
+    """max over state columns of max|ΔS_c| / max|S_c|; κ is scaled by the largest strain (it is 0 while elastic)."""
+    escale = np.max(np.abs(Sb[:, [C.S_EN, C.S_EL, C.S_EM]]))
     out = 0.0
     for c in range(C.NS):
-        den = np.max(np.abs(Sb[:, scale_col.get(c, c)]))
+        den = escale if c == C.S_KAP else np.max(np.abs(Sb[:, c]))
         d = np.max(np.abs(Sa[:, c] - Sb[:, c]))
         out = max(out, d / den if den > 0 else d)
     return float(out)

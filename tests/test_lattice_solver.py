@@ -11,7 +11,7 @@ import pytest
 from csl_fem.geometry.mesostructure import GenerationOptions, generate
 from csl_fem.geometry.shapes import Box, Notch, NotchedPrism
 from csl_fem.lattice import kinematics as kin
-from csl_fem.lattice.constitutive import S_DN, S_DT
+from csl_fem.lattice.constitutive import S_KAP, state_fields
 from csl_fem.lattice.material import CSLMaterial, P_E
 from csl_fem.lattice.model import ForceEvaluator, build_model
 from csl_fem.solver.bcs import Fixed, Load, Platen, Prescribed, Segment
@@ -127,7 +127,7 @@ def test_force_kernel_runs_the_same_law_as_the_single_strut_kernel(cube, slope_p
     S2 = model.new_state()
     out = [np.zeros(model.n_struts) for _ in range(3)]
     stress_update_all_serial(eN, eL, eM, lam_ref, model.P, model.g, S2, *out)
-    kap = S2[:, 8]
+    kap = S2[:, S_KAP]
     assert np.count_nonzero(kap > 0) > 0.1 * model.n_struts                 # damaged (κ > 0) ...
     assert np.count_nonzero((kap > 0) & (lam_ref < -1e-5)) > 10             # ... and confined: f(λ) < 1 matters
     np.testing.assert_allclose(S, S2, rtol=1e-9, atol=1e-12 * np.abs(S2).max())
@@ -309,7 +309,8 @@ def test_damaging_tension_energy_balance(cube):
     h = r.history
     assert (h["W_diss_N"][-1] + h["W_diss_T"][-1]) > 0.1 * h["W_int"][-1]
     assert np.abs(h["energy_error"]).max() < 0.02
-    D = (r.S[:, S_DN] + r.S[:, S_DT]) * model.volume
+    f = state_fields(r.S, model.P, model.g)
+    D = (f["DN"] + f["DT"]) * model.volume
     assert D.min() > -1e-12
 
 

@@ -60,17 +60,18 @@ class HistoryWriter:
 
 def strut_fields(model, S):
     """Per-strut fields from the constitutive state: damage, crack opening (mm), dissipated energy (N·mm)."""
-    from ..lattice.constitutive import S_DN, S_DT, S_EN, S_EPS, S_SIG, S_SN
+    from ..lattice.constitutive import state_fields
     from ..lattice.material import P_E
     E = model.P[:, P_E]
-    eps = S[:, S_EPS]
+    f = state_fields(S, model.P, model.g)
+    eps = f["eps"]
     with np.errstate(divide="ignore", invalid="ignore"):
-        damage = np.where(eps > 0, 1.0 - S[:, S_SIG] / (E * eps), 0.0)
+        damage = np.where(eps > 0, 1.0 - f["sig"] / (E * eps), 0.0)
     damage = np.clip(damage, 0.0, 1.0)
-    opening = model.length * np.maximum(S[:, S_EN] - S[:, S_SN] / E, 0.0)
-    dissipated = (S[:, S_DN] + S[:, S_DT]) * model.volume
-    return {"damage": damage, "crack_opening": opening, "dissipated": dissipated,
-            "dissipated_normal": S[:, S_DN] * model.volume, "dissipated_tangential": S[:, S_DT] * model.volume}
+    opening = model.length * np.maximum(f["eN"] - f["sN"] / E, 0.0)
+    vol = model.volume
+    return {"damage": damage, "crack_opening": opening, "dissipated": (f["DN"] + f["DT"]) * vol,
+            "dissipated_normal": f["DN"] * vol, "dissipated_tangential": f["DT"] * vol}
 
 
 class FieldWriter:

@@ -43,25 +43,21 @@ from . import material as _mat
 
 __all__ = [
     "stress_update", "needs_confinement", "stress_update_all", "stress_update_all_serial", "new_state", "drive_strut",
-    "omega_of", "S_EN", "S_EL", "S_EM", "S_SN", "S_SL", "S_SM", "S_EPS", "S_SIG", "S_KAP",
-    "S_WN", "S_WT", "S_DN", "S_DT", "NS", "EPS_TINY",
+    "omega_of", "S_EN", "S_EL", "S_EM", "S_SIG", "S_KAP", "S_WN", "S_WT", "NS", "EPS_TINY", "state_fields",
 ]
 
 # ------------------------------------------------------------------------------ state columns
 S_EN = 0    #: ε_N at the last update
 S_EL = 1    #: ε_L at the last update
 S_EM = 2    #: ε_M at the last update
-S_SN = 3    #: σ_N at the last update [MPa]
-S_SL = 4    #: σ_L [MPa]
-S_SM = 5    #: σ_M [MPa]
-S_EPS = 6   #: effective strain ε at the last update
-S_SIG = 7   #: effective stress σ at the last update [MPa]
-S_KAP = 8   #: κ = max ⟨ε − σ_0(ω)/E⟩ reached on the softening side (ω > ω_0) — damage history
-S_WN = 9    #: work density, normal part ∫σ_N dε_N [MPa]
-S_WT = 10   #: work density, tangential part ∫(σ_L dε_L + σ_M dε_M) [MPa]
-S_DN = 11   #: dissipated density, normal part W_N − σ_N²/(2E) [MPa]
-S_DT = 12   #: dissipated density, tangential part W_T − (σ_L²+σ_M²)/(2αE) [MPa]
-NS = 13
+S_SIG = 3   #: effective stress σ at the last update [MPa]
+S_KAP = 4   #: κ = max ⟨ε − σ_0(ω)/E⟩ reached on the softening side (ω > ω_0) — damage history
+S_WN = 5    #: work density, normal part ∫σ_N dε_N [MPa]
+S_WT = 6    #: work density, tangential part ∫(σ_L dε_L + σ_M dε_M) [MPa]
+NS = 7
+#: Not stored (functions of the state, bit-identical to what the update computes — ``state_fields``):
+#: ε = √(ε_N² + α(ε_L² + ε_M²)); σ_N = σ ε_N/ε, σ_L,M = σ α ε_L,M/ε (τ ≡ 0); D_N = W_N − σ_N²/(2E),
+#: D_T = W_T − (σ_L² + σ_M²)/(2αE) (dissipated densities = work − recoverable elastic energy).
 
 #: Effective strains at or below this are treated as exactly zero (stress 0, ω := π/2).
 EPS_TINY = 1e-150
@@ -202,7 +198,23 @@ def stress_update(eN, eL, eM, lam, p, g, s):
         else:
             sigb = sig0
 
-    sig = s[S_SIG] + E * (eps - s[S_EPS])             # elastic predictor (effective plane)
+    # last state: ε and the components of σ are recomputed from the stored strains and σ exactly as they were
+    # computed when stored (same expressions, same rounding)
+    eN0 = s[S_EN]
+    eL0 = s[S_EL]
+    eM0 = s[S_EM]
+    sig_old = s[S_SIG]
+    eps0 = math.sqrt(eN0 * eN0 + alpha * (eL0 * eL0 + eM0 * eM0))
+    if eps0 > EPS_TINY:
+        fac0 = sig_old * (1.0 / eps0)
+    else:
+        eps0 = 0.0
+        fac0 = sig_old * 0.0
+    sN0 = fac0 * eN0
+    sL0 = fac0 * alpha * eL0
+    sM0 = fac0 * alpha * eM0
+
+    sig = sig_old + E * (eps - eps0)                   # elastic predictor (effective plane)
     if sig < 0.0:
         sig = 0.0
     if sig > sigb:
@@ -213,21 +225,15 @@ def stress_update(eN, eL, eM, lam, p, g, s):
     sL = fac * alpha * eL
     sM = fac * alpha * eM
 
-    wn = s[S_WN] + 0.5 * (sN + s[S_SN]) * (eN - s[S_EN])
-    wt = s[S_WT] + 0.5 * (sL + s[S_SL]) * (eL - s[S_EL]) + 0.5 * (sM + s[S_SM]) * (eM - s[S_EM])
+    wn = s[S_WN] + 0.5 * (sN + sN0) * (eN - eN0)
+    wt = s[S_WT] + 0.5 * (sL + sL0) * (eL - eL0) + 0.5 * (sM + sM0) * (eM - eM0)
     s[S_EN] = eN
     s[S_EL] = eL
     s[S_EM] = eM
-    s[S_SN] = sN
-    s[S_SL] = sL
-    s[S_SM] = sM
-    s[S_EPS] = eps
     s[S_SIG] = sig
     s[S_KAP] = kap
     s[S_WN] = wn
     s[S_WT] = wt
-    s[S_DN] = wn - 0.5 * sN * sN * inv_e
-    s[S_DT] = wt - 0.5 * (sL * sL + sM * sM) * inv_e * g[_G_INV_ALPHA]
     return sN, sL, sM
 
 
@@ -261,14 +267,35 @@ def _drive(path, p, g, s, out):
         out[k, 0] = sN
         out[k, 1] = sL
         out[k, 2] = sM
-        out[k, 3] = s[S_EPS]
+        e = math.sqrt(eN * eN + alpha * (eL * eL + eM * eM))
+        out[k, 3] = e if e > EPS_TINY else 0.0
         out[k, 4] = s[S_SIG]
         out[k, 5] = omega_of(eN, eL, eM, alpha)
         out[k, 6] = s[S_KAP]
         out[k, 7] = s[S_WN]
         out[k, 8] = s[S_WT]
-        out[k, 9] = s[S_DN]
-        out[k, 10] = s[S_DT]
+        out[k, 9] = s[S_WN] - 0.5 * sN * sN * p[_P_INV_E]
+        out[k, 10] = s[S_WT] - 0.5 * (sL * sL + sM * sM) * p[_P_INV_E] * g[_G_INV_ALPHA]
+
+
+def state_fields(S, P, g) -> dict:
+    """The quantities the compact state implies, per strut (numpy; the same expressions as the kernel, so the values
+    are bit-identical to what the update computed): eN, eL, eM, eps, sig, kap, sN, sL, sM [MPa], WN, WT, DN, DT
+    [MPa = N·mm/mm³] (dissipated = work − recoverable elastic energy). S (n, NS), P (n, ≥ NPK), g (NG,)."""
+    S = np.asarray(S)
+    alpha = g[_G_ALPHA]
+    eN, eL, eM, sig = S[:, S_EN], S[:, S_EL], S[:, S_EM], S[:, S_SIG]
+    eps = np.sqrt(eN * eN + alpha * (eL * eL + eM * eM))
+    big = eps > EPS_TINY
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fac = np.where(big, sig * (1.0 / np.where(big, eps, 1.0)), sig * 0.0)
+    eps = np.where(big, eps, 0.0)
+    sN, sL, sM = fac * eN, fac * alpha * eL, fac * alpha * eM
+    inv_e = P[:, _P_INV_E]
+    WN, WT = S[:, S_WN], S[:, S_WT]
+    return {"eN": eN, "eL": eL, "eM": eM, "eps": eps, "sig": sig, "kap": S[:, S_KAP], "sN": sN, "sL": sL, "sM": sM,
+            "WN": WN, "WT": WT, "DN": WN - 0.5 * sN * sN * inv_e,
+            "DT": WT - 0.5 * (sL * sL + sM * sM) * inv_e * g[_G_INV_ALPHA]}
 
 
 def drive_strut(path, p_row, g, state=None) -> dict:

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..lattice.constitutive import S_DN, S_DT, S_WN, S_WT
+from ..lattice.constitutive import state_fields
 from ..lattice.model import ForceEvaluator, LatticeModel
 from . import integrator as integ
 from .bcs import Fixed, Load, Platen, Prescribed
@@ -305,10 +305,11 @@ class ExplicitSolver:
         O(ω²Δt²) oscillation of the high modes)."""
         m = self.m
         vol = m.volume
-        W_N = float(vol @ self.S[:, S_WN])
-        W_T = float(vol @ self.S[:, S_WT])
-        D_N = float(vol @ self.S[:, S_DN])
-        D_T = float(vol @ self.S[:, S_DT])
+        f = state_fields(self.S, m.P, m.g)
+        W_N = float(vol @ f["WN"])
+        W_T = float(vol @ f["WT"])
+        D_N = float(vol @ f["DN"])
+        D_T = float(vol @ f["DT"])
         Ek = integ.kinetic(Va, Va if Vb is None else Vb, m.mass, m.inertia)
         return W_N, W_T, D_N, D_T, Ek
 
@@ -587,6 +588,10 @@ def _load_checkpoint(path, solver):
         if not np.allclose(sig, _scene_signature(solver), rtol=1e-12, atol=0):
             raise ValueError(f"checkpoint {path} belongs to another scene (nodes, struts, steps, Δt or geometry "
                              "differ): resume with the same meso-structure, material, boundary conditions and options")
+        if f["S"].shape != solver.S.shape:
+            raise ValueError(f"checkpoint {path}: constitutive state of shape {f['S'].shape}, this version keeps "
+                             f"{solver.S.shape} (NS = {solver.S.shape[1]} columns since 2026-12-13): it was written by "
+                             "another version of csl-fem and cannot be resumed")
         for k in ("U", "V", "S"):
             np.copyto(getattr(solver, k), f[k][()])
         out = {"step": int(f.attrs["step"]), "dU_prev": f["dU_prev"][()], "Vold": f["Vold"][()]}
