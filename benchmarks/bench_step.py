@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -187,7 +188,7 @@ def _glue_kernels():
         for s in range(S.shape[0]):
             v = vol[s]
             eN, eL, eM, sig = S[s, 0], S[s, 1], S[s, 2], S[s, 3]
-            e = np.sqrt(eN * eN + alpha * (eL * eL + eM * eM))
+            e = math.sqrt(eN * eN + alpha * (eL * eL + eM * eM))
             fac = sig * (1.0 / e) if e > 1e-150 else 0.0
             sN, sL, sM = fac * eN, fac * alpha * eL, fac * alpha * eM
             wn += v * S[s, 5]
