@@ -86,33 +86,9 @@ W_DELTA_GRID = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
 
 
 def mix_for_d0(d0=None):
-    """The Section 6 mix with the smallest lattice aggregate size d_0 [mm] (``None``: the paper's 4.75 mm).
-
-    The lattice represents the aggregate coarser than d_0: the coarse mass fraction F(d_a) − F(d_0) of the Fuller
-    curve (n = 0.5, d_a = 10 mm). d_0 one of the Section 6 sizes (4.75, 6.35): the classes ≥ d_0 are kept and their
-    given mass fractions (5/10/16 %) are scaled to sum to F(d_a) − F(d_0) (their ratio kept); for d_0 = 6.35:
-    6.35/10 mm with 7.8/12.5 % (sum 20.3 % instead of 31 %). Any other d_0 < d_a: sizes (d_0, the Section 6 sizes
-    above it) with the Fuller formula of Section 2. The meso-level parameters (Section 6, calibrated with d_0 = 4.75)
-    are not changed: a coarser d_0 is a cheaper but different lattice, which is what the speed/accuracy table
-    measures (docs/speed_accuracy.md)."""
-    from csl_fem.geometry.sieve import MixDesign
-    if d0 is None:
-        return MixDesign()
-    d0 = float(d0)
-    da = SECTION6_SIZES[-1]
-    if not (0 < d0 < da):
-        raise ValueError(f"d0 = {d0!r} mm is invalid: it must be > 0 and below the maximum aggregate size "
-                         f"d_a = {da:g} mm")
-    if any(abs(d0 - x) < 1e-9 for x in SECTION6_SIZES):
-        keep = [i for i, x in enumerate(SECTION6_SIZES) if x >= d0 - 1e-9]
-        sizes = tuple(SECTION6_SIZES[i] for i in keep)
-        fr = np.array([SECTION6_FRACTIONS[i] for i in keep])
-        coarse = 1.0 - math.sqrt(sizes[0] / da)
-        if len(keep) == len(SECTION6_SIZES):
-            return MixDesign()
-        return MixDesign(sizes=sizes, fractions=tuple(fr * coarse / fr.sum()))
-    sizes = (d0,) + tuple(x for x in SECTION6_SIZES if x > d0)
-    return MixDesign(sizes=sizes, fractions=None)
+    """The Section 6 mix with the smallest lattice aggregate size d_0 [mm]: :func:`csl_fem.geometry.sieve.mix_for_d0`."""
+    from csl_fem.geometry.sieve import mix_for_d0 as _mix
+    return _mix(d0)
 
 
 class StopRun(Exception):

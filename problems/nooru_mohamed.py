@@ -38,6 +38,7 @@ import numpy as np
 
 from csl_fem.geometry.mesostructure import GenerationOptions, generate
 from csl_fem.geometry.shapes import nooru_mohamed_plate
+from csl_fem.geometry.sieve import mix_for_d0
 from csl_fem.io import plots
 from csl_fem.io.results import strut_fields
 from csl_fem.lattice.model import build_model
@@ -143,7 +144,7 @@ def loading(path, v, t_end, force_scale=1.0):
 
 def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progress=False, damping=0.0,
              force_scale=1.0, checkpoint_every=None, resume=False, dt_estimate="bound", frame_model="sliding",
-             grip=None):
+             grip=None, dt_factor=0.9):
     """One loading path; force_scale scales the held shear forces of paths 4 (ligament area ratio for the smoke plate)."""
     tension, shear, t_stop = loading(path, v, t_end, force_scale)
     bcs = frame_bcs(meso, size, tension, shear, frame_model, grip=GRIP if grip is None else grip)
@@ -151,7 +152,7 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
     solver = ExplicitSolver(model, bcs, t_end=t_stop, damping=damping, output_every=output_every,
                             monitors={"delta_T": extensometer(meso, size)}, out_dir=out, progress=progress,
                             field_every=None, checkpoint_every=checkpoint_every if ck else None, checkpoint_path=ck,
-                            dt_estimate=dt_estimate)
+                            dt_estimate=dt_estimate, dt_factor=dt_factor)
     res = solver.run(resume_from=ck if (resume and ck and os.path.exists(ck)) else None)
     h = res.history
     d = {"path": path, "frames": frame_model, "grip_mm": GRIP if grip is None else grip,
@@ -200,6 +201,13 @@ def main(argv=None):
     ap.add_argument("--resume", action="store_true", help="continue each path from its checkpoint if there is one")
     ap.add_argument("--dt-estimate", dest="dt_estimate", default="bound", choices=("bound", "power"),
                     help="critical step: Gershgorin bound (safe) or power iteration (larger steps)")
+    ap.add_argument("--dt-factor", dest="dt_factor", type=float, default=0.9,
+                    help="time step as a fraction of the estimated critical step, in (0, 1] (default 0.9)")
+    ap.add_argument("--mass-scale", dest="mass_scale", type=float, default=1.0,
+                    help="density multiplier (mass scaling; default 1). At a fixed platen speed it is the same "
+                         "problem as a faster loading rate")
+    ap.add_argument("--d0", type=float, default=None,
+                    help="smallest aggregate size of the lattice, mm (default: the Section 6 mix, 4.75 mm)")
     ap.add_argument("--frames", default="sliding", choices=FRAME_MODELS,
                     help="loading-frame model: top/bottom faces sliding in x (shear through the lateral half-faces "
                          "only, default) or one rigid body per L-frame (rigid-L)")
@@ -223,15 +231,15 @@ def main(argv=None):
     rows = []
     for seed in seeds:
         shape = nooru_mohamed_plate(size=size, thickness=thick, notch_depth=nd, notch_width=5.0)
-        meso = generate(shape, options=GenerationOptions(seed=seed))
-        model = build_model(meso)
+        meso = generate(shape, mix_for_d0(a.d0), options=GenerationOptions(seed=seed))
+        model = build_model(meso, mass_scale=a.mass_scale)
         for p in paths:
             out = os.path.join(a.out, f"path_{p}_seed{seed}") if a.out else None
             t_p = a.t_end if a.t_end else t_end * PATH_DURATION.get(p, 1.0)
             res, d = run_path(meso, model, size, p, rate, t_p, out=out, progress=a.progress, damping=a.damping,
                               force_scale=(size * thick) / (200.0 * 50.0), checkpoint_every=a.checkpoint_every,
                               resume=a.resume, dt_estimate=a.dt_estimate,
-                              frame_model=a.frames, grip=a.grip)
+                              frame_model=a.frames, grip=a.grip, dt_factor=a.dt_factor)
             d.update(seed=seed, n_struts=model.n_struts, t_end_s=t_p)
             rows.append(d)
             print(f"[nooru-mohamed] path {p:5s} seed {seed}: peak F_T = {d['peak_T_kN']:.2f} kN, peak F_S = "
@@ -247,6 +255,8 @@ def main(argv=None):
                                f"Nooru-Mohamed path {p}, seed {seed}")
                 crack_png(meso, res, model, size, os.path.join(out, "crack.png"), f"path {p}, seed {seed}")
     summary = {"paths": paths, "seeds": seeds, "smoke": a.smoke, "frames": a.frames,
+               "knobs": {"dt_factor": a.dt_factor, "dt_estimate": a.dt_estimate, "mass_scale": a.mass_scale,
+                         "d0_mm": a.d0, "rate_mm_s": rate, "damping_per_s": a.damping},
                "grip_mm": GRIP if a.grip is None else a.grip, "rate_mm_s": rate, "runs": rows,
                "wall_s": time.perf_counter() - t0, "n_struts": rows[0]["n_struts"] if rows else 0,
                "n_steps": int(sum(r["n_steps"] for r in rows)),

@@ -150,3 +150,35 @@ def test_smallest_zone_stable():
     assert s["knobs"]["lattice"] == "partial" and s["knobs"]["zone_mm"] == pytest.approx(25.0)
     assert s["geometry"]["x_lattice"][1] - s["geometry"]["x_lattice"][0] == pytest.approx(50.0)
     _stable_checks(s, cur)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Nooru-Mohamed (smoke plate, path 0): the extremes of its knobs
+# ---------------------------------------------------------------------------------------------------------------
+def _nm(tmp_path, *args):
+    import nooru_mohamed as nm
+    js = tmp_path / f"nm{abs(hash(args))}.json"
+    assert nm.main(["--smoke", "--path", "0", "--json", str(js), *args]) == 0
+    return json.loads(js.read_text())
+
+
+def test_nm_knob_extremes_stay_stable_and_close(tmp_path):
+    base = _nm(tmp_path, "--dt-estimate", "power")
+    fast = _nm(tmp_path, "--dt-estimate", "power", "--dt-factor", "1.0")      # the largest Δt the solver allows
+    heavy = _nm(tmp_path, "--mass-scale", "16", "--rate", "10")                # ×16 mass at ¼ of the speed
+    coarse = _nm(tmp_path, "--d0", "8")
+    pk = lambda s: s["peak_loads_kN"]["0"]["peak_T_kN"]["mean"]   # noqa: E731
+    for s in (base, fast, heavy, coarse):
+        assert s["runs"][0]["peak_reached"] and abs(s["energy_balance_error"]) < 1e-3
+    assert fast["knobs"]["dt_factor"] == 1.0 and fast["n_steps"] < base["n_steps"]
+    assert pk(fast) == pytest.approx(pk(base), rel=0.02)
+    # mass ×16 at a quarter of the speed is the default (40 mm/s) run on a 4× longer time axis, up to the script's
+    # soft start, whose duration is fixed in time (seen: −2.5 %)
+    assert heavy["knobs"]["mass_scale"] == 16.0 and pk(heavy) == pytest.approx(pk(_nm(tmp_path)), rel=0.05)
+    assert coarse["n_struts"] < base["n_struts"] and coarse["knobs"]["d0_mm"] == 8.0
+
+
+def test_nm_dt_factor_above_one_is_refused(tmp_path):
+    import nooru_mohamed as nm
+    with pytest.raises(ValueError, match="dt_factor"):
+        nm.main(["--smoke", "--path", "0", "--dt-factor", "1.2"])

@@ -203,3 +203,33 @@ class MixDesign:
             "volume_fraction_target": target_vf.tolist(),
             "volume_fraction_realised": realised_vf.tolist(),
         }
+
+
+def mix_for_d0(d0=None) -> "MixDesign":
+    """The paper's Section 6 mix with the smallest lattice aggregate size d_0 [mm] (``None``: the paper's 4.75 mm).
+
+    The lattice represents the aggregate coarser than d_0: the coarse mass fraction F(d_a) − F(d_0) of the Fuller
+    curve (n = 0.5, d_a = 10 mm). d_0 one of the Section 6 sizes (4.75, 6.35): the classes ≥ d_0 are kept and their
+    given mass fractions (5/10/16 %) are scaled to sum to F(d_a) − F(d_0) (their ratio kept); for d_0 = 6.35:
+    6.35/10 mm with 7.8/12.5 % (sum 20.3 % instead of 31 %). Any other d_0 < d_a: sizes (d_0, the Section 6 sizes
+    above it) with the Fuller formula of Section 2. The meso-level parameters (calibrated with d_0 = 4.75) are not
+    changed: a coarser d_0 is a cheaper but different lattice (the speed–accuracy knob of docs/speed_accuracy.md)."""
+    base = MixDesign()
+    if d0 is None:
+        return base
+    sizes6, fr6 = tuple(base.sizes), tuple(base.fractions)
+    d0 = float(d0)
+    da = sizes6[-1]
+    if not (0 < d0 < da):
+        raise ValueError(f"d0 = {d0!r} mm is invalid: it must be > 0 and below the maximum aggregate size "
+                         f"d_a = {da:g} mm")
+    if any(abs(d0 - x) < 1e-9 for x in sizes6):
+        keep = [i for i, x in enumerate(sizes6) if x >= d0 - 1e-9]
+        if len(keep) == len(sizes6):
+            return base
+        sizes = tuple(sizes6[i] for i in keep)
+        fr = np.array([fr6[i] for i in keep])
+        coarse = 1.0 - math.sqrt(sizes[0] / da)
+        return MixDesign(sizes=sizes, fractions=tuple(fr * coarse / fr.sum()))
+    sizes = (d0,) + tuple(x for x in sizes6 if x > d0)
+    return MixDesign(sizes=sizes, fractions=None)
