@@ -95,11 +95,19 @@ def test_provider_forces_reactions_energy_and_work(half, fe_half, space):
     assert rec["fe_reaction"] + rec["fe_P3_x"] == pytest.approx(0.0, abs=1e-9 * abs(rec["fe_reaction"]))
     # the same buffer every step (no per-step allocation of the result), and no allocation at all
     assert pv.forces(U, 0.31 * T) is F
-    tracemalloc.start()
-    for k in range(200):
-        pv.forces(U, (0.31 + 0.001 * k) * T)
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    for k in range(20):   # warm-up: one-off lazy initialisations (Numba dispatch caches) are not per-step costs
+        pv.forces(U, (0.30 + 0.0005 * k) * T)
+    import gc
+    gc.collect()
+    gc.disable()          # a collection of other tests' garbage during the loop is not an allocation of forces()
+    try:
+        tracemalloc.start()
+        for k in range(200):
+            pv.forces(U, (0.31 + 0.001 * k) * T)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+    finally:
+        gc.enable()
     assert peak < 4096, f"forces() allocated {peak} bytes over 200 calls"
     # the work of P1 on U1 at fixed U3 is exactly the change of stored energy (trapezoid, quadratic energy);
     # the time going back (a new run) resets it
