@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.image as mpimg  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from csl_fem.io import plots  # noqa: E402
 
 PAPER_PEAK = {"0": 17.40, "shear": 32.80}
 
@@ -28,39 +29,23 @@ def _h(out, p, seed):
 
 def tension_fig(out, seed, path, paths=("0", "4a", "4b", "4c")):
     """Fig. 13b: F_T vs δ_T for path 0 and paths 4."""
-    fig, ax = plt.subplots(figsize=(6, 4.2))
+    series = []
     for p in paths:
         h = _h(out, p, seed)
         if h is None:
             continue
         m = h["time"] >= (0.4 * 6e-3 if p.startswith("4") else 0.0)   # tension phase of paths 4
-        ax.plot(h["delta_T"][m] * 1e3, h["T_force"][m] / 1e3, label=f"path {p}")
-    ax.axhline(PAPER_PEAK["0"], color="k", ls=":", lw=0.8, label="paper lattice, path 0 peak")
-    ax.set_xlabel("δ_T over 65 mm [µm]")
-    ax.set_ylabel("F_T [kN]")
-    ax.set_title(f"Nooru-Mohamed, tension (paths 0 and 4), seed {seed}")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+        series.append((h["delta_T"][m] * 1e3, h["T_force"][m] / 1e3, f"path {p}"))
+    plots.curves(path, series, "δ_T over 65 mm [µm]", "F_T [kN]", f"Nooru-Mohamed, tension (paths 0 and 4), seed {seed}",
+                 hlines=[(PAPER_PEAK["0"], ":", "paper lattice, path 0 peak")])
 
 
 def shear_fig(out, seed, path):
-    fig, ax = plt.subplots(figsize=(6, 4.2))
     h = _h(out, "shear", seed)
-    if h is not None:
-        ax.plot(h["S_disp"] * 1e3, h["S_force"] / 1e3, label="pure shear (F_T = 0)")
-    ax.axhline(PAPER_PEAK["shear"], color="k", ls=":", lw=0.8, label="paper lattice peak 32.80 kN")
-    ax.axhline(27.38, color="k", ls="--", lw=0.8, label="experiment peak 27.38 kN")
-    ax.set_xlabel("δ_S [µm]")
-    ax.set_ylabel("F_S [kN]")
-    ax.set_title(f"Nooru-Mohamed, pure shear, seed {seed}")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    series = [] if h is None else [(h["S_disp"] * 1e3, h["S_force"] / 1e3, "pure shear (F_T = 0)")]
+    plots.curves(path, series, "δ_S [µm]", "F_S [kN]", f"Nooru-Mohamed, pure shear, seed {seed}",
+                 hlines=[(PAPER_PEAK["shear"], ":", "paper lattice peak 32.80 kN"),
+                         (27.38, "--", "experiment peak 27.38 kN")])
 
 
 def path6_fig(out, seed, path):

@@ -888,6 +888,7 @@ def compare_figures(run_dirs, prefix):
     """Comparison PNGs over finished runs (their curves.csv + summary.json): ``{prefix}F1_delta1.png`` (F_1–δ_1,
     Fig. 8b), ``{prefix}F_delta.png`` (F–δ, Fig. 10a), ``{prefix}F12.png`` (F_1–δ_1 and F_2–δ_2, Fig. 11a,b),
     ``{prefix}size_effect.png`` (σ_N = F/(bD) against D, per c/D). Returns the list of files."""
+    from csl_fem.io import plots
     from csl_fem.io.plots import _plt
     plt = _plt()
     runs = []
@@ -901,18 +902,8 @@ def compare_figures(run_dirs, prefix):
     files = []
     for name, xk, yk, xl, yl in (("F1_delta1", "delta1_mm", "F1_N", "δ_1 [mm]", "F_1 [kN]"),
                                  ("F_delta", "delta_mm", "F_N", "δ (actuator) [mm]", "F = F_1 + F_2 [kN]")):
-        fig, ax = plt.subplots(figsize=(6.4, 4.4))
-        for s, c in runs:
-            ax.plot(c[xk], c[yk] / 1e3, label=lab(s))
-        ax.set_xlabel(xl)
-        ax.set_ylabel(yl)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        fn = f"{prefix}{name}.png"
-        fig.savefig(fn, dpi=120)
-        plt.close(fig)
-        files.append(fn)
+        files.append(plots.curves(f"{prefix}{name}.png", [(c[xk], c[yk] / 1e3, lab(s)) for s, c in runs], xl, yl,
+                                  figsize=(6.4, 4.4), legend_size=7))
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for s, c in runs:
         axes[0].plot(c["delta1_mm"], c["F1_N"] / 1e3, label=lab(s))

@@ -14,18 +14,21 @@ def _plt():
     return plt
 
 
-def curves(path, series, xlabel, ylabel, title=""):
-    """series: list of (x, y, label). One axes, one PNG."""
+def curves(path, series, xlabel, ylabel, title="", hlines=(), figsize=(6, 4.2), legend_size=8):
+    """series: list of (x, y, label); hlines: (y, linestyle, label) reference lines (e.g. a paper's peak load).
+    One axes, one PNG."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4.2))
+    fig, ax = plt.subplots(figsize=figsize)
     for x, y, lab in series:
         ax.plot(x, y, label=lab)
+    for y, ls, lab in hlines:
+        ax.axhline(y, color="k", ls=ls, lw=0.8, label=lab)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    if any(lab for _, _, lab in series):
-        ax.legend(fontsize=8)
+    if any(lab for _, _, lab in series) or hlines:
+        ax.legend(fontsize=legend_size)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -216,7 +216,7 @@ class ExplicitSolver:
         self.fe = ForceEvaluator(model)
         self._setup_bcs(list(bcs))
         self._constraining = []
-        taken = np.zeros(6 * n, dtype=np.int64)
+        taken = np.zeros(6 * n, dtype=bool)
         for pv in self.providers:
             dofs = pv.controlled_dofs() if hasattr(pv, "controlled_dofs") else None
             if dofs is None:
@@ -229,7 +229,7 @@ class ExplicitSolver:
                                  "node tied to an FE region cannot be supported or prescribed")
             if np.any(taken[dofs]):
                 raise ValueError(f"provider {getattr(pv, 'name', pv)!r} sets velocities that another provider sets")
-            taken[dofs] = 1
+            taken[dofs] = True
             self._constraining.append(pv)
 
     # ------------------------------------------------------------------------------------------
