@@ -4,8 +4,8 @@ Units: N, mm, s, tonne.  Stiffness blocks in N/mm, displacements in mm, forces i
 
 Partition of the region's DOFs (``K`` has no Dirichlet BCs):
 
-* set 1 — kinematic BCs (``spec.kinematic_groups`` × ``spec.kinematic_components``), U_1 prescribed;
-  may be empty.
+* set 1 — kinematic BCs (``spec.kinematic_groups`` × ``spec.kinematic_components``, one component tuple for all
+  groups or one per group; a node in several groups prescribes the union), U_1 prescribed; may be empty.
 * set 3 — interface (``spec.interface_groups``, all 3 components of each node), U_3 = Φ u_M from the
   lattice (master–slave, eqs. (18)–(20)).
 * set 2 — all remaining DOFs (no external load), condensed out: U_2 = A_21 U_1 + A_23 U_3 with
@@ -99,8 +99,13 @@ class CondensedOperator:
         group_names: the interface group names (``spec.interface_groups``).
         interface_mass: (n3_nodes,) row-sum lumped FE nodal mass of the interface nodes [tonne].
         kinematic_nodes, kinematic_coords, kinematic_gmsh_tags: the same for set 1 (may be empty).
-        kinematic_components: prescribed components of each set-1 node (DOF k ↔ node k // nc,
-            component kinematic_components[k % nc]).
+        kinematic_components: prescribed components of the set-1 nodes (one tuple for all groups: DOF k ↔ node
+            k // nc, component kinematic_components[k % nc]); with per-group components the union of them, and the
+            DOF map is ``kinematic_dof_nodes`` / ``kinematic_dof_components`` (node-major, ascending components).
+        kinematic_dof_nodes, kinematic_dof_components: (n1,) node (index into ``kinematic_nodes``) and component of
+            each set-1 DOF (None for operators written before per-group components: use :meth:`set1_dofs`).
+        kinematic_node_groups: (n_kin_nodes,) bitmask of the kinematic groups each set-1 node belongs to (bit g ↔
+            ``kinematic_group_names[g]``).
         info: timings [s], memory [MB], sizes and diagnostics of the condensation.
         interface_triangles: (m, 3) the FE surface triangles of the interface groups, as indices into
             ``interface_nodes`` (the P1 trace used by the reverse tie, lattice nodes as slaves of the FE
@@ -125,6 +130,38 @@ class CondensedOperator:
     info: dict
     interface_triangles: typing.Optional[np.ndarray] = None
     interface_triangle_group: typing.Optional[np.ndarray] = None
+    kinematic_dof_nodes: typing.Optional[np.ndarray] = None
+    kinematic_dof_components: typing.Optional[np.ndarray] = None
+    kinematic_node_groups: typing.Optional[np.ndarray] = None
+    kinematic_group_names: typing.Tuple[str, ...] = ()
+
+    # ------------------------------------------------------------------------------- set-1 DOF map
+    def set1_dofs(self) -> typing.Tuple[np.ndarray, np.ndarray]:
+        """(node, component) of every set-1 DOF, each (n1,): ``node`` indexes ``kinematic_nodes``.  Without a stored
+        map (one component tuple for all groups, older npz files) DOF k is node k // nc, component
+        ``kinematic_components[k % nc]``."""
+        if self.kinematic_dof_nodes is not None:
+            return np.asarray(self.kinematic_dof_nodes, dtype=np.int64), np.asarray(self.kinematic_dof_components,
+                                                                                    dtype=np.int64)
+        nc = len(self.kinematic_components)
+        nn = self.n1 // nc if nc else 0
+        return (np.repeat(np.arange(nn, dtype=np.int64), nc),
+                np.tile(np.asarray(self.kinematic_components, dtype=np.int64), nn))
+
+    def set1_select(self, component: typing.Optional[int] = None, group: typing.Optional[str] = None) -> np.ndarray:
+        """Indices (into set 1, sorted) of the set-1 DOFs of ``component`` (None: all) whose node belongs to
+        kinematic group ``group`` (None: any)."""
+        node, comp = self.set1_dofs()
+        sel = np.ones(node.size, dtype=bool)
+        if component is not None:
+            sel &= comp == int(component)
+        if group is not None:
+            if self.kinematic_node_groups is None or group not in self.kinematic_group_names:
+                raise KeyError(f"{self.info.get('region', 'operator')}: kinematic group {group!r} is unknown "
+                               f"(known: {list(self.kinematic_group_names)})")
+            gi = self.kinematic_group_names.index(group)
+            sel &= (np.asarray(self.kinematic_node_groups)[node] >> gi) & 1 == 1
+        return np.flatnonzero(sel)
 
     # ------------------------------------------------------------------------------------------ sizes
     @property
@@ -210,7 +247,12 @@ class CondensedOperator:
                  info=np.array(json.dumps(self.info, default=str)),
                  **({} if self.interface_triangles is None else
                     {"interface_triangles": self.interface_triangles,
-                     "interface_triangle_group": self.interface_triangle_group}))
+                     "interface_triangle_group": self.interface_triangle_group}),
+                 **({} if self.kinematic_dof_nodes is None else
+                    {"kinematic_dof_nodes": self.kinematic_dof_nodes,
+                     "kinematic_dof_components": self.kinematic_dof_components,
+                     "kinematic_node_groups": self.kinematic_node_groups,
+                     "kinematic_group_names": np.array(self.kinematic_group_names, dtype=str)}))
 
     @classmethod
     def load_npz(cls, path) -> "CondensedOperator":
@@ -227,7 +269,12 @@ class CondensedOperator:
                    info=json.loads(str(d["info"])),
                    interface_triangles=d["interface_triangles"] if "interface_triangles" in d.files else None,
                    interface_triangle_group=(d["interface_triangle_group"] if "interface_triangle_group" in d.files
-                                             else None))
+                                             else None),
+                   **({} if "kinematic_dof_nodes" not in d.files else
+                      {"kinematic_dof_nodes": d["kinematic_dof_nodes"],
+                       "kinematic_dof_components": d["kinematic_dof_components"],
+                       "kinematic_node_groups": d["kinematic_node_groups"],
+                       "kinematic_group_names": tuple(str(v) for v in d["kinematic_group_names"])}))
 
 
 # ---------------------------------------------------------------------------------------- partition
@@ -258,12 +305,29 @@ def _partition(region: FERegion, order: str):
     group3 = np.concatenate(n3_group)
     n1 = [region.group_nodes(name) for name in spec.kinematic_groups]
     nodes1 = _sort_nodes(np.unique(np.concatenate(n1)) if n1 else np.zeros(0, np.int64), region.x, order)
+    # membership bitmask of each set-1 node (bit g ↔ kinematic group g) and the set-1 DOFs (node position, component)
+    member = np.zeros(nodes1.size, dtype=np.int64)
+    pos = np.full(region.n_nodes, -1, dtype=np.int64)
+    pos[nodes1] = np.arange(nodes1.size)
+    for gi, nodes in enumerate(n1):
+        member[pos[nodes]] |= (1 << gi)
+    if spec.per_group_components:
+        cmask = np.zeros((nodes1.size, 3), dtype=bool)
+        for gi, name in enumerate(spec.kinematic_groups):
+            sel = (member >> gi) & 1 == 1
+            for c in spec.components_of(name):
+                cmask[sel, c] = True
+        kdof_node, kdof_comp = np.nonzero(cmask)          # node-major, ascending components per node
+    else:
+        comps = np.asarray(spec.kinematic_components, dtype=np.int64)
+        kdof_node = np.repeat(np.arange(nodes1.size, dtype=np.int64), comps.size)
+        kdof_comp = np.tile(comps, nodes1.size)
     both = np.intersect1d(nodes1, nodes3)
     if both.size:
         raise ValueError(f"{spec.name}: {both.size} node(s) belong to both set 1 (kinematic groups "
                          f"{spec.kinematic_groups}) and set 3 (interface groups {spec.interface_groups}), "
                          f"e.g. node at {region.x[both[0]].tolist()} mm; separate the groups in the mesh")
-    return nodes1, nodes3, group3
+    return nodes1, nodes3, group3, (kdof_node.astype(np.int64), kdof_comp.astype(np.int64), member)
 
 
 def _rss_mb() -> float:
@@ -333,9 +397,10 @@ def condense(region: FERegion, *, memory_limit: int = DEFAULT_MEMORY_LIMIT, chun
     t_start = time.perf_counter()
     rss0 = _rss_mb()
     spec = region.spec
-    nodes1, nodes3, group3 = _partition(region, order)
-    comps1 = np.asarray(spec.kinematic_components, dtype=np.int64)
-    n1 = int(nodes1.size * comps1.size)
+    nodes1, nodes3, group3, (kdof_node, kdof_comp, member1) = _partition(region, order)
+    comps1 = (np.unique(kdof_comp) if spec.per_group_components
+              else np.asarray(spec.kinematic_components, dtype=np.int64))
+    n1 = int(kdof_node.size)
     n3 = int(3 * nodes3.size)
     nb = n1 + n3
     n2 = region.n_dofs - nb
@@ -362,7 +427,8 @@ def condense(region: FERegion, *, memory_limit: int = DEFAULT_MEMORY_LIMIT, chun
     t_assemble = time.perf_counter() - t0
     rstart, rend = K.getOwnershipRange()
     ranges = np.asarray(K.getOwnershipRanges(), dtype=np.int64)
-    pb_can = np.concatenate([region.petsc_dofs(nodes1, comps1), region.petsc_dofs(nodes3)])  # canonical
+    pb1 = 3 * region.petsc_block[nodes1[kdof_node]] + kdof_comp if n1 else np.zeros(0, dtype=np.int64)
+    pb_can = np.concatenate([pb1, region.petsc_dofs(nodes3)])  # canonical
     # "petsc order": b DOFs sorted by PETSc index (hence grouped by owner rank, and sorted within each
     # rank as MatCreateSubMatrix_MPIAIJ requires); position k ↔ canonical position perm[k]
     perm = np.argsort(pb_can, kind="stable")
@@ -497,4 +563,6 @@ def condense(region: FERegion, *, memory_limit: int = DEFAULT_MEMORY_LIMIT, chun
         kinematic_nodes=nodes1, kinematic_coords=region.x[nodes1].copy(),
         kinematic_gmsh_tags=region.gmsh_tags[nodes1].copy(),
         kinematic_components=tuple(int(c) for c in comps1), info=info,
-        interface_triangles=tri3, interface_triangle_group=trig3)
+        interface_triangles=tri3, interface_triangle_group=trig3,
+        kinematic_dof_nodes=kdof_node, kinematic_dof_components=kdof_comp, kinematic_node_groups=member1,
+        kinematic_group_names=tuple(spec.kinematic_groups))

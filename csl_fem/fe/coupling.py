@@ -52,7 +52,7 @@ from csl_fem.fe.master_slave import (MasterSlaveTies, build_ties, master_stiffne
                                      slave_displacements)
 from csl_fem.solver.explicit import ForceProvider
 
-__all__ = ["CondensedFERegion", "LatticeSlaveFERegion", "couple", "InterfaceMismatchError", "lattice_stiffness", "lattice_mass_matrix",
+__all__ = ["CondensedFERegion", "Follower", "LatticeSlaveFERegion", "couple", "InterfaceMismatchError", "lattice_stiffness", "lattice_mass_matrix",
            "coupled_static_solution", "frequency_range", "face_mean", "planar_nodal_weights"]
 
 _COMP = "xyz"
@@ -99,6 +99,52 @@ def _as_scalar_history(h):
     return _FastPiecewiseLinear(h.times, h.values)
 
 
+class Follower:
+    """Set-1 DOFs of an FE region that follow a rigid lattice platen (docs/fe_coupling.md, "Follower DOFs").
+
+    The FE kinematic DOFs ``dofs`` (indices into set 1 of the condensed operator, eqs. (21)–(27)) all take the value
+    u_f = Σ_i w_i U[n_i, c] of the lattice nodes n_i = ``nodes`` along ``component`` c (weights w_i summing to 1;
+    default w_i = m_i / Σ m, the nodal masses, set when the provider is attached to the lattice model).  Under a
+    rotation-locked :class:`~csl_fem.solver.bcs.Platen` on those nodes along c every U[n_i, c] is the platen
+    displacement δ, so u_f = δ.  The FE force on them, P_f = Σ_{k ∈ dofs} P_1,k [N], goes back to the same lattice
+    DOFs as w_i P_f (internal force; the transpose of the tie, so the coupled operator stays symmetric and the
+    energy consistent).  The platen's reaction and, under load control, its motion then include the FE part with
+    no solver change; mass weights give every platen node the same Gershgorin quotient.
+
+    Units: displacements mm, forces N.
+    """
+
+    def __init__(self, dofs, nodes, component: int, weights=None, name: str = "follower"):
+        self.dofs = np.unique(np.asarray(dofs, dtype=np.int64).ravel())
+        self.nodes = np.asarray(nodes, dtype=np.int64).ravel()
+        if self.dofs.size == 0:
+            raise ValueError(f"follower '{name}': no set-1 DOFs")
+        if self.nodes.size == 0 or np.unique(self.nodes).size != self.nodes.size:
+            raise ValueError(f"follower '{name}': the lattice nodes must be a non-empty set without repeats")
+        if int(component) not in (0, 1, 2):
+            raise ValueError(f"follower '{name}': component = {component!r} is invalid: use 0, 1 or 2")
+        self.component = int(component)
+        self.name = str(name)
+        self.weights = None
+        if weights is not None:
+            self.set_weights(weights)
+
+    def set_weights(self, weights) -> None:
+        w = np.asarray(weights, dtype=float).ravel()
+        if w.shape != self.nodes.shape or not np.all(np.isfinite(w)) or abs(w.sum() - 1.0) > 1e-9:
+            raise ValueError(f"follower '{self.name}': weights must have one finite entry per node and sum to 1")
+        self.weights = w
+
+    def set_mass_weights(self, mass) -> None:
+        m = np.asarray(mass, dtype=float)[self.nodes]
+        self.set_weights(m / m.sum())
+
+    @property
+    def flat_dofs(self) -> np.ndarray:
+        """The lattice DOFs 6 n_i + c (into U.ravel())."""
+        return 6 * self.nodes + self.component
+
+
 class CondensedFERegion(ForceProvider):
     """A statically condensed linear-elastic FE region tied to lattice masters (ForceProvider).
 
@@ -119,6 +165,11 @@ class CondensedFERegion(ForceProvider):
         direction: (n1,) explicit direction d instead of ``axis`` (scalar mode).
         name: prefix of the history columns.
         rows: how :meth:`stiffness_rows` bounds the FE stiffness on the masters ("auto", "exact", "bound").
+        followers: optional list of :class:`Follower`: set-1 DOFs that follow rigid lattice platens instead of a
+            prescribed history (their work is the platen's, booked by the solver; ``external_work()`` counts the
+            prescribed DOFs only).  The other set-1 DOFs follow ``kinematic_history`` (vector mode: an (n1_p,) array
+            over those DOFs, in set-1 order).
+        model: the lattice model (nodal masses for the default follower weights; else taken in :meth:`attach`).
         space: where the per-step matvec is done.  ``"slave"``: U_3 = Φ u_M, P_3 = A_31 U_1 + A_33 U_3, Φᵀ P_3
             (n_3² per step).  ``"master"``: the same product reassociated once, K_M = Φᵀ A_33 Φ and Φᵀ A_31 on the
             3 n_M master translations, so a step costs (3 n_M)² — the cheaper one when the FE interface is finer
@@ -137,7 +188,7 @@ class CondensedFERegion(ForceProvider):
 
     def __init__(self, op, ties: MasterSlaveTies, kinematic_history=None, *, axis: typing.Optional[int] = None,
                  direction: typing.Optional[np.ndarray] = None, name: str = "fe", rows: str = "auto",
-                 space: str = "auto"):
+                 space: str = "auto", followers=None, model=None):
         k = op.n3 // 3
         if rows not in ("auto", "exact", "bound"):
             raise ValueError(f"rows = {rows!r} is invalid: use 'auto', 'exact' or 'bound'")
@@ -152,44 +203,125 @@ class CondensedFERegion(ForceProvider):
         self.ties = ties
         self.name = str(name)
         self.n_nodes = int(ties.n_nodes)
+        self._setup_followers(op, followers, name)
         self._setup_kinematics(op, kinematic_history, axis, direction, name)
         n1, n3 = op.n1, op.n3
+        nf = len(self.followers)
 
-        # ---- interface basis: slave DOFs (U3) or master translation DOFs (u_M)
+        # ---- interface basis: slave DOFs (U3) or master translation DOFs (u_M); then the follower scalars u_f
         self._mids = np.ascontiguousarray(ties.master_ids)
         self._cols = (6 * self._mids[:, None] + np.arange(3)[None, :]).ravel()   # master DOFs in U.ravel()
         nm3 = self._cols.size
         if space == "auto":
             space = "master" if nm3 < n3 else "slave"
         self.space = space
+        A31p = self._A31p
         if space == "master":
-            Pm, _, _ = self.static_terms(0.0, need_f3=False)
-            sub = Pm.tocsc()[:, self._cols].toarray()          # Φ on the master DOFs, (n3, 3 n_M)
+            sub = self._tie_matrix().tocsc()[:, self._cols].toarray()   # Φ on the master DOFs, (n3, 3 n_M)
             self._Phi = sub
             A_int = sub.T @ (op.A33 @ sub)                     # K_M = Φᵀ A33 Φ
             A_int = 0.5 * (A_int + A_int.T)
-            B_int = sub.T @ op.A31 if n1 else np.zeros((nm3, 0))   # Φᵀ A31
+            B_int = sub.T @ A31p if A31p.shape[1] else np.zeros((nm3, 0))   # Φᵀ A31
+            B_f = sub.T @ self._A3f if nf else None
             ni = nm3
         else:
-            A_int, B_int, ni = op.A33, op.A31, n3
-        self._setup_matvec(A_int, B_int, ni)
+            A_int, B_int, ni = op.A33, A31p, n3
+            B_f = self._A3f if nf else None
+        if nf:
+            # x = [interface; u_f]: [[A_int, B_f], [B_fᵀ, A_ff]], history coupling [B_int; A_fp]
+            A_int = np.block([[A_int, B_f], [B_f.T, self._Aff]])
+            B_int = np.vstack([B_int, self._Afp])
+        self._nint = ni
+        self._setup_matvec(A_int, B_int, ni + nf)
+        self._xi, self._xf = self._x[:ni], self._x[ni:]
+        self._pxi, self._pxf = self._px[:ni], self._px[ni:]
         self._F = np.zeros((self.n_nodes, 6))
         self._Fflat = self._F.reshape(-1)
         self._groups = [(g, op.interface_slice(g)) for g in op.group_names] if len(op.group_names) > 1 else []
+        if model is not None:
+            self._follower_weights(model)
         if space == "slave":
-            self._u3 = self._x.reshape(k, 3)                      # view, filled by the tie gather
-            self._P3v = self._px.reshape(k, 3)
+            self._u3 = self._xi.reshape(k, 3)                     # view, filled by the tie gather
+            self._P3v = self._pxi.reshape(k, 3)
             # compile the tie kernels now, not in the first step
             slave_displacements(ties, np.zeros((self.n_nodes, 6)), out=self._u3)
             scatter_to_masters(ties, self._P3v, self._F, 0.0)
         self.reset()
 
+    def _setup_followers(self, op, followers, name):
+        """Split set 1 into follower DOFs (:class:`Follower`) and prescribed DOFs p; the blocks A_11,pp, A_31,p,
+        A_3f = A_31 S, A_ff = Sᵀ A_11 S, A_fp = Sᵀ A_11,·p (S: the (n1, n_f) 0/1 map u_1 = S u_f on the followers)."""
+        n1 = op.n1
+        self.n1, self.n3 = n1, op.n3
+        if n1 and hasattr(op, "set1_dofs"):
+            self._comp1 = op.set1_dofs()[1]
+        else:
+            comps = np.asarray(op.kinematic_components, dtype=np.int64)
+            self._comp1 = np.tile(comps, n1 // len(comps)) if n1 else np.zeros(0, dtype=np.int64)
+        fol = list(followers or [])
+        taken = np.zeros(n1, dtype=bool)
+        flat = []
+        for f in fol:
+            if not isinstance(f, Follower):
+                raise TypeError(f"FE region '{name}': followers must be Follower objects, got {f!r}")
+            if f.dofs.size and (f.dofs.min() < 0 or f.dofs.max() >= n1):
+                raise ValueError(f"FE region '{name}': follower '{f.name}' names set-1 DOF {int(f.dofs.max())}, but "
+                                 f"set 1 has n1 = {n1} DOFs")
+            if np.any(taken[f.dofs]):
+                raise ValueError(f"FE region '{name}': a set-1 DOF follows two platens (follower '{f.name}')")
+            taken[f.dofs] = True
+            flat.append(f.flat_dofs)
+        if flat:
+            allf = np.concatenate(flat)
+            if np.unique(allf).size != allf.size:
+                raise ValueError(f"FE region '{name}': two followers act on the same lattice DOF")
+            self._fol_flat = allf
+        else:
+            self._fol_flat = np.zeros(0, dtype=np.int64)
+        self.followers = fol
+        p = np.flatnonzero(~taken)
+        self._p = p
+        if fol:
+            S = np.zeros((n1, len(fol)))
+            for j, f in enumerate(fol):
+                S[f.dofs, j] = 1.0
+            self._S = S
+            self._A11p = op.A11[np.ix_(p, p)]
+            self._A31p = op.A31[:, p]
+            self._A3f = op.A31 @ S
+            self._Aff = S.T @ (op.A11 @ S)
+            self._Afp = S.T @ op.A11[:, p]
+        else:
+            self._S = None
+            self._A11p, self._A31p = op.A11, op.A31
+
+    def _follower_weights(self, model) -> None:
+        """Mass weights w_i = m_i / Σ m for the followers given without weights."""
+        for f in self.followers:
+            if f.weights is None:
+                if int(f.nodes.max()) >= model.n_nodes:
+                    raise ValueError(f"FE region '{self.name}': follower '{f.name}' names lattice node "
+                                     f"{int(f.nodes.max())}, the model has {model.n_nodes}")
+                f.set_mass_weights(model.mass)
+        self._fw = [(f.flat_dofs, f.weights) for f in self.followers]
+
+    def _need_weights(self):
+        if any(f.weights is None for f in self.followers):
+            raise RuntimeError(f"FE region '{self.name}': the follower weights are not set: give the lattice model "
+                               "(couple(model, ...) or attach(model); the solver does it) or explicit weights")
+        if len(getattr(self, "_fw", ())) != len(self.followers):
+            self._fw = [(f.flat_dofs, f.weights) for f in self.followers]
+
+    def attach(self, model) -> None:
+        """Take the follower weights (nodal masses) from the lattice model (called by the solver)."""
+        if self.followers:
+            self._follower_weights(model)
+
     def _setup_kinematics(self, op, kinematic_history, axis, direction, name):
-        """Set-1 history (zero / scalar h(t) d / vector), its direction and the precomputed b_3 = A_31 d, a_11."""
-        n1, n3 = op.n1, op.n3
-        self.n1, self.n3 = n1, n3
+        """Set-1 history (zero / scalar h(t) d / vector) of the prescribed set-1 DOFs p (all of set 1 without
+        followers), its direction and the precomputed b_3 = A_31 d, a_11 = dᵀ A_11 d (on p)."""
+        n1 = self._p.size            # prescribed set-1 DOFs
         comps = np.asarray(op.kinematic_components, dtype=np.int64)
-        self._comp1 = np.tile(comps, n1 // len(comps)) if n1 else np.zeros(0, dtype=np.int64)
         if axis is not None and axis not in (0, 1, 2):
             raise ValueError(f"FE region '{name}': axis = {axis!r} is invalid: use 0, 1 or 2")
         if axis is None and len(comps) == 1:
@@ -201,7 +333,7 @@ class CondensedFERegion(ForceProvider):
         if h is not None:
             if n1 == 0:
                 raise ValueError(f"FE region '{name}': a kinematic history is given but the region has no kinematic "
-                                 "set (spec.kinematic_groups is empty)")
+                                 "set (spec.kinematic_groups is empty) or all of it follows platens")
             h = _as_scalar_history(h)
             v0 = np.asarray(h(0.0), dtype=float)
             if v0.ndim == 0:
@@ -213,8 +345,15 @@ class CondensedFERegion(ForceProvider):
                                  f"n1 = {n1} values, got shape {v0.shape}")
         self.mode = mode
         self._h = h
-        sel = (self._comp1 == axis).astype(float) if (axis is not None and n1) else None
-        self._sel = sel
+        self._n1p = n1
+        comp1p = self._comp1[self._p]
+        sel = (comp1p == axis).astype(float) if (axis is not None and n1) else None
+        self._selp = sel
+        if sel is not None:
+            self._sel = np.zeros(self.n1)
+            self._sel[self._p] = sel            # Σ P_1 along axis over the prescribed DOFs
+        else:
+            self._sel = None
         self._d = None
         if mode == "scalar":
             if direction is not None:
@@ -228,13 +367,14 @@ class CondensedFERegion(ForceProvider):
                                      "kinematic history")
                 d = sel
             self._d = d
-            self._b3 = op.A31 @ d
-            self._a11 = float(d @ (op.A11 @ d))
+            self._b3 = self._A31p @ d
+            self._bf = self._Afp @ d if self.followers else None
+            self._a11 = float(d @ (self._A11p @ d))
 
     def _setup_matvec(self, A_int, B_int, ni):
         """The per-step matrix [g | A_int] (scalar), [[A11, B_intᵀ], [B_int, A_int]] (vector) or A_int (zero) and
         its buffers [head; x] → [P1 or nothing; P_int]."""
-        mode, n1 = self.mode, self.n1
+        mode, n1 = self.mode, self._n1p
         self._ni = ni
         if mode == "scalar":
             g = B_int @ self._d
@@ -242,17 +382,21 @@ class CondensedFERegion(ForceProvider):
             self._A = np.ascontiguousarray(np.column_stack([g, A_int]))
             nh = 1
         elif mode == "vector":
-            top = np.hstack([self.op.A11, B_int.T])
+            top = np.hstack([self._A11p, B_int.T])
             self._A = np.ascontiguousarray(np.vstack([top, np.hstack([B_int, A_int])]))   # rows [P1; P_int]
             nh = n1
         else:
             self._A = np.ascontiguousarray(A_int)
             nh = 0
         self._n_head = nh
-        self._ub = np.zeros(nh + ni)                              # [head; x], x = U3 or u_M
+        self._ub = np.zeros(nh + ni)                              # [head; x], x = U3 or u_M [; u_f]
         self._x = self._ub[nh:]
         self._pb = np.zeros(self._A.shape[0])
-        self._px = self._pb[-ni:] if ni else self._pb[:0]         # P3 (slave) or Φᵀ P3 (master)
+        self._px = self._pb[-ni:] if ni else self._pb[:0]         # P3 (slave) or Φᵀ P3 (master) [; P_f]
+        if not hasattr(self, "_nint"):
+            self._nint = ni
+        self._xi, self._pxi = self._x, self._px
+        self._xf, self._pxf = self._x[:0], self._px[:0]
 
     # ------------------------------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -287,17 +431,28 @@ class CondensedFERegion(ForceProvider):
         first = self._t is None
         ties = self.ties
         slave = self.space == "slave"
+        fol = self.followers
+        if fol:
+            self._need_weights()
+            Uf = U.reshape(-1)
+            for j, (fd, w) in enumerate(self._fw):
+                self._xf[j] = w @ Uf[fd]                           # u_f = Σ w_i U[n_i, c]
         if slave:
             slave_displacements(ties, U, out=self._u3)
         else:
-            np.take(U.reshape(-1), self._cols, out=self._x)
+            np.take(U.reshape(-1), self._cols, out=self._xi)
         self._evaluate(t, first)
         F = self._F
+        if fol:
+            self._Fflat[self._fol_flat] = 0.0
         if slave:
             F[self._mids, :3] = 0.0
             scatter_to_masters(ties, self._P3v, F, 1.0)
         else:
-            self._Fflat[self._cols] = self._px
+            self._Fflat[self._cols] = self._pxi
+        if fol:
+            for j, (fd, w) in enumerate(self._fw):
+                self._Fflat[fd] += w * self._pxf[j]               # w_i P_f back to the platen nodes
         return F
 
     def _evaluate(self, t, first):
@@ -315,17 +470,18 @@ class CondensedFERegion(ForceProvider):
             self._q_prev, self._h_prev, self._hval = q, h, h
         elif mode == "vector":
             U1 = np.asarray(self._h(t), dtype=float)
-            self._ub[:self.n1] = U1
+            n1p = self._n1p
+            self._ub[:n1p] = U1
             np.dot(self._A, self._ub, out=self._pb)
-            P1 = self._pb[:self.n1]
+            P1 = self._pb[:n1p]
             self._E = 0.5 * float(self._ub @ self._pb)
             if not first:
-                self._W += 0.5 * float((self._P1_prev + P1) @ (self._ub[:self.n1] - self._U1_prev))
+                self._W += 0.5 * float((self._P1_prev + P1) @ (self._ub[:n1p] - self._U1_prev))
                 self._P1_prev[:] = P1
-                self._U1_prev[:] = self._ub[:self.n1]
+                self._U1_prev[:] = self._ub[:n1p]
             else:
                 self._P1_prev = P1.copy()
-                self._U1_prev = self._ub[:self.n1].copy()
+                self._U1_prev = self._ub[:n1p].copy()
         else:
             np.dot(self._A, self._ub, out=self._pb)
             self._E = 0.5 * float(self._ub @ self._pb)
@@ -347,14 +503,15 @@ class CondensedFERegion(ForceProvider):
         it ignores the cancellation between the positive diagonal and the negative off-diagonal terms of A_33 and
         gives a ~1.7× smaller critical step for the steel beam); ``"auto"``: exact up to 3 n_M = 6000.
         Either is a valid Gershgorin bound when added to the lattice's own row sums."""
+        if self._rows is None and self.followers:
+            self._rows = self._follower_rows()
         if self._rows is None:
             rows = np.zeros((self.n_nodes, 6))
             if self.rows_method == "exact" or (self.rows_method == "auto" and self._cols.size <= 6000):
                 if self.space == "master":
                     sub = self._Phi
                 else:
-                    Pm, _, _ = self.static_terms(0.0, need_f3=False)
-                    sub = Pm.tocsc()[:, self._cols].toarray()
+                    sub = self._tie_matrix().tocsc()[:, self._cols].toarray()
                 Kc = sub.T @ (self.op.A33 @ sub)
                 rows.reshape(-1)[self._cols] = np.abs(Kc).sum(axis=1)
             else:
@@ -362,15 +519,62 @@ class CondensedFERegion(ForceProvider):
             self._rows = rows
         return self._rows.copy()
 
+    def _follower_rows(self):
+        """Gershgorin rows (n_nodes, 6) of the lattice-level stiffness Tᵀ A_e T with x_e = [U_3; u_f] = T U (masters
+        through Φ, followers through their weights), A_e = [[A_33, A_3f], [A_f3, A_ff]]: exact (dense, up to 6000
+        lattice DOFs) or, with rows="bound", Σ_s |φ_sI| Σ_t |A_e,st| on the masters and w_i Σ_t |A_e,ft| on the
+        follower DOFs (each w_i row quotient is the same: w_i/m_i = 1/Σm with mass weights)."""
+        self._need_weights()
+        rows = np.zeros((self.n_nodes, 6))
+        flat = rows.reshape(-1)
+        Pm, Ae, _ = self.static_terms(0.0, need_f3=False)
+        Pc = Pm.tocoo()
+        cols = np.unique(Pc.col)
+        if self.rows_method == "exact" or (self.rows_method == "auto" and cols.size <= 6000):
+            sub = Pm.tocsc()[:, cols].toarray()
+            Kc = sub.T @ (Ae @ sub)
+            flat[cols] = np.abs(Kc).sum(axis=1)
+            return rows
+        absr = np.abs(Ae).sum(axis=1)
+        n3 = self.n3
+        rows[:, :3] = master_stiffness_bounds(self.ties, absr[:n3])
+        for j, (fd, w) in enumerate(self._fw):
+            np.add.at(flat, fd, np.abs(w) * absr[n3 + j])
+        return rows
+
+    def _tie_matrix(self):
+        """Φ (n3 × 6 n_nodes, CSR): U_3 = Φ U over the lattice DOFs (master translations)."""
+        import scipy.sparse as sp
+        ties = self.ties
+        k = ties.n_slaves
+        rows = (3 * ties.slaves[:, None] + np.arange(3)[None, :]).ravel()
+        cols = (6 * ties.masters[:, None] + np.arange(3)[None, :]).ravel()
+        vals = np.repeat(ties.coeffs, 3)
+        return sp.csr_matrix((vals, (rows, cols)), shape=(3 * k, 6 * self.n_nodes))
+
     # ------------------------------------------------------------------------------------- queries
     @property
     def U1(self) -> np.ndarray:
-        """U_1 at the last ``forces`` call [mm], (n1,)."""
+        """U_1 at the last ``forces`` call [mm], (n1,) (the prescribed DOFs and the followers' u_f)."""
+        u = np.zeros(self.n1)
         if self.mode == "scalar":
-            return self._hval * self._d
-        if self.mode == "vector":
-            return self._ub[:self.n1].copy()
-        return np.zeros(self.n1)
+            u[self._p] = self._hval * self._d
+        elif self.mode == "vector":
+            u[self._p] = self._ub[:self._n1p]
+        if self.followers:
+            u += self._S @ self._xf
+        return u
+
+    @property
+    def follower_displacements(self) -> np.ndarray:
+        """u_f of each follower at the last ``forces`` call [mm], (n_f,)."""
+        return self._xf.copy()
+
+    @property
+    def follower_forces(self) -> np.ndarray:
+        """P_f = Σ P_1 over each follower's set-1 DOFs at the last ``forces`` call [N], (n_f,): the force the
+        follower's platen nodes apply to the FE region (they receive −P_f, as internal force +w_i P_f)."""
+        return self._pxf.copy()
 
     @property
     def U3(self) -> np.ndarray:
@@ -390,7 +594,7 @@ class CondensedFERegion(ForceProvider):
         """P_1 = A_11 U_1 + A_13 U_3 at the last ``forces`` call [N], (n1,) (computed on demand)."""
         if self.n1 == 0:
             return np.zeros(0)
-        if self.mode == "vector":
+        if self.mode == "vector" and not self.followers:
             return self._pb[:self.n1].copy()
         return self.op.reactions(self.U1, self.U3)
 
@@ -408,8 +612,8 @@ class CondensedFERegion(ForceProvider):
         nm = self.name
         out = {}
         P1 = self.P1()
-        out[f"{nm}_U1"] = self._hval if self.mode == "scalar" else (float(np.abs(self._ub[:self.n1]).max())
-                                                                       if self.mode == "vector" and self.n1 else 0.0)
+        out[f"{nm}_U1"] = self._hval if self.mode == "scalar" else (float(np.abs(self._ub[:self._n1p]).max())
+                                                                       if self.mode == "vector" and self._n1p else 0.0)
         out[f"{nm}_reaction"] = float(self._sel @ P1) if (self._sel is not None and self.n1) else self.reaction()
         for c in range(3):
             out[f"{nm}_reaction_{_COMP[c]}"] = float(P1[self._comp1 == c].sum()) if self.n1 else 0.0
@@ -424,6 +628,9 @@ class CondensedFERegion(ForceProvider):
             sg = P3[sl].sum(axis=0)
             for c in range(3):
                 out[f"{nm}_{g}_P3_{_COMP[c]}"] = float(sg[c])
+        for f, uf, pf in zip(self.followers, self._xf, self._pxf):
+            out[f"{nm}_{f.name}_u"] = float(uf)
+            out[f"{nm}_{f.name}_force"] = float(pf)
         out[f"{nm}_energy"] = self._E
         out[f"{nm}_work"] = self._W
         return out
@@ -431,23 +638,40 @@ class CondensedFERegion(ForceProvider):
     # --------------------------------------------------------------------------------- static terms
     def static_terms(self, t: float = 0.0, need_f3: bool = True):
         """(Pm, A33, f3) for a static solve at time t: Pm (n3 × 6 n_nodes) sparse maps lattice DOFs to U_3
-        (canonical DOF 3 s + c), f3 = A_31 U_1(t) [N] (the FE interface force at U_3 = 0)."""
+        (canonical DOF 3 s + c), f3 = A_31 U_1(t) [N] (the FE interface force at U_3 = 0).
+
+        With followers the interface is extended by the follower scalars: Pm is (n3 + n_f) × 6 n_nodes (the follower
+        rows carry the weights w_i at the lattice DOFs 6 n_i + c), A33 is A_e = [[A_33, A_3f], [A_f3, A_ff]] and f3
+        = [A_31,p U_1,p; A_fp U_1,p] (prescribed DOFs p only), so K = K_lattice + Pmᵀ A_e Pm is the coupled stiffness
+        the explicit loop integrates."""
         import scipy.sparse as sp
-        ties = self.ties
-        k = ties.n_slaves
-        rows = (3 * ties.slaves[:, None] + np.arange(3)[None, :]).ravel()
-        cols = (6 * ties.masters[:, None] + np.arange(3)[None, :]).ravel()
-        vals = np.repeat(ties.coeffs, 3)
-        Pm = sp.csr_matrix((vals, (rows, cols)), shape=(3 * k, 6 * self.n_nodes))
+        Pm = self._tie_matrix()
         if not need_f3:
             f3 = None
         elif self.mode == "scalar":
-            f3 = float(self._h(t)) * self._b3
+            h = float(self._h(t))
+            f3 = h * self._b3
+            if self.followers:
+                f3 = np.concatenate([f3, h * self._bf])
         elif self.mode == "vector":
-            f3 = self.op.A31 @ np.asarray(self._h(t), dtype=float)
+            u1 = np.asarray(self._h(t), dtype=float)
+            f3 = self._A31p @ u1
+            if self.followers:
+                f3 = np.concatenate([f3, self._Afp @ u1])
         else:
-            f3 = np.zeros(self.n3)
-        return Pm, self.op.A33, f3
+            f3 = np.zeros(self.n3 + len(self.followers))
+        if not self.followers:
+            return Pm, self.op.A33, f3
+        self._need_weights()
+        r, c, v = [], [], []
+        for j, (fd, w) in enumerate(self._fw):
+            r.append(np.full(fd.size, self.n3 + j))
+            c.append(fd)
+            v.append(w)
+        Pf = sp.csr_matrix((np.concatenate(v), (np.concatenate(r) - self.n3, np.concatenate(c))),
+                           shape=(len(self.followers), 6 * self.n_nodes))
+        Ae = np.block([[self.op.A33, self._A3f], [self._A3f.T, self._Aff]])
+        return sp.vstack([Pm, Pf]).tocsr(), Ae, f3
 
 
 def _reverse_step_kernel(offsets, masters, coeffs, ls, F, Fext, P3, Minv, v, a, b, ffe, vn, svn, Vn, fl):  # pragma: no cover
@@ -579,6 +803,7 @@ class LatticeSlaveFERegion(CondensedFERegion):
         self.rows_method = "reverse"
         self.space = "fe"
         self._rows = None
+        self._setup_followers(op, None, name)
         self._setup_kinematics(op, kinematic_history, axis, direction, name)
         self._setup_matvec(op.A33, op.A31, op.n3)
         self._u = self._x.reshape(k, 3)           # u_FE^n (view of the matvec buffer)
@@ -805,7 +1030,7 @@ class LatticeSlaveFERegion(CondensedFERegion):
         if self.mode == "scalar":
             f3 = float(self._h(t)) * self._b3
         elif self.mode == "vector":
-            f3 = self.op.A31 @ np.asarray(self._h(t), dtype=float)
+            f3 = self._A31p @ np.asarray(self._h(t), dtype=float)
         else:
             f3 = np.zeros(self.n3)
         return self.N(), self.slave_nodes, self.op.A33, f3
@@ -825,7 +1050,7 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
            match: str = "exact", tol: typing.Optional[float] = None, bary_tol: float = 1e-6,
            dist_tol: typing.Optional[float] = None, rows: str = "auto", space: str = "auto",
            coverage_warn: float = 0.5, tie: str = "auto", fe_mass: bool = False,
-           tie_density: float = AUTO_TIE_DENSITY) -> CondensedFERegion:
+           tie_density: float = AUTO_TIE_DENSITY, followers=None) -> CondensedFERegion:
     """Condense an FE region and tie it to a named lattice face; return the provider.
 
     The provider is a :class:`CondensedFERegion` (FE interface nodes are slaves of lattice surface triangles,
@@ -860,6 +1085,9 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
             ``"fe_slaves"`` (docs/fe_coupling.md, "Reverse tie").
         fe_mass: with the reverse tie, add the FE region's lumped interface mass to the FE interface DOFs.
         tie_density: the FE-nodes-per-lattice-face-node ratio below which ``"auto"`` takes the reverse tie.
+        followers: :class:`Follower` list (set-1 DOFs following rigid lattice platens); FE-slave tie only
+            (``"auto"`` then keeps it; ``"lattice_slaves"`` raises).  Pass the LatticeModel as ``meso`` (or let the
+            solver attach it) for the default mass weights.
 
     Raises:
         InterfaceMismatchError: unknown or empty lattice face, an FE interface node outside the lattice face
@@ -869,6 +1097,11 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
     from csl_fem.fe.condensation import CondensedOperator
     if tie not in ("auto", "fe_slaves", "lattice_slaves"):
         raise ValueError(f"tie = {tie!r} is invalid: use 'auto', 'fe_slaves' or 'lattice_slaves'")
+    if followers:
+        if tie == "lattice_slaves":
+            raise ValueError("followers (set-1 DOFs following lattice platens) need the FE-slave tie: use "
+                             "tie='fe_slaves' or 'auto'")
+        tie = "fe_slaves"
     model = meso if (hasattr(meso, "k_rows") and hasattr(meso, "mass")) else None
     meso = getattr(meso, "meso", meso)
     if isinstance(spec_or_region, CondensedOperator):
@@ -976,7 +1209,7 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
         pv.slave_density = slave_density
         return pv
     pv = CondensedFERegion(op, ties, kinematic_history, axis=axis, direction=direction, name=name, rows=rows,
-                           space=space)
+                           space=space, followers=followers, model=model)
     pv.face_coverage = face_coverage
     pv.slave_density = slave_density
     if match == "exact" and (pv.face_coverage < coverage_warn or pv.slave_density < coverage_warn):

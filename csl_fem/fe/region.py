@@ -60,7 +60,10 @@ class ElasticRegionSpec:
             (group-major ordering of the interface nodes).
         kinematic_groups: physical groups whose nodes form set 1 (kinematic BCs); may be empty.
         kinematic_components: components (0=x, 1=y, 2=z) of the set-1 nodes that are prescribed; the
-            other components of those nodes belong to set 2 (free, condensed out).
+            other components of those nodes belong to set 2 (free, condensed out).  Either one tuple for all
+            kinematic groups, e.g. ``(2,)``, or per group, a mapping ``{group: components}`` (stored as a tuple of
+            ``(group, components)`` pairs in the order of ``kinematic_groups``): e.g. ``{"top": (1, 2),
+            "left": (0, 1, 2)}``.  A node in several kinematic groups prescribes the union of their components.
         builder_kwargs: keyword arguments of the builder, as a tuple of (name, value) pairs or a dict.
     """
 
@@ -79,7 +82,19 @@ class ElasticRegionSpec:
             return (v,) if isinstance(v, str) else tuple(v)
         object.__setattr__(self, "interface_groups", tup(self.interface_groups))
         object.__setattr__(self, "kinematic_groups", tup(self.kinematic_groups))
-        object.__setattr__(self, "kinematic_components", tuple(int(c) for c in self.kinematic_components))
+        kc = self.kinematic_components
+        if isinstance(kc, dict) or (len(kc) and not np.isscalar(kc[0]) and not isinstance(kc[0], (int, np.integer))):
+            pairs = dict(kc)
+            unknown = [g for g in pairs if g not in self.kinematic_groups]
+            missing = [g for g in self.kinematic_groups if g not in pairs]
+            if unknown or missing:
+                raise ValueError(f"{self.name}: per-group kinematic_components must name every kinematic group "
+                                 f"{list(self.kinematic_groups)} once (missing {missing}, unknown {unknown})")
+            kc = tuple((str(g), tuple(int(c) for c in (pairs[g] if np.ndim(pairs[g]) else (pairs[g],))))
+                       for g in self.kinematic_groups)
+        else:
+            kc = tuple(int(c) for c in kc)
+        object.__setattr__(self, "kinematic_components", kc)
         bk = self.builder_kwargs
         if isinstance(bk, dict):
             bk = tuple(sorted(bk.items()))
@@ -92,11 +107,27 @@ class ElasticRegionSpec:
             raise ValueError(f"{self.name}: density must be >= 0 [tonne/mm^3]")
         if not self.interface_groups:
             raise ValueError(f"{self.name}: at least one interface group (set 3) is required")
-        comps = self.kinematic_components
-        if not comps or len(set(comps)) != len(comps) or not set(comps) <= {0, 1, 2}:
-            raise ValueError(f"{self.name}: kinematic_components must be distinct values of 0, 1, 2")
+        for g, comps in (self.kinematic_components if self.per_group_components else (("all", self.kinematic_components),)):
+            if not comps or len(set(comps)) != len(comps) or not set(comps) <= {0, 1, 2}:
+                raise ValueError(f"{self.name}: kinematic_components must be distinct values of 0, 1, 2 (group {g!r}: "
+                                 f"{comps})")
         if not isinstance(self.mesh, (str, os.PathLike)) and not callable(self.mesh):
             raise TypeError(f"{self.name}: mesh must be a .msh path or a gmsh builder callable")
+
+
+    @property
+    def per_group_components(self) -> bool:
+        """True when ``kinematic_components`` is given per kinematic group."""
+        kc = self.kinematic_components
+        return bool(kc) and isinstance(kc[0], tuple)
+
+    def components_of(self, group: str) -> typing.Tuple[int, ...]:
+        """The prescribed components (0, 1, 2) of kinematic group ``group``."""
+        if group not in self.kinematic_groups:
+            raise KeyError(f"{self.name}: {group!r} is not a kinematic group; they are {list(self.kinematic_groups)}")
+        if self.per_group_components:
+            return dict(self.kinematic_components)[group]
+        return self.kinematic_components
 
 
 def _read_on_root(spec: ElasticRegionSpec):
