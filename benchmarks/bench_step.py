@@ -107,16 +107,20 @@ def bytes_accounting(model, fe, n_tet_pairs):
     pb = model.P.shape[1] * 8           # the kernel's per-strut constants
     sb = NS * 8                         # constitutive state row
     k = {}
+    gb = model.grads[0].size * 8        # ∇N_1..∇N_3 per tetrahedron (∇N_0 formed in the kernel)
+    fb = model.frame_nl.shape[1] * 8    # n, l per strut (m = n × l formed in the kernel)
+    lb = 8 if fe.lam.size else 0        # λ written only when the evaluator keeps it
     # tet_strains: tets, grads, U (translations: whole 48-byte rows are in the lines fetched), write tet_eps
-    k["tet_strains"] = {"compulsory": nt * (4 * model.tets.itemsize + 12 * 8 + 6 * 8) + n * 48,
-                        "as_indexed": nt * (4 * model.tets.itemsize + 12 * 8 + 6 * 8 + 4 * 3 * 8)}
+    k["tet_strains"] = {"compulsory": nt * (4 * model.tets.itemsize + gb + 6 * 8) + n * 48,
+                        "as_indexed": nt * (4 * model.tets.itemsize + gb + 6 * 8 + 4 * 3 * 8)}
     # strut_step: struts, rel, frame, inv_len, area, st_ptr, st_idx, tet_eps gathers, P, S r+w, traction w, lam w, U
-    per_strut_direct = 2 * i8 + 48 + 72 + 8 + 8 + model.st_ptr.itemsize + pb + 2 * sb + 24 + 8
+    per_strut_direct = 2 * i8 + 48 + fb + 8 + 8 + model.st_ptr.itemsize + pb + 2 * sb + 24 + lb
     k["strut_step"] = {"compulsory": ns * per_strut_direct + n_tet_pairs * i8 + nt * 48 + n * 48,
                        "as_indexed": ns * (per_strut_direct + 2 * 6 * 8 + 8) + n_tet_pairs * (i8 + 6 * 8)}
     # gather_forces: ns_ptr, ns_idx, ns_side, traction + rel (gathered), write F
-    k["gather_forces"] = {"compulsory": (n + 1) * 8 + 2 * ns * (i8 + 1) + ns * (24 + 48) + n * 48,
-                          "as_indexed": (n + 1) * 8 + 2 * ns * (i8 + 1 + 24 + 24) + n * 48}
+    pi = model.ns_ptr.itemsize
+    k["gather_forces"] = {"compulsory": (n + 1) * pi + 2 * ns * (i8 + 1) + ns * (24 + 48) + n * 48,
+                          "as_indexed": (n + 1) * pi + 2 * ns * (i8 + 1 + 24 + 24) + n * 48}
     # integrator: read F, V, U, mass, Jinv; write V, U
     k["integrator_min"] = {"compulsory": n * (48 + 48 + 48 + 8 + 72 + 48 + 48),
                            "as_indexed": n * (48 + 48 + 48 + 8 + 72 + 48 + 48)}
@@ -140,8 +144,8 @@ def bytes_held(model, fe, solver_arrays):
     buf = {"tet_eps": fe.tet_eps.nbytes, "traction": fe.traction.nbytes, "lam": fe.lam.nbytes, "F": fe.F.nbytes}
     sol = dict(solver_arrays)
     changes = {"S": sol["S"], "U": sol["U"], "V": sol["V"], **buf, "run_temporaries": sol["run_temporaries"]}
-    used = ["struts", "rel", "frame", "inv_len", "area", "P", "tets", "grads", "st_ptr", "st_idx", "ns_ptr",
-            "ns_idx", "ns_side", "mass", "inertia_inv", "inertia", "volume"]
+    used = ["struts", "rel", "frame_nl", "inv_len", "area", "P", "tets", "grads", "st_ptr", "st_idx", "ns_ptr",
+            "ns_idx", "ns_side", "mass", "inertia_inv", "inertia"]
     step_const = sum(own[k] for k in used)
     per = lambda d: sum(d.values()) / ns  # noqa: E731
     return {"model_own_bytes_per_strut": per(own), "model_own": own,
@@ -317,7 +321,7 @@ def locality_experiment(model, fe, U, S, repeat):
     pos = np.arange(st_ptr2[-1]) - np.repeat(st_ptr2[:-1], cnt[so])
     st_idx2 = np.ascontiguousarray(new_t[m.st_idx[m.st_ptr[rows] + pos]])
     P = lambda a: np.ascontiguousarray(a[so])  # noqa: E731
-    struts2, rel2, frame2, il2, area2, P2 = P(m.struts), P(m.rel), P(m.frame), P(m.inv_len), P(m.area), P(m.P)
+    struts2, rel2, frame2, il2, area2, P2 = P(m.struts), P(m.rel), P(m.frame_nl), P(m.inv_len), P(m.area), P(m.P)
     tets2, grads2 = np.ascontiguousarray(m.tets[to]), np.ascontiguousarray(m.grads[to])
     ns_idx2 = np.ascontiguousarray(new_s[m.ns_idx])
     ns = m.n_struts
@@ -328,7 +332,7 @@ def locality_experiment(model, fe, U, S, repeat):
     S1, S2 = S.copy(), np.ascontiguousarray(S[so])
     k = {
         "tet_strains": (lambda: kin.tet_strains(U, m.tets, m.grads, te1), lambda: kin.tet_strains(U, tets2, grads2, te2)),
-        "strut_step": (lambda: kin.strut_step(U, m.struts, m.rel, m.frame, m.inv_len, m.area, te1, m.st_ptr, m.st_idx,
+        "strut_step": (lambda: kin.strut_step(U, m.struts, m.rel, m.frame_nl, m.inv_len, m.area, te1, m.st_ptr, m.st_idx,
                                               m.P, m.g, S1, True, tr1, l1),
                        lambda: kin.strut_step(U, struts2, rel2, frame2, il2, area2, te2, st_ptr2, st_idx2, P2, m.g, S2,
                                               True, tr2, l2)),
@@ -482,7 +486,7 @@ def worker(case, threads, steps, repeat, numpy_steps, verify_steps, cache_dir, n
         m = model
         st["kernel_s"] = {
             "tet_strains": _best(lambda: kin.tet_strains(Ub, m.tets, m.grads, fe.tet_eps), repeat, inner)[0],
-            "strut_step": _best(lambda: kin.strut_step(Ub, m.struts, m.rel, m.frame, m.inv_len, m.area, fe.tet_eps,
+            "strut_step": _best(lambda: kin.strut_step(Ub, m.struts, m.rel, m.frame_nl, m.inv_len, m.area, fe.tet_eps,
                                                        m.st_ptr, m.st_idx, m.P, m.g, Sb, m.use_confinement,
                                                        fe.traction, fe.lam), repeat, inner)[0],
             "gather_forces": _best(lambda: kin.gather_forces(fe.traction, m.rel, m.ns_ptr, m.ns_idx, m.ns_side, fe.F),
@@ -521,8 +525,11 @@ def worker(case, threads, steps, repeat, numpy_steps, verify_steps, cache_dir, n
         out["verify_law"] = nps.verify_law(model.P, model.g)
     out["bytes_touched"] = bytes_accounting(model, fe, len(model.st_idx))
     sol = make_solver(U0, S0, 1)
+    # run()'s node work arrays for this scene (no force providers, no damping): Fext, R, Vn, dU, dU_prev
+    # (+ Ftot with providers, + V^{n−3/2} with damping; explicit.ExplicitSolver.run)
+    n_work = 5 + (1 if sol.providers else 0) + (1 if sol.C > 0 else 0)
     solver_arrays = {"U": sol.U.nbytes, "V": sol.V.nbytes, "S": sol.S.nbytes,
-                     "run_temporaries": 7 * n * 6 * 8}  # Fext, R, Vn, acc, dU_prev, Mdof, dU in run()
+                     "run_temporaries": n_work * n * 6 * 8}
     out["bytes_held"] = bytes_held(model, fe, solver_arrays)
     import resource
     out["peak_rss_MiB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

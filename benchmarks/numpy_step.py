@@ -153,13 +153,15 @@ class NumpyForces:
         self.inv_cnt = 1.0 / np.maximum(cnt, 1)
         self.node2 = np.concatenate([self.i, self.j])             # bincount index: side 0 then side 1
         self.nn = m.n_nodes
+        g = m.grads                                               # ∇N_1..∇N_3; ∇N_0 = −Σ
+        self.grads4 = np.ascontiguousarray(np.concatenate([-(g[:, 0] + g[:, 1] + g[:, 2])[:, None], g], axis=1))
         self.traction = None
         self.lam = None
 
     def tet_strains(self, U):
         m = self.m
         Ut = U[m.tets, :3]                                        # (nt, 4, 3)
-        G = np.einsum("tva,tvb->tab", Ut, m.grads)                # (nt, 3, 3) displacement gradient
+        G = np.einsum("tva,tvb->tab", Ut, self.grads4)                # (nt, 3, 3) displacement gradient
         return (G[:, 0, 0], G[:, 1, 1], G[:, 2, 2], 0.5 * (G[:, 0, 1] + G[:, 1, 0]),
                 0.5 * (G[:, 0, 2] + G[:, 2, 0]), 0.5 * (G[:, 1, 2] + G[:, 2, 1]))
 
@@ -346,7 +348,7 @@ def verify_law(P, g, n_struts=20000, n_steps=60, seed=0):
 def verify_forces(model, U, S0):
     """F and the updated state from NumpyForces vs ForceEvaluator at displacement U from state S0."""
     from csl_fem.lattice.model import ForceEvaluator
-    fe = ForceEvaluator(model)
+    fe = ForceEvaluator(model, keep_lam=True)
     S1 = np.array(S0)
     S2 = np.array(S0)
     F_nb = fe(U, S1).copy()

@@ -43,7 +43,7 @@ def _rigid_field(x, u0, th, c):
 # ---------------------------------------------------------------------------------------------
 def test_rigid_body_motion_gives_zero_strain_and_force(cube):
     meso, model = cube
-    fe = ForceEvaluator(model)
+    fe = ForceEvaluator(model, lam_all=True)
     U = _rigid_field(model.x, np.array([1e-2, -3e-3, 2e-3]), np.array([2e-4, -1e-4, 3e-4]), model.x.mean(0) + 7.0)
     S = model.new_state()
     F = fe(U, S)
@@ -74,8 +74,11 @@ def test_affine_field_gives_exact_tet_strain_and_confinement(cube):
     lam = 0.5 * (np.trace(E) - np.einsum("si,ij,sj->s", n, E, n))
     assert np.allclose(fe.lam, lam, atol=1e-15)
     # default: λ only where the law can use it — the same forces
-    fe2 = ForceEvaluator(model)
+    fe2 = ForceEvaluator(model, keep_lam=True)
     np.testing.assert_array_equal(fe2(U, model.new_state()), F_all)
+    fe3 = ForceEvaluator(model)                       # default: λ not stored at all
+    np.testing.assert_array_equal(fe3(U, model.new_state()), F_all)
+    assert fe3.lam.size == 0
     used = fe2.lam != 0
     assert np.allclose(fe2.lam[used], lam[used], atol=1e-15) and not np.all(used)
 
@@ -111,7 +114,7 @@ def test_force_kernel_runs_the_same_law_as_the_single_strut_kernel(cube, slope_p
     U[:, 0] = 4e-4 * model.x[:, 2]                       # simple shear γ = 4e-4 (≈ 6× the elastic limit)
     U += rng.normal(scale=2e-4, size=U.shape) * np.array([1, 1, 1, 1e-2, 1e-2, 1e-2])
     S = model.new_state()
-    fe = ForceEvaluator(model)
+    fe = ForceEvaluator(model, keep_lam=True)
     fe(U, S)
     eN, eL, eM, _ = kin.internal_forces_reference(U, model.x, model.struts, meso.contact_point, model.frame,
                                                   model.length, model.area, _elastic_sigma(model))
@@ -387,3 +390,27 @@ def test_checkpoint_resume_gives_the_uninterrupted_result(cube, tmp_path):
     other = ExplicitSolver(model, [], t_end=1e-5)
     with pytest.raises(ValueError, match="another scene"):
         other.run(resume_from=str(ck))
+
+
+def test_bytes_held_per_strut_within_target(cube):
+    """Issue target ≤ 500 B per strut for what the explicit step holds: the model's own arrays (the meso-structure
+    it references excluded), the force evaluator's buffers, U, V, the state S and run()'s five node work arrays.
+    A regression guard: a new per-strut array in the model or evaluator shows up here. The frame is held as (n, l)
+    and the tetrahedron gradients as ∇N_1..∇N_3; both give the same bits as the full arrays (checked)."""
+    from dataclasses import fields
+    meso, model = cube
+    fe = ForceEvaluator(model)
+    ns, n = model.n_struts, model.n_nodes
+    own = sum(getattr(model, f.name).nbytes for f in fields(model) if isinstance(getattr(model, f.name), np.ndarray))
+    buf = fe.tet_eps.nbytes + fe.traction.nbytes + fe.lam.nbytes + fe.F.nbytes
+    state = model.new_state().nbytes + 2 * n * 6 * 8 + 5 * n * 6 * 8
+    per = (own + buf + state) / ns
+    assert per <= 500.0, f"{per:.0f} B/strut held"
+    # the derived arrays the step does not hold are the meso-structure's exact values
+    m_dir = np.cross(model.frame_nl[:, :3], model.frame_nl[:, 3:])
+    np.testing.assert_array_equal(m_dir, meso.m_dir)
+    g0 = -(model.grads[:, 0] + model.grads[:, 1] + model.grads[:, 2])
+    g4 = np.concatenate([g0[:, None], model.grads], axis=1)
+    P = model.x[model.tets]
+    np.testing.assert_allclose(np.einsum("tva,tvb->tab", P, g4), np.broadcast_to(np.eye(3), (len(P), 3, 3)),
+                               atol=1e-12)                         # Σ_v x_v ⊗ ∇N_v = I (linear completeness)

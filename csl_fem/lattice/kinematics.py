@@ -24,19 +24,19 @@ _JIT = dict(cache=True, nogil=True)
 
 
 def tet_gradients(x, tets):
-    """Gradients of the linear shape functions of each tetrahedron, (nt, 4, 3) in 1/mm (constant geometry)."""
+    """Gradients of the linear shape functions N_1, N_2, N_3 of each tetrahedron, (nt, 3, 3) in 1/mm (constant
+    geometry). ∇N_0 = −(∇N_1 + ∇N_2 + ∇N_3) is not stored: :func:`tet_strains` forms it (the same sum, so the same
+    bits as storing it) — 72 instead of 96 bytes per tetrahedron."""
     P = x[tets]
     D = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0], P[:, 3] - P[:, 0]], axis=1)  # rows = edge vectors
     Dinv = np.linalg.inv(D)  # columns = ∇N_1..3
-    grads = np.empty((len(tets), 4, 3))
-    grads[:, 1:, :] = np.transpose(Dinv, (0, 2, 1))
-    grads[:, 0, :] = -grads[:, 1:, :].sum(axis=1)
-    return np.ascontiguousarray(grads)
+    return np.ascontiguousarray(np.transpose(Dinv, (0, 2, 1)))
 
 
 @numba.njit(parallel=True, **_JIT)
 def tet_strains(U, tets, grads, out):
-    """Symmetric strain tensor per tetrahedron from vertex translations: out (nt, 6) = (xx, yy, zz, xy, xz, yz)."""
+    """Symmetric strain tensor per tetrahedron from vertex translations: out (nt, 6) = (xx, yy, zz, xy, xz, yz).
+    grads (nt, 3, 3): ∇N_1..∇N_3 (:func:`tet_gradients`); ∇N_0 = −(∇N_1 + ∇N_2 + ∇N_3)."""
     for t in numba.prange(tets.shape[0]):
         g00 = 0.0
         g01 = 0.0
@@ -50,7 +50,12 @@ def tet_strains(U, tets, grads, out):
         for v in range(4):
             i = tets[t, v]
             ux, uy, uz = U[i, 0], U[i, 1], U[i, 2]
-            gx, gy, gz = grads[t, v, 0], grads[t, v, 1], grads[t, v, 2]
+            if v == 0:
+                gx = -(grads[t, 0, 0] + grads[t, 1, 0] + grads[t, 2, 0])
+                gy = -(grads[t, 0, 1] + grads[t, 1, 1] + grads[t, 2, 1])
+                gz = -(grads[t, 0, 2] + grads[t, 1, 2] + grads[t, 2, 2])
+            else:
+                gx, gy, gz = grads[t, v - 1, 0], grads[t, v - 1, 1], grads[t, v - 1, 2]
             g00 += ux * gx
             g01 += ux * gy
             g02 += ux * gz
@@ -94,8 +99,16 @@ def _confinement(s, normal, tet_eps, st_ptr, st_idx):
 
 
 @numba.njit(**_JIT, inline="always")
-def _strains(s, U, struts, rel, frame, inv_len):
-    """ε_N, ε_L, ε_M of strut s, eqs. (3)–(6). rel[s] = (x_C − x_1, x_C − x_2), frame[s] = (n, l, m)."""
+def _m_dir(s, frame):
+    """m = n × l of strut s from frame[s] = (n, l) (the tessellation's m is this same cross product)."""
+    nx, ny, nz = frame[s, 0], frame[s, 1], frame[s, 2]
+    lx, ly, lz = frame[s, 3], frame[s, 4], frame[s, 5]
+    return ny * lz - nz * ly, nz * lx - nx * lz, nx * ly - ny * lx
+
+
+@numba.njit(**_JIT, inline="always")
+def _strains(s, U, struts, rel, frame, inv_len, mx, my, mz):
+    """ε_N, ε_L, ε_M of strut s, eqs. (3)–(6). rel[s] = (x_C − x_1, x_C − x_2), frame[s] = (n, l), m = (mx, my, mz)."""
     i = struts[s, 0]
     j = struts[s, 1]
     r1x, r1y, r1z = rel[s, 0], rel[s, 1], rel[s, 2]
@@ -107,7 +120,7 @@ def _strains(s, U, struts, rel, frame, inv_len):
     il = inv_len[s]
     eN = (frame[s, 0] * jx + frame[s, 1] * jy + frame[s, 2] * jz) * il
     eL = (frame[s, 3] * jx + frame[s, 4] * jy + frame[s, 5] * jz) * il
-    eM = (frame[s, 6] * jx + frame[s, 7] * jy + frame[s, 8] * jz) * il
+    eM = (mx * jx + my * jy + mz * jz) * il
     return eN, eL, eM
 
 
@@ -116,20 +129,25 @@ def strut_step(U, struts, rel, frame, inv_len, area, tet_eps, st_ptr, st_idx, P,
                traction, lam_out, lam_all=False):
     """Strains → confinement λ → constitutive update → A_p·t per strut (N), for all struts (prange, race-free).
 
+    frame (ns, 6): n, l per strut (m = n × l is formed here: 48 instead of 72 bytes per strut).
     λ (the gather of the 5–6 tetrahedra around the strut) is computed only for struts that can use it
-    (``constitutive.needs_confinement``: softened before, or beyond the smallest elastic limit); ``lam_out`` is 0
-    for the others. The result is the same as computing λ everywhere (``lam_all=True``, for a λ field output)."""
+    (``constitutive.needs_confinement``: softened before, or beyond the smallest elastic limit); ``lam_out`` (ns,)
+    receives it (0 for the others), or, if it has length 0, nothing is stored. The result is the same as computing
+    λ everywhere (``lam_all=True``, for a λ field output)."""
+    keep_lam = lam_out.shape[0] > 0
     for s in numba.prange(struts.shape[0]):
-        eN, eL, eM = _strains(s, U, struts, rel, frame, inv_len)
+        mx, my, mz = _m_dir(s, frame)
+        eN, eL, eM = _strains(s, U, struts, rel, frame, inv_len, mx, my, mz)
         lam = 0.0
         if use_confinement and (lam_all or needs_confinement(eN, eL, eM, P[s], g, S[s])):
             lam = _confinement(s, frame, tet_eps, st_ptr, st_idx)   # only struts beyond their elastic limit
-        lam_out[s] = lam
+        if keep_lam:
+            lam_out[s] = lam
         sN, sL, sM = stress_update(eN, eL, eM, lam, P[s], g, S[s])
         a = area[s]
-        traction[s, 0] = a * (sN * frame[s, 0] + sL * frame[s, 3] + sM * frame[s, 6])
-        traction[s, 1] = a * (sN * frame[s, 1] + sL * frame[s, 4] + sM * frame[s, 7])
-        traction[s, 2] = a * (sN * frame[s, 2] + sL * frame[s, 5] + sM * frame[s, 8])
+        traction[s, 0] = a * (sN * frame[s, 0] + sL * frame[s, 3] + sM * mx)
+        traction[s, 1] = a * (sN * frame[s, 1] + sL * frame[s, 4] + sM * my)
+        traction[s, 2] = a * (sN * frame[s, 2] + sL * frame[s, 5] + sM * mz)
 
 
 @numba.njit(parallel=True, **_JIT)

@@ -27,26 +27,49 @@ class LatticeModel:
     x: np.ndarray            # (n, 3) node coordinates
     struts: np.ndarray       # (ns, 2) int32 (int64 beyond 2³¹ nodes); also tets, st_idx, ns_idx
     rel: np.ndarray          # (ns, 6) x_C − x_1, x_C − x_2
-    frame: np.ndarray        # (ns, 9) n, l, m
-    length: np.ndarray
-    inv_len: np.ndarray
+    frame_nl: np.ndarray     # (ns, 6) n, l (m = n × l; the full (ns, 9) frame is the property ``frame``)
+    inv_len: np.ndarray      # 1/ℓ
     area: np.ndarray         # A_p
-    volume: np.ndarray       # A_p ℓ (volume attributed to a strut's constitutive point)
     P: np.ndarray            # (ns, NPK) the kernel's per-strut constants (columns P_E … P_SCALE of strut_constants)
     g: np.ndarray            # (NG,) global constants
     tets: np.ndarray
-    grads: np.ndarray        # (nt, 4, 3)
-    st_ptr: np.ndarray
+    grads: np.ndarray        # (nt, 3, 3) ∇N_1..∇N_3 of each tetrahedron (∇N_0 = −Σ, formed by the kernel)
+    st_ptr: np.ndarray       # CSR strut → tetrahedra (int32 pointers when they fit)
     st_idx: np.ndarray
-    ns_ptr: np.ndarray
+    ns_ptr: np.ndarray       # CSR node → struts
     ns_idx: np.ndarray
     ns_side: np.ndarray
     mass: np.ndarray         # (n,) tonne
     inertia: np.ndarray      # (n, 3, 3) tonne·mm²
     inertia_inv: np.ndarray  # (n, 3, 3)
-    k_rows: np.ndarray       # (n, 6) Gershgorin row sums of the elastic stiffness, N/mm and N·mm/rad
     snapback: dict
     use_confinement: bool = True
+
+    # ---- derived on demand (not held: the step does not read them)
+    @property
+    def frame(self):
+        """(ns, 9) local frames (n, l, m) of the struts, eqs. (4)–(6) — the meso-structure's, assembled on demand."""
+        m = self.meso
+        return np.concatenate([m.normal, m.l_dir, m.m_dir], axis=1)
+
+    @property
+    def length(self):
+        """(ns,) strut lengths ℓ [mm] (the meso-structure's array)."""
+        return self.meso.length
+
+    @property
+    def volume(self):
+        """(ns,) A_p ℓ [mm³], the volume attributed to a strut's constitutive point (computed on demand)."""
+        return self.area * self.meso.length
+
+    @property
+    def k_rows(self):
+        """(n, 6) Gershgorin row sums Σ_j |K_ij| of the elastic lattice stiffness [N/mm, N·mm/rad] (computed on
+        demand: the critical step needs it once per solver)."""
+        out = np.zeros((self.n_nodes, 6))
+        kin.stiffness_row_sums(self.struts, self.rel, self.frame, self.length, self.area,
+                               np.ascontiguousarray(self.P[:, P_E]), self.material.alpha, out)
+        return out
 
     @property
     def n_nodes(self):
@@ -122,8 +145,8 @@ class LatticeModel:
 
 
 def _idx(a):
-    """Index array for the kernels: int32 when every value fits (halves the bytes the step gathers through
-    it), int64 otherwise. CSR pointers stay int64."""
+    """Index array (or CSR pointer array) for the kernels: int32 when every value fits (halves the bytes the step
+    gathers through it), int64 otherwise."""
     a = np.asarray(a)
     if a.size == 0 or int(a.max()) < 2 ** 31 - 1:
         return np.ascontiguousarray(a, dtype=np.int32)
@@ -140,7 +163,7 @@ def build_model(meso: Mesostructure, material: CSLMaterial | None = None, mass_s
     struts = _idx(meso.struts)
     C = meso.contact_point
     rel = np.ascontiguousarray(np.concatenate([C - x[struts[:, 0]], C - x[struts[:, 1]]], axis=1))
-    frame = np.ascontiguousarray(np.concatenate([meso.normal, meso.l_dir, meso.m_dir], axis=1))
+    frame_nl = np.ascontiguousarray(np.concatenate([meso.normal, meso.l_dir], axis=1))
     length = np.ascontiguousarray(meso.length)
     P, report = strut_constants(material, meso.length, meso.l_a, meso.l_m, return_report=True)
     g = global_constants(material)
@@ -154,16 +177,13 @@ def build_model(meso: Mesostructure, material: CSLMaterial | None = None, mass_s
                          "tessellation is broken there")
     inertia = rho * np.asarray(meso.cell_inertia)
     inertia_inv = np.linalg.inv(inertia)
-    k_rows = np.zeros((len(x), 6))
-    kin.stiffness_row_sums(struts, rel, frame, length, np.ascontiguousarray(meso.area), np.ascontiguousarray(P[:, P_E]),
-                           material.alpha, k_rows)
-    return LatticeModel(meso=meso, material=material, x=x, struts=struts, rel=rel, frame=frame, length=length,
-                        inv_len=1.0 / length, area=np.ascontiguousarray(meso.area), volume=meso.area * length,
+    return LatticeModel(meso=meso, material=material, x=x, struts=struts, rel=rel, frame_nl=frame_nl,
+                        inv_len=1.0 / length, area=np.ascontiguousarray(meso.area),
                         P=np.ascontiguousarray(P[:, :NPK]), g=np.ascontiguousarray(g), tets=tets, grads=grads,
-                        st_ptr=np.ascontiguousarray(meso.strut_tet_ptr), st_idx=_idx(meso.strut_tet_idx),
-                        ns_ptr=np.ascontiguousarray(meso.node_strut_ptr), ns_idx=_idx(meso.node_strut_idx),
+                        st_ptr=_idx(meso.strut_tet_ptr), st_idx=_idx(meso.strut_tet_idx),
+                        ns_ptr=_idx(meso.node_strut_ptr), ns_idx=_idx(meso.node_strut_idx),
                         ns_side=np.ascontiguousarray(meso.node_strut_side), mass=mass, inertia=inertia,
-                        inertia_inv=np.ascontiguousarray(inertia_inv), k_rows=k_rows, snapback=report,
+                        inertia_inv=np.ascontiguousarray(inertia_inv), snapback=report,
                         use_confinement=use_confinement)
 
 
@@ -176,16 +196,17 @@ class ForceEvaluator:
 
     serial_below = 20_000
 
-    def __init__(self, model: LatticeModel, lam_all: bool = False):
+    def __init__(self, model: LatticeModel, lam_all: bool = False, keep_lam: bool = False):
         """lam_all: compute the confinement strain λ (``self.lam``) of every strut, not only of those whose law
-        can use it (same forces; slower; for a λ field output)."""
+        can use it (same forces; slower; for a λ field output). keep_lam: store λ of the struts that use it in
+        ``self.lam`` (0 elsewhere) without lam_all. Otherwise ``self.lam`` is empty (8 bytes per strut saved)."""
         self.m = model
         self.lam_all = bool(lam_all)
         self.serial = model.n_struts < self.serial_below
         ns, nt, n = model.n_struts, len(model.tets), model.n_nodes
         self.tet_eps = np.zeros((nt, 6))
         self.traction = np.zeros((ns, 3))
-        self.lam = np.zeros(ns)
+        self.lam = np.zeros(ns if (lam_all or keep_lam) else 0)
         self.F = np.zeros((n, 6))
 
     def __call__(self, U, S):
@@ -204,7 +225,7 @@ class ForceEvaluator:
         m = self.m
         if m.use_confinement:
             kin.tet_strains(U, m.tets, m.grads, self.tet_eps)
-        kin.strut_step(U, m.struts, m.rel, m.frame, m.inv_len, m.area, self.tet_eps, m.st_ptr, m.st_idx, m.P, m.g, S,
+        kin.strut_step(U, m.struts, m.rel, m.frame_nl, m.inv_len, m.area, self.tet_eps, m.st_ptr, m.st_idx, m.P, m.g, S,
                        m.use_confinement, self.traction, self.lam, self.lam_all)
         kin.gather_forces(self.traction, m.rel, m.ns_ptr, m.ns_idx, m.ns_side, self.F)
         return self.F

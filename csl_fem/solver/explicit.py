@@ -326,22 +326,24 @@ class ExplicitSolver:
         n = m.n_nodes
         mass = m.mass
         Jinv = m.inertia_inv
-        Jdiag = np.einsum("nii->ni", m.inertia)
-        Mdof = np.concatenate([np.repeat(mass[:, None], 3, axis=1), Jdiag], axis=1)  # for reactions
         con_idx = np.flatnonzero(self.constrained)
-        Mdof_con = np.ascontiguousarray(Mdof.ravel()[con_idx])
+        # mass / diagonal inertia of each constrained DOF, for the reactions
+        cn, cd = np.divmod(con_idx, 6)
+        rd = np.clip(cd - 3, 0, 2)
+        Mdof_con = np.ascontiguousarray(np.where(cd < 3, mass[cn], m.inertia[cn, rd, rd]))
         fixed_idx = (np.concatenate([integ.dofs_flat(bc.nodes, bc.dofs) for bc in self.fixed])
                      if self.fixed else np.zeros(0, dtype=np.int64))
         pres_idx = [integ.dofs_flat(bc.nodes, bc.dofs) for bc in self.prescribed]
         load_idx = (np.unique(np.concatenate([integ.dofs_flat(ld.nodes, (ld.dof,)) for ld in self.loads]))
                     if self.loads else np.zeros(0, dtype=np.int64))
+        # node work arrays: only those the scene uses (Ftot with force providers, V^{n−3/2} with damping)
         Fext = np.zeros((n, 6))
-        Ftot = np.zeros((n, 6))
+        Ftot = np.zeros((n, 6)) if self.providers else None
         R = np.zeros((n, 6))
         Vn = np.zeros((n, 6))
         dU = np.zeros((n, 6))
         dU_prev = np.zeros((n, 6))
-        Vold = self.V.copy()  # V^{n−3/2}, for the damping work
+        Vold = self.V.copy() if self.C > 0 else np.zeros((0, 6))  # V^{n−3/2}, for the damping work
         E0 = integ.kinetic(self.V, self.V, mass, m.inertia)
         W_ext = 0.0
         W_damp = 0.0
@@ -356,7 +358,8 @@ class ExplicitSolver:
             first_step = ck["step"] + 1
             W_ext, W_damp, e_scale, E0 = ck["W_ext"], ck["W_damp"], ck["e_scale"], ck["E0"]
             np.copyto(dU_prev, ck["dU_prev"])
-            np.copyto(Vold, ck["Vold"])
+            if self.C > 0:
+                np.copyto(Vold, ck["Vold"])
             hist.restore(ck["history"])
             if fields is not None:
                 fields.entries = list(ck["fields"])
