@@ -181,6 +181,8 @@ class ExplicitSolver:
             r = pv.stiffness_rows()
             rows = r if rows is None else rows + r
         self.dt_crit = model.critical_time_step(rows, method=dt_estimate)
+        self._dt_crit_kind = ("Gershgorin bound, conservative: the true limit is larger" if dt_estimate == "bound"
+                              else "power-iteration estimate with a 5 % margin")
         if not (np.isfinite(t_end) and t_end > 0):
             raise ValueError(f"t_end = {t_end!r} is invalid: it must be > 0 s")
         if dt is None:
@@ -459,8 +461,8 @@ class ExplicitSolver:
                             f"{err:.3g}, kinetic + elastic = {phys:.6g} N·mm vs input = {E0 + W_in:.6g} N·mm, "
                             f"dissipated = {D_N + D_T:.6g} N·mm"
                             f"{', NaN in the velocities' if not np.all(np.isfinite(Vn)) else ''}. Δt = {dt:.4g} s, "
-                            f"critical Δt = {self.dt_crit:.4g} s (ratio {dt / self.dt_crit:.3f}): the likely cause "
-                            f"is a time step above the critical one; reduce dt or dt_factor. "
+                            f"critical Δt = {self.dt_crit:.4g} s ({self._dt_crit_kind}; ratio {dt / self.dt_crit:.3f})"
+                            f": the likely cause is a time step above the critical one; reduce dt or dt_factor. "
                             f"History so far: {hist.path or 'in memory'}")
                 if last:
                     break
