@@ -513,18 +513,10 @@ def build_scene(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNE
 def omega_max(model, providers):
     """Highest angular frequency [rad/s] of the elastic lattice + condensed FE regions (ARPACK, as
     csl_fem.fe.coupling.frequency_range, without its shift-invert solve for ω_min). The true critical step is 2/ω_max;
-    damage only lowers the stiffness, so it stays an upper bound during the run."""
-    import scipy.sparse as sp
-    import scipy.sparse.linalg as spla
-    from csl_fem.fe.coupling import _coupled_K
-    K, _ = _coupled_K(model, list(providers), 0.0)
-    Linv = np.zeros((model.n_nodes, 6, 6))
-    Linv[:, [0, 1, 2], [0, 1, 2]] = 1.0 / np.sqrt(model.mass)[:, None]
-    Linv[:, 3:, 3:] = np.linalg.inv(np.linalg.cholesky(model.inertia))
-    Li = sp.block_diag(list(Linv), format="csr")
-    Kt = (Li @ K @ Li.T).tocsr()
-    Kt = 0.5 * (Kt + Kt.T)
-    return float(np.sqrt(spla.eigsh(Kt, k=1, which="LA", return_eigenvectors=False, tol=1e-8)[0]))
+    damage only lowers the stiffness, so it stays an upper bound during the run
+    (:func:`csl_fem.fe.coupling.coupled_omega_max`)."""
+    from csl_fem.fe.coupling import coupled_omega_max
+    return coupled_omega_max(model, providers)
 
 
 def _steel_provider(scene, history):

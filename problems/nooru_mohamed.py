@@ -22,8 +22,17 @@ on the front and back faces within 30 mm of the two sides.
 Paths: 0 (tension), shear, 4a/4b/4c (F_S held at 5 / 10 / 27.38 kN under load control, then tension under
 displacement control), 6a/6b/6c (proportional δ_T/δ_S = 1, 2, 3).
 
+Lattice extent (``--lattice``, docs/validation_nooru_mohamed.md "Partial lattice"): "full" (default) latticizes the
+whole plate; "partial" latticizes only the band |y − mid| ≤ H (``--band H``, default 50 mm, 27.5 mm with --smoke: the notches and
+the crack region between them, full width and thickness) and models the rest as two linear-elastic FE blocks (gmsh,
+P1, E = 35 GPa, ν = 0.19 as the four-point-shear FE ends), statically condensed (paper eqs. (21)–(27)) and tied to
+the band faces y = mid ± H (eqs. (18)–(20)).  The frames act on the blocks as on the lattice: the set-1 DOFs of the
+blocks' glued faces (per-group components) are zero or *follow* the rigid platens T and S of the lattice
+(csl_fem.fe.coupling.Follower), so the platen reactions F_T, F_S and the load control of paths 4 include the FE part.
+
 Run:
     python problems/nooru_mohamed.py --path 0 4a 4b --seeds 1 2 3 --out out/nm --json out/nm/summary.json
+    python problems/nooru_mohamed.py --path 0 --lattice partial --band 35 --dt-estimate power --json out/nm_p.json
     python problems/nooru_mohamed.py --smoke --json /tmp/nm.json           # seconds (CI)
 """
 from __future__ import annotations
@@ -55,6 +64,13 @@ ALL_PATHS = ("0", "shear", "4a", "4b", "4c", "6a", "6b", "6c")
 
 
 FRAME_MODELS = ("sliding", "rigid-L")
+LATTICE_MODES = ("full", "partial")
+BAND_DEFAULT = 50.0     # mm, default half-height H of the lattice band of the 200 mm plate (× size/200)
+FRAME_BAND = 12.5       # mm, half-height of the unframed strip of the lateral faces (frame_sets ``band``)
+EXT_BASE = 65.0         # mm, δ_T extensometer base of the 200 mm plate
+FE_MIN_BLOCK = 10.0     # mm (× size/200), thinnest FE block the partial mode accepts
+EXT_MARGIN = 10.0       # mm (= d_a, not scaled), band face to δ_T extensometer point, at least
+BAND_DEFAULT_SMOKE = 27.5   # mm, default H of the 100 mm smoke plate (25 = 50 × size/200 is below its minimum 26.25)
 FACE_ZONE = 10.0  # mm: diss_frac_faces = share of the dissipated energy within GRIP + FACE_ZONE of top/bottom
 GRIP = 5.0      # mm, depth of the glued skin the rigid frames hold: d_a/2 (docs/validation_nooru_mohamed.md)
 
@@ -67,15 +83,21 @@ def frames(meso, size, band=12.5):
 
 def frame_sets(meso, size, band=12.5, grip=0.0):
     """(lower, upper, lower side patch, upper side patch): the L-frames and their lateral half-face patches.
-    grip > 0 (mm) adds every node (particles included) within that depth of the glued faces."""
+    grip > 0 (mm) adds every node (particles included) within that depth of the glued faces.  For the lattice band
+    of the partial mode (no faces y0/y1: they are the interfaces to the FE blocks) the frames hold the side patches
+    only (lower = lower side patch, upper = upper side patch)."""
     x = meso.x
     mid = size / 2
-    bottom, top = meso.nodes_on("y0"), meso.nodes_on("y1")
+    if "y0" in meso.face_names:
+        bottom, top = meso.nodes_on("y0"), meso.nodes_on("y1")
+    else:
+        bottom = top = np.zeros(0, dtype=np.int64)
     right, left = meso.nodes_on("x1"), meso.nodes_on("x0")
     if grip > 0:
         all_ = np.arange(len(x))
-        bottom = np.union1d(bottom, all_[x[:, 1] <= grip])
-        top = np.union1d(top, all_[x[:, 1] >= size - grip])
+        if "y0" in meso.face_names:
+            bottom = np.union1d(bottom, all_[x[:, 1] <= grip])
+            top = np.union1d(top, all_[x[:, 1] >= size - grip])
         right = np.union1d(right, all_[x[:, 0] >= size - grip])
         left = np.union1d(left, all_[x[:, 0] <= grip])
     right_lo = right[x[right, 1] <= mid - band]
@@ -105,6 +127,101 @@ def frame_bcs(meso, size, tension, shear, model="sliding", band=12.5, grip=GRIP)
                 Platen(left_up, 0, shear, rotation="locked", lateral="free", name="S"),
                 Fixed(upper, (2,), name="upper_frame_z")]
     raise ValueError(f"unknown frame model '{model}': use one of {list(FRAME_MODELS)}")
+
+
+# ------------------------------------------------------------------------------------------ partial lattice
+def band_range(size):
+    """(H_min, H_max) [mm]: the valid half-heights of the lattice band of the partial mode for a plate of ``size``.
+
+    H_min: the band contains the notches and the unframed strip |y − mid| ≤ 12.5 mm with 2.5 mm·size/200 to spare,
+    and the δ_T extensometer points y = mid ± 32.5 mm·size/200 (measured on lattice surface nodes within 2 mm) with
+    EXT_MARGIN = 10 mm = d_a to spare (the generator leaves a surface-node gap of about d_a/2 next to the band faces:
+    with 2.5 or 5 mm the only surface nodes near the points are those of the band faces themselves); H_max: each FE block is at least 10 mm·size/200 thick."""
+    s = size / 200.0
+    lo = max(FRAME_BAND + 2.5 * s, 0.5 * EXT_BASE * s + EXT_MARGIN)
+    hi = size / 2 - FE_MIN_BLOCK * s
+    return lo, hi
+
+
+def check_band(band, size):
+    """Raise ValueError unless the band half-height ``band`` [mm] is valid for the plate (:func:`band_range`)."""
+    lo, hi = band_range(size)
+    if not (band is not None and np.isfinite(band) and lo <= band <= hi):
+        raise ValueError(f"--band {band!r} mm is invalid for the {size:g} mm plate: the lattice band |y − {size / 2:g}| "
+                         f"≤ H must contain the notch band (|y − mid| ≤ {FRAME_BAND:g} mm) and the δ_T extensometer "
+                         f"points (y = mid ± {0.5 * EXT_BASE * size / 200:g} mm) with a margin, and leave an FE block "
+                         f"of at least {FE_MIN_BLOCK * size / 200:g} mm above and below: valid range "
+                         f"{lo:g} ≤ H ≤ {hi:g} mm")
+
+
+def band_meso(size, thick, notch_depth, band, mix, seed):
+    """The lattice band |y − mid| ≤ band of the plate (the notches at its mid-height, faces y0/y1 renamed
+    interface_y0/interface_y1, in the plate's coordinates)."""
+    from csl_fem.geometry.shapes import Notch, NotchedPrism, SubRegion
+    check_band(band, size)
+    base = NotchedPrism((size, 2 * band, thick), [Notch("x0", notch_depth, band, 5.0, along="y"),
+                                                  Notch("x1", notch_depth, band, 5.0, along="y")])
+    shape = SubRegion(base, interfaces=("y0", "y1"), offset=(0.0, size / 2 - band, 0.0))
+    return generate(shape, mix, options=GenerationOptions(seed=seed))
+
+
+def fe_block_specs(size, thick, band, frame_model="sliding", E=None, nu=None, lc=None, lc_interface=None):
+    """ElasticRegionSpecs of the two FE blocks of the partial mode (y > mid + band and y < mid − band).
+
+    Concrete as the four-point-shear FE ends (E_ENDS_DEFAULT = 35 GPa, between the lattice's interior 38.2 GPa and
+    its platen-measured 32.3 GPa; ν = 0.19), massless in the loop (quasi-static, condensed).  Groups: "interface"
+    (the face glued to the band), "loaded" (top or bottom face) and the lateral patch ("left" x = 0 on the upper
+    block, "right" x = size on the lower one).  Set 1 per group (mirror of the lattice frame sets): upper "loaded"
+    y, z (sliding frames; x, y, z with rigid-L), "left" x, y, z; lower "loaded" y, z (x, y, z), "right" x, y, z.
+    The nodes the patches share with the interface stay on the interface (``kinematic_overlap="interface"``)."""
+    from four_point_shear import E_ENDS_DEFAULT, NU_ENDS_DEFAULT
+    from csl_fem.fe.gmsh_builders import build_elastic_block
+    from csl_fem.fe.region import ElasticRegionSpec
+    check_band(band, size)
+    mid = size / 2
+    hb = mid - band
+    s = size / 200.0
+    lc = float(lc) if lc is not None else max(10.0 * s, min(20.0 * s, hb / 2))
+    lci = float(lc_interface) if lc_interface is not None else 6.0 * s
+    face = (1, 2) if frame_model == "sliding" else (0, 1, 2)
+    common = dict(E=E_ENDS_DEFAULT if E is None else float(E), nu=NU_ENDS_DEFAULT if nu is None else float(nu),
+                  density=2.4e-9, interface_groups=("interface",), kinematic_overlap="interface")
+    up = ElasticRegionSpec("fe_upper", build_elastic_block, kinematic_groups=("loaded", "left"),
+                           kinematic_components={"loaded": face, "left": (0, 1, 2)},
+                           builder_kwargs=dict(size=(size, hb, thick), origin=(0.0, mid + band, 0.0), interface="ymin",
+                                               loaded="ymax", extra_groups={"left": "xmin"}, lc=lc, lc_interface=lci,
+                                               model_name="fe_upper"), **common)
+    lo = ElasticRegionSpec("fe_lower", build_elastic_block, kinematic_groups=("loaded", "right"),
+                           kinematic_components={"loaded": face, "right": (0, 1, 2)},
+                           builder_kwargs=dict(size=(size, hb, thick), origin=(0.0, 0.0, 0.0), interface="ymax",
+                                               loaded="ymin", extra_groups={"right": "xmax"}, lc=lc, lc_interface=lci,
+                                               model_name="fe_lower"), **common)
+    return up, lo
+
+
+def condense_blocks(specs):
+    """Condense the FE blocks (collective over COMM_WORLD): {name: CondensedOperator}."""
+    from csl_fem.fe.condensation import condense
+    from csl_fem.fe.region import FERegion
+    out = {}
+    for sp in specs:
+        reg = FERegion(sp)
+        out[sp.name] = condense(reg)
+        reg.destroy()
+    return out
+
+
+def fe_providers(model, ops, bcs):
+    """The two FE blocks as providers tied to the band faces; the upper block's y DOFs follow platen T, its x DOFs
+    platen S (mass-weighted means of the platens' lattice nodes, :class:`csl_fem.fe.coupling.Follower`); every other
+    set-1 DOF is held at zero (lower frame, z)."""
+    from csl_fem.fe.coupling import Follower, couple
+    plat = {b.name: b for b in bcs if isinstance(b, Platen)}
+    up, lo = ops["fe_upper"], ops["fe_lower"]
+    fol = [Follower(up.set1_select(component=1), plat["T"].nodes, 1, name="T"),
+           Follower(up.set1_select(component=0), plat["S"].nodes, 0, name="S")]
+    return [couple(model, up, "interface_y1", name="fe_upper", followers=fol, tie="fe_slaves"),
+            couple(model, lo, "interface_y0", name="fe_lower", tie="fe_slaves")]
 
 
 def extensometer(meso, size, base=65.0, tol=2.0, side=30.0):
@@ -144,23 +261,53 @@ def loading(path, v, t_end, force_scale=1.0):
 
 def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progress=False, damping=0.0,
              force_scale=1.0, checkpoint_every=None, resume=False, dt_estimate="bound", frame_model="sliding",
-             grip=None, dt_factor=0.9):
-    """One loading path; force_scale scales the held shear forces of paths 4 (ligament area ratio for the smoke plate)."""
+             grip=None, dt_factor=0.9, fe_ops=None):
+    """One loading path; force_scale scales the held shear forces of paths 4 (ligament area ratio for the smoke plate).
+
+    ``fe_ops``: the condensed FE blocks of the partial mode ({name: CondensedOperator}, :func:`condense_blocks`;
+    None: full lattice).  With FE blocks, ``dt_estimate="power"`` takes ω_max of the coupled elastic system by ARPACK
+    (csl_fem.fe.coupling.coupled_omega_max; the lattice power iteration knows no FE) with the same 5 % margin."""
     tension, shear, t_stop = loading(path, v, t_end, force_scale)
     bcs = frame_bcs(meso, size, tension, shear, frame_model, grip=GRIP if grip is None else grip)
     ck = os.path.join(out, "checkpoint.h5") if (out and (checkpoint_every or resume)) else None
+    providers, dt, sup, w_max = [], None, False, None
+    ext_base = EXT_BASE
+    if fe_ops:
+        from csl_fem.fe.coupling import coupled_omega_max
+        providers = fe_providers(model, fe_ops, bcs)
+        ext_base = EXT_BASE * size / 200.0      # the band (and its extensometer) scales with the plate
+        rows = None
+        for pv in providers:
+            pv.attach(model)
+            r = pv.stiffness_rows()
+            rows = r if rows is None else rows + r
+        dt_bound = model.critical_time_step(rows, method="bound")
+        if dt_estimate == "power":
+            w_max = coupled_omega_max(model, providers, seed=0)
+            dt = dt_factor * max(dt_bound, 2.0 / (1.05 * w_max))
+            sup = dt > dt_bound
+            dt_estimate = "bound"        # the solver's own check uses the bound; the step is given
     solver = ExplicitSolver(model, bcs, t_end=t_stop, damping=damping, output_every=output_every,
-                            monitors={"delta_T": extensometer(meso, size)}, out_dir=out, progress=progress,
-                            field_every=None, checkpoint_every=checkpoint_every if ck else None, checkpoint_path=ck,
-                            dt_estimate=dt_estimate, dt_factor=dt_factor)
+                            monitors={"delta_T": extensometer(meso, size, base=ext_base)}, out_dir=out,
+                            progress=progress, field_every=None, checkpoint_every=checkpoint_every if ck else None,
+                            checkpoint_path=ck, dt_estimate=dt_estimate, dt_factor=dt_factor, dt=dt,
+                            providers=providers, allow_supercritical=sup)
     res = solver.run(resume_from=ck if (resume and ck and os.path.exists(ck)) else None)
     h = res.history
     d = {"path": path, "frames": frame_model, "grip_mm": GRIP if grip is None else grip,
-         "n_steps": int(res.n_steps), "wall_s": res.wall_s, "dt_s": res.dt,
+         "n_steps": int(res.n_steps), "wall_s": res.wall_s, "dt_s": res.dt, "dt_critical_s": float(res.dt_critical),
          "energy_balance_error": res.energy_balance_error,
          "peak_T_kN": float(h["T_force"].max()) / 1e3, "peak_S_kN": float(h["S_force"].max()) / 1e3,
          "min_T_kN_post_peak": float(h["T_force"][np.argmax(h["T_force"]):].min()) / 1e3,
          "W_diss_N": float(h["W_diss_N"][-1]), "W_diss_T": float(h["W_diss_T"][-1])}
+    if fe_ops:
+        d["lattice"] = "partial"
+        d["omega_max_coupled"] = w_max
+        d["extensometer_base_mm"] = ext_base
+        d["fe"] = {pv.name: {"n1": int(pv.op.n1), "n3": int(pv.op.n3), "masters": int(pv.ties.master_ids.size),
+                             "lattice_face_coverage": float(pv.face_coverage), "slave_density": float(pv.slave_density),
+                             "condense_s": float(pv.op.info.get("time_total_s", 0.0)),
+                             "peak_energy_N_mm": float(np.max(h[f"{pv.name}_energy"]))} for pv in providers}
     main_force = h["S_force"] if (path == "shear" or path in PATH_RATIO and PATH_RATIO[path] <= 1) else h["T_force"]
     d["peak_reached"] = bool(np.argmax(main_force) < 0.95 * len(main_force))   # the peak is not the last point
     g = GRIP if grip is None else grip
@@ -168,6 +315,10 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
     yc = meso.contact_point[:, 1]
     near = (yc < g + FACE_ZONE) | (yc > size - g - FACE_ZONE)
     d["diss_frac_faces"] = float(diss[near].sum() / max(diss.sum(), 1e-300))
+    if fe_ops:   # share of the dissipated energy within FACE_ZONE of the band's faces toward the FE blocks
+        lo_b, hi_b = float(meso.x[:, 1].min()), float(meso.x[:, 1].max())
+        near_if = (yc < lo_b + FACE_ZONE) | (yc > hi_b - FACE_ZONE)
+        d["diss_frac_interfaces"] = float(diss[near_if].sum() / max(diss.sum(), 1e-300))
     if path in PATH_SHEAR:
         t2 = 0.4 * t_end
         held = h["time"] >= t2
@@ -214,6 +365,12 @@ def main(argv=None):
     ap.add_argument("--grip", type=float, default=None,
                     help=f"the frames hold every node within this depth (mm) of their faces (default {GRIP} = d_a/2: "
                          "the surface nodes and the outermost aggregates); 0 = surface nodes only")
+    ap.add_argument("--lattice", default="full", choices=LATTICE_MODES,
+                    help="lattice extent: the whole plate (full, default) or the band |y − mid| ≤ --band with "
+                         "condensed elastic FE blocks above and below (partial)")
+    ap.add_argument("--band", type=float, default=None,
+                    help=f"half-height H of the lattice band of --lattice partial, mm (default {BAND_DEFAULT:g} for the "
+                         f"200 mm plate, {BAND_DEFAULT_SMOKE:g} with --smoke); valid range: see band_range")
     a = ap.parse_args(argv)
     # under mpirun every rank runs the (deterministic) lattice loop and FE regions are condensed over COMM_WORLD;
     # only rank 0 writes files (csl_fem.parallel)
@@ -227,11 +384,24 @@ def main(argv=None):
     else:
         size, thick, nd = 200.0, 50.0, 25.0
         rate, t_end = a.rate or 10.0, a.t_end or 6.0e-3
+    band = None
+    if a.lattice == "partial":
+        band = a.band if a.band is not None else (BAND_DEFAULT_SMOKE if a.smoke else BAND_DEFAULT)
+        try:
+            check_band(band, size)
+        except ValueError as e:
+            ap.error(str(e))
+    elif a.band is not None:
+        ap.error(f"--band {a.band:g} mm applies to --lattice partial only (got --lattice {a.lattice})")
     t0 = time.perf_counter()
+    fe_ops = condense_blocks(fe_block_specs(size, thick, band, a.frames)) if band is not None else None
     rows = []
     for seed in seeds:
-        shape = nooru_mohamed_plate(size=size, thickness=thick, notch_depth=nd, notch_width=5.0)
-        meso = generate(shape, mix_for_d0(a.d0), options=GenerationOptions(seed=seed))
+        if band is None:
+            shape = nooru_mohamed_plate(size=size, thickness=thick, notch_depth=nd, notch_width=5.0)
+            meso = generate(shape, mix_for_d0(a.d0), options=GenerationOptions(seed=seed))
+        else:
+            meso = band_meso(size, thick, nd, band, mix_for_d0(a.d0), seed)
         model = build_model(meso, mass_scale=a.mass_scale)
         for p in paths:
             out = os.path.join(a.out, f"path_{p}_seed{seed}") if a.out else None
@@ -239,7 +409,7 @@ def main(argv=None):
             res, d = run_path(meso, model, size, p, rate, t_p, out=out, progress=a.progress, damping=a.damping,
                               force_scale=(size * thick) / (200.0 * 50.0), checkpoint_every=a.checkpoint_every,
                               resume=a.resume, dt_estimate=a.dt_estimate,
-                              frame_model=a.frames, grip=a.grip, dt_factor=a.dt_factor)
+                              frame_model=a.frames, grip=a.grip, dt_factor=a.dt_factor, fe_ops=fe_ops)
             d.update(seed=seed, n_struts=model.n_struts, t_end_s=t_p)
             rows.append(d)
             print(f"[nooru-mohamed] path {p:5s} seed {seed}: peak F_T = {d['peak_T_kN']:.2f} kN, peak F_S = "
@@ -256,7 +426,8 @@ def main(argv=None):
                 crack_png(meso, res, model, size, os.path.join(out, "crack.png"), f"path {p}, seed {seed}")
     summary = {"paths": paths, "seeds": seeds, "smoke": a.smoke, "frames": a.frames,
                "knobs": {"dt_factor": a.dt_factor, "dt_estimate": a.dt_estimate, "mass_scale": a.mass_scale,
-                         "d0_mm": a.d0, "rate_mm_s": rate, "damping_per_s": a.damping},
+                         "d0_mm": a.d0, "rate_mm_s": rate, "damping_per_s": a.damping, "lattice": a.lattice,
+                         "band_mm": band},
                "grip_mm": GRIP if a.grip is None else a.grip, "rate_mm_s": rate, "runs": rows,
                "wall_s": time.perf_counter() - t0, "n_struts": rows[0]["n_struts"] if rows else 0,
                "n_steps": int(sum(r["n_steps"] for r in rows)),

@@ -100,3 +100,64 @@ def test_smoke_paths_6_dilatancy(tmp_path):
     pk = {r["path"]: r["peak_T_kN"] for r in s["runs"]}
     assert pk["6a"] < pk["6c"]
     assert 1.0 < pk["6c"] * 1e3 / (75 * 25) < 4.0        # a tensile failure, as path 0
+
+
+# ------------------------------------------------------------------------------------------------ partial lattice
+@pytest.fixture(scope="module")
+def partial(tmp_path_factory):
+    d = tmp_path_factory.mktemp("nmp")
+    jp, jf = d / "partial.json", d / "full.json"
+    assert nm.main(["--smoke", "--lattice", "partial", "--path", "0", "4a", "--json", str(jp), "--out", str(d / "o")]) == 0
+    assert nm.main(["--smoke", "--path", "0", "--json", str(jf)]) == 0
+    return d, json.loads(jp.read_text()), json.loads(jf.read_text())
+
+
+def test_partial_smoke_runs_balanced_and_near_the_full_lattice(partial):
+    """Lattice band |y − 50| ≤ 27.5 mm + two condensed FE blocks (smoke plate): energy balance closed, tensile peak
+    within 12 % of the full-lattice smoke run (measured −5.6 % for seed 1, the 100 mm plate's coarse lattice has a
+    weak skin at the band faces, docs/validation_nooru_mohamed.md "Partial lattice"), FE part in the platen force."""
+    d, p, f = partial
+    assert p["knobs"]["lattice"] == "partial" and p["knobs"]["band_mm"] == nm.BAND_DEFAULT_SMOKE
+    assert f["knobs"]["lattice"] == "full" and f["knobs"]["band_mm"] is None
+    assert p["energy_balance_error"] < 1e-4
+    assert p["n_struts"] < 0.8 * f["n_struts"]
+    p0 = p["peak_loads_kN"]["0"]["peak_T_kN"]["mean"]
+    f0 = f["peak_loads_kN"]["0"]["peak_T_kN"]["mean"]
+    assert abs(p0 / f0 - 1) < 0.12
+    h = np.genfromtxt(d / "o" / "path_0_seed1" / "history.csv", delimiter=",", names=True)
+    k = int(np.argmax(h["T_force"]))
+    # the upper FE block follows platen T: most of F_T goes through its top face (and the platen reaction has it)
+    assert 0.5 < h["fe_upper_T_force"][k] / h["T_force"][k] <= 1.0
+    assert h["fe_upper_T_u"][k] == pytest.approx(h["T_disp"][k], rel=1e-9, abs=1e-12)
+
+
+def test_partial_smoke_load_control_and_switch(partial):
+    """Path 4a: the shear held under load control (platen S with the FE block's left face following it), then the
+    tension under displacement control after the switch of platen T; the held shear lowers the tension peak."""
+    d, p, _ = partial
+    r = [x for x in p["runs"] if x["path"] == "4a"][0]
+    assert r["held_shear_kN"] == pytest.approx(5.0 * 0.25, rel=0.02)
+    assert p["reductions"]["4a"]["mean"] > 0.0
+    h = np.genfromtxt(d / "o" / "path_4a_seed1" / "history.csv", delimiter=",", names=True)
+    held = h["time"] >= 0.4 * r["t_end_s"] / 1.4
+    assert np.all(np.abs(h["S_force"][held] / 1e3 - 1.25) < 0.05)
+    # F_S is carried by the lattice patch and the FE left face together (the FE part is not zero)
+    assert np.median(np.abs(h["fe_upper_S_force"][held])) > 0.05e3
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--band", "20"], "valid range 26.25 ≤ H ≤ 45 mm"),
+    (["--band", "48"], "valid range"),
+    (["--band", "nan"], "--band nan"),
+])
+def test_partial_bad_band(argv, match, capsys):
+    with pytest.raises(SystemExit):
+        nm.main(["--smoke", "--lattice", "partial", "--path", "0"] + argv)
+    err = capsys.readouterr().err
+    assert "--band" in err and match in err
+
+
+def test_band_only_with_partial(capsys):
+    with pytest.raises(SystemExit):
+        nm.main(["--smoke", "--path", "0", "--band", "30"])
+    assert "--lattice partial only" in capsys.readouterr().err

@@ -66,3 +66,15 @@ def test_nooru_mohamed_smoke_mpi_equals_serial(tmp_path):
     (s, _), (m, _) = res["serial"], res["mpi"]
     assert m["peak_loads_kN"]["0"]["peak_T_kN"]["mean"] == s["peak_loads_kN"]["0"]["peak_T_kN"]["mean"]
     assert m["n_steps"] == s["n_steps"]
+
+
+@pytest.mark.mpi
+def test_nooru_mohamed_partial_smoke_mpi_equals_serial(tmp_path):
+    """Partial lattice: the two FE blocks are condensed over 2 ranks (MUMPS), the lattice loop runs on both: the same
+    peak to the round-off of the distributed factorisation (asserted to 1e-6, as four-point shear)."""
+    res = _serial_and_mpi("nooru_mohamed.py", ["--path", "0", "--lattice", "partial"], tmp_path)
+    (s, _), (m, _) = res["serial"], res["mpi"]
+    assert m["knobs"]["lattice"] == "partial"
+    assert m["peak_loads_kN"]["0"]["peak_T_kN"]["mean"] == pytest.approx(s["peak_loads_kN"]["0"]["peak_T_kN"]["mean"],
+                                                                        rel=1e-6)
+    assert m["n_steps"] == s["n_steps"]

@@ -304,6 +304,8 @@ def _partition(region: FERegion, order: str):
     nodes3 = np.concatenate(n3_nodes)
     group3 = np.concatenate(n3_group)
     n1 = [region.group_nodes(name) for name in spec.kinematic_groups]
+    if n1 and getattr(spec, "kinematic_overlap", "error") == "interface":
+        n1 = [np.setdiff1d(nodes, nodes3) for nodes in n1]     # shared nodes stay on the interface (set 3)
     nodes1 = _sort_nodes(np.unique(np.concatenate(n1)) if n1 else np.zeros(0, np.int64), region.x, order)
     # membership bitmask of each set-1 node (bit g ↔ kinematic group g) and the set-1 DOFs (node position, component)
     member = np.zeros(nodes1.size, dtype=np.int64)

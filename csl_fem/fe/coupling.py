@@ -53,7 +53,7 @@ from csl_fem.fe.master_slave import (MasterSlaveTies, build_ties, master_stiffne
 from csl_fem.solver.explicit import ForceProvider
 
 __all__ = ["CondensedFERegion", "Follower", "LatticeSlaveFERegion", "couple", "InterfaceMismatchError", "lattice_stiffness", "lattice_mass_matrix",
-           "coupled_static_solution", "frequency_range", "face_mean", "planar_nodal_weights"]
+           "coupled_static_solution", "frequency_range", "coupled_omega_max", "face_mean", "planar_nodal_weights"]
 
 _COMP = "xyz"
 
@@ -581,7 +581,7 @@ class CondensedFERegion(ForceProvider):
         """U_3 = Φ u_M at the last ``forces`` call [mm], (n3_nodes, 3) (slave space: a view of the buffer)."""
         if self.space == "slave":
             return self._u3
-        return (self._Phi @ self._x).reshape(-1, 3)
+        return (self._Phi @ self._xi).reshape(-1, 3)
 
     @property
     def P3(self) -> np.ndarray:
@@ -1452,6 +1452,26 @@ def coupled_static_solution(model, providers=(), fixed=None, t: float = 0.0, val
     if return_fe:
         return u.reshape(-1, 6), [None] * len(providers)
     return u.reshape(-1, 6)
+
+
+def coupled_omega_max(model, providers=(), t: float = 0.0, tol: float = 1e-8, seed=None) -> float:
+    """Highest angular frequency [rad/s] of the free elastic lattice + condensed FE regions (FE-slave ties, followers
+    included: K = K_lattice + Σ Pmᵀ A Pm of :func:`_coupled_K`; ARPACK, as :func:`frequency_range` without its
+    shift-invert solve for ω_min).  No DOF is held, so it bounds the ω_max of the constrained loop from above
+    (a constraint only restricts the Rayleigh quotient); damage only lowers the stiffness.  The true critical step
+    of the central-difference scheme is 2/ω_max.  ``seed``: a fixed ARPACK start vector (reproducible to the last
+    bit, e.g. serial against MPI runs); None: ARPACK's random one."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+    K, _ = _coupled_K(model, list(providers), t)
+    Linv = np.zeros((model.n_nodes, 6, 6))
+    Linv[:, [0, 1, 2], [0, 1, 2]] = 1.0 / np.sqrt(model.mass)[:, None]
+    Linv[:, 3:, 3:] = np.linalg.inv(np.linalg.cholesky(model.inertia))
+    Li = sp.block_diag(list(Linv), format="csr")
+    Kt = (Li @ K @ Li.T).tocsr()
+    Kt = 0.5 * (Kt + Kt.T)
+    v0 = None if seed is None else np.random.default_rng(seed).standard_normal(Kt.shape[0])
+    return float(np.sqrt(spla.eigsh(Kt, k=1, which="LA", return_eigenvectors=False, tol=tol, v0=v0)[0]))
 
 
 def frequency_range(model, providers=(), fixed=None, t: float = 0.0, rigid_tol: float = 1e-8):

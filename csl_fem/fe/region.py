@@ -65,6 +65,9 @@ class ElasticRegionSpec:
             ``(group, components)`` pairs in the order of ``kinematic_groups``): e.g. ``{"top": (1, 2),
             "left": (0, 1, 2)}``.  A node in several kinematic groups prescribes the union of their components.
         builder_kwargs: keyword arguments of the builder, as a tuple of (name, value) pairs or a dict.
+        kinematic_overlap: what to do with a node that belongs to a kinematic group and to an interface group
+            (e.g. the edge a loaded side face shares with the interface face): ``"error"`` (default, raise) or
+            ``"interface"`` (the node stays in set 3 and follows the lattice; it leaves set 1).
     """
 
     name: str
@@ -76,6 +79,7 @@ class ElasticRegionSpec:
     kinematic_groups: typing.Tuple[str, ...] = ()
     kinematic_components: typing.Tuple[int, ...] = (0, 1, 2)
     builder_kwargs: typing.Tuple[typing.Tuple[str, typing.Any], ...] = ()
+    kinematic_overlap: str = "error"
 
     def __post_init__(self):
         def tup(v):
@@ -105,6 +109,9 @@ class ElasticRegionSpec:
             raise ValueError(f"{self.name}: nu must lie in (-1, 0.5), got {self.nu}")
         if self.density < 0:
             raise ValueError(f"{self.name}: density must be >= 0 [tonne/mm^3]")
+        if self.kinematic_overlap not in ("error", "interface"):
+            raise ValueError(f"{self.name}: kinematic_overlap = {self.kinematic_overlap!r} is invalid: use 'error' or "
+                             "'interface'")
         if not self.interface_groups:
             raise ValueError(f"{self.name}: at least one interface group (set 3) is required")
         for g, comps in (self.kinematic_components if self.per_group_components else (("all", self.kinematic_components),)):
