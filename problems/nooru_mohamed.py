@@ -29,10 +29,12 @@ P1, E = 35 GPa, ν = 0.19 as the four-point-shear FE ends), statically condensed
 the band faces y = mid ± H (eqs. (18)–(20)).  The frames act on the blocks as on the lattice: the set-1 DOFs of the
 blocks' glued faces (per-group components) are zero or *follow* the rigid platens T and S of the lattice
 (csl_fem.fe.coupling.Follower), so the platen reactions F_T, F_S and the load control of paths 4 include the FE part.
+The struts within ``--skin`` (default 5 mm = d_a/2) of the band faces stay elastic (:func:`interface_skin`): the
+lattice's artificial surface layer there would otherwise crack under the tension that crosses it.
 
 Run:
     python problems/nooru_mohamed.py --path 0 4a 4b --seeds 1 2 3 --out out/nm --json out/nm/summary.json
-    python problems/nooru_mohamed.py --path 0 --lattice partial --band 35 --dt-estimate power --json out/nm_p.json
+    python problems/nooru_mohamed.py --path 0 --lattice partial --band 50 --dt-estimate power --json out/nm_p.json
     python problems/nooru_mohamed.py --smoke --json /tmp/nm.json           # seconds (CI)
 """
 from __future__ import annotations
@@ -73,6 +75,7 @@ EXT_MARGIN = 10.0       # mm (= d_a, not scaled), band face to δ_T extensometer
 BAND_DEFAULT_SMOKE = 27.5   # mm, default H of the 100 mm smoke plate (25 = 50 × size/200 is below its minimum 26.25)
 FACE_ZONE = 10.0  # mm: diss_frac_faces = share of the dissipated energy within GRIP + FACE_ZONE of top/bottom
 GRIP = 5.0      # mm, depth of the glued skin the rigid frames hold: d_a/2 (docs/validation_nooru_mohamed.md)
+SKIN = 5.0      # mm, partial mode: struts with their contact point within this depth of a band face stay elastic (d_a/2)
 
 
 def frames(meso, size, band=12.5):
@@ -163,6 +166,20 @@ def band_meso(size, thick, notch_depth, band, mix, seed):
                                                   Notch("x1", notch_depth, band, 5.0, along="y")])
     shape = SubRegion(base, interfaces=("y0", "y1"), offset=(0.0, size / 2 - band, 0.0))
     return generate(shape, mix, options=GenerationOptions(seed=seed))
+
+
+def interface_skin(meso, size, band, depth=SKIN):
+    """(ns,) bool: the struts of the lattice band whose contact point lies within ``depth`` mm of a band face
+    y = mid ± band (the faces glued to the FE blocks). They are kept elastic in the partial mode
+    (``build_model(elastic_struts=...)``): the band's artificial surface layer (surface nodes, then a gap of about
+    d_a/2 before the first aggregates) is weaker than the bulk, and the whole tensile force crosses it — with it
+    free to crack, about half of path 0's dissipation went there and the peak was 4–6 % low
+    (docs/validation_nooru_mohamed.md "Partial lattice"). The same reasoning as the frames' grip (GRIP)."""
+    if not (np.isfinite(depth) and depth >= 0):
+        raise ValueError(f"--skin {depth!r} mm is invalid: it must be ≥ 0 (0 = no elastic skin)")
+    yc = meso.contact_point[:, 1]
+    mid = size / 2
+    return (yc < mid - band + depth) | (yc > mid + band - depth)
 
 
 def fe_block_specs(size, thick, band, frame_model="sliding", E=None, nu=None, lc=None, lc_interface=None):
@@ -368,6 +385,9 @@ def main(argv=None):
     ap.add_argument("--lattice", default="full", choices=LATTICE_MODES,
                     help="lattice extent: the whole plate (full, default) or the band |y − mid| ≤ --band with "
                          "condensed elastic FE blocks above and below (partial)")
+    ap.add_argument("--skin", type=float, default=None,
+                    help=f"partial: struts within this depth (mm) of the band faces glued to the FE blocks stay elastic "
+                         f"(default {SKIN:g} = d_a/2; 0 = none)")
     ap.add_argument("--band", type=float, default=None,
                     help=f"half-height H of the lattice band of --lattice partial, mm (default {BAND_DEFAULT:g} for the "
                          f"200 mm plate, {BAND_DEFAULT_SMOKE:g} with --smoke); valid range: see band_range")
@@ -393,6 +413,12 @@ def main(argv=None):
             ap.error(str(e))
     elif a.band is not None:
         ap.error(f"--band {a.band:g} mm applies to --lattice partial only (got --lattice {a.lattice})")
+    if a.skin is not None and a.lattice != "partial":
+        ap.error(f"--skin {a.skin:g} mm applies to --lattice partial only (got --lattice {a.lattice})")
+    skin_mm = (SKIN if a.skin is None else a.skin) if band is not None else None
+    if skin_mm is not None and not (np.isfinite(skin_mm) and 0 <= skin_mm < band - FRAME_BAND):
+        ap.error(f"--skin {skin_mm!r} mm is invalid: it must be ≥ 0 (0 = none) and below H − {FRAME_BAND:g} = "
+                 f"{band - FRAME_BAND:g} mm (the elastic skin must stay clear of the notch band)")
     t0 = time.perf_counter()
     fe_ops = condense_blocks(fe_block_specs(size, thick, band, a.frames)) if band is not None else None
     rows = []
@@ -402,7 +428,8 @@ def main(argv=None):
             meso = generate(shape, mix_for_d0(a.d0), options=GenerationOptions(seed=seed))
         else:
             meso = band_meso(size, thick, nd, band, mix_for_d0(a.d0), seed)
-        model = build_model(meso, mass_scale=a.mass_scale)
+        skin = interface_skin(meso, size, band, skin_mm) if (band is not None and skin_mm > 0) else None
+        model = build_model(meso, mass_scale=a.mass_scale, elastic_struts=skin)
         for p in paths:
             out = os.path.join(a.out, f"path_{p}_seed{seed}") if a.out else None
             t_p = a.t_end if a.t_end else t_end * PATH_DURATION.get(p, 1.0)
@@ -427,7 +454,7 @@ def main(argv=None):
     summary = {"paths": paths, "seeds": seeds, "smoke": a.smoke, "frames": a.frames,
                "knobs": {"dt_factor": a.dt_factor, "dt_estimate": a.dt_estimate, "mass_scale": a.mass_scale,
                          "d0_mm": a.d0, "rate_mm_s": rate, "damping_per_s": a.damping, "lattice": a.lattice,
-                         "band_mm": band},
+                         "band_mm": band, "skin_mm": skin_mm},
                "grip_mm": GRIP if a.grip is None else a.grip, "rate_mm_s": rate, "runs": rows,
                "wall_s": time.perf_counter() - t0, "n_struts": rows[0]["n_struts"] if rows else 0,
                "n_steps": int(sum(r["n_steps"] for r in rows)),

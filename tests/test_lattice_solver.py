@@ -414,3 +414,27 @@ def test_bytes_held_per_strut_within_target(cube):
     P = model.x[model.tets]
     np.testing.assert_allclose(np.einsum("tva,tvb->tab", P, g4), np.broadcast_to(np.eye(3), (len(P), 3, 3)),
                                atol=1e-12)                         # Σ_v x_v ⊗ ∇N_v = I (linear completeness)
+
+
+def test_elastic_struts_never_damage(cube):
+    """build_model(elastic_struts=mask): the masked struts follow σ = E ε (σ_T = αE ε_T) at strains far beyond the
+    elastic limit, with no damage and no dissipation; the others soften as usual. A bad mask is refused."""
+    from csl_fem.lattice.constitutive import state_fields
+    meso, _ = cube
+    mask = np.zeros(len(meso.struts), bool)
+    mask[::3] = True
+    model = build_model(meso, elastic_struts=mask)
+    U = np.zeros((model.n_nodes, 6))
+    U[:, :3] = model.x @ (np.array([[2e-3, 5e-4, 0], [5e-4, 1e-3, 0], [0, 0, -5e-4]]).T)   # ≈ 20× the elastic limit
+    S = model.new_state()
+    ForceEvaluator(model)(U, S)
+    f = state_fields(S, model.P, model.g)
+    eN = S[:, 0]
+    E = model.P[:, P_E]
+    np.testing.assert_allclose(f["sN"][mask], E[mask] * eN[mask], rtol=1e-12, atol=1e-12)
+    assert np.all(S[mask, 4] == 0.0)
+    assert np.abs(f["DN"][mask]).max() <= 1e-12 * np.abs(S[:, 5]).max() and np.abs(f["DT"][mask]).max() <= 1e-12 * np.abs(S[:, 5]).max()
+    assert np.count_nonzero(S[~mask, 4] > 0) > 0.5 * np.count_nonzero(~mask)        # the others are softening
+    assert np.all(np.isinf(model.strut_table()[mask, 4]))
+    with pytest.raises(ValueError, match="elastic_struts must be a bool mask"):
+        build_model(meso, elastic_struts=np.ones(3, bool))

@@ -113,17 +113,21 @@ def partial(tmp_path_factory):
 
 
 def test_partial_smoke_runs_balanced_and_near_the_full_lattice(partial):
-    """Lattice band |y − 50| ≤ 27.5 mm + two condensed FE blocks (smoke plate): energy balance closed, tensile peak
-    within 12 % of the full-lattice smoke run (measured −5.6 % for seed 1, the 100 mm plate's coarse lattice has a
-    weak skin at the band faces, docs/validation_nooru_mohamed.md "Partial lattice"), FE part in the platen force."""
+    """Lattice band |y − 50| ≤ 27.5 mm + two condensed FE blocks (smoke plate), elastic skin of 5 mm at the band
+    faces: energy balance closed, tensile peak within 5 % of the full-lattice smoke run (measured −1.7 % for seed 1;
+    −5.6 % without the skin, docs/validation_nooru_mohamed.md "Partial lattice"), the skin dissipates nothing and the
+    band faces' zone little, FE part in the platen force."""
     d, p, f = partial
     assert p["knobs"]["lattice"] == "partial" and p["knobs"]["band_mm"] == nm.BAND_DEFAULT_SMOKE
-    assert f["knobs"]["lattice"] == "full" and f["knobs"]["band_mm"] is None
+    assert p["knobs"]["skin_mm"] == nm.SKIN
+    assert f["knobs"]["lattice"] == "full" and f["knobs"]["band_mm"] is None and f["knobs"]["skin_mm"] is None
     assert p["energy_balance_error"] < 1e-4
     assert p["n_struts"] < 0.8 * f["n_struts"]
     p0 = p["peak_loads_kN"]["0"]["peak_T_kN"]["mean"]
     f0 = f["peak_loads_kN"]["0"]["peak_T_kN"]["mean"]
-    assert abs(p0 / f0 - 1) < 0.12
+    assert abs(p0 / f0 - 1) < 0.05
+    r0 = [x for x in p["runs"] if x["path"] == "0"][0]
+    assert r0["diss_frac_interfaces"] < 0.1
     h = np.genfromtxt(d / "o" / "path_0_seed1" / "history.csv", delimiter=",", names=True)
     k = int(np.argmax(h["T_force"]))
     # the upper FE block follows platen T: most of F_T goes through its top face (and the platen reaction has it)
@@ -155,6 +159,32 @@ def test_partial_bad_band(argv, match, capsys):
         nm.main(["--smoke", "--lattice", "partial", "--path", "0"] + argv)
     err = capsys.readouterr().err
     assert "--band" in err and match in err
+
+
+def test_partial_without_skin_cracks_along_the_band_faces(partial, tmp_path):
+    """--skin 0: the band's surface layer at the glued faces is free to crack — a large share of path 0's
+    dissipation goes there (smoke plate, seed 1: 10 % within 10 mm of the faces against 1 % with the skin; 49 % on
+    the 200 mm plate) and the peak is lower than with the skin."""
+    _, p, _ = partial
+    j = tmp_path / "noskin.json"
+    assert nm.main(["--smoke", "--lattice", "partial", "--path", "0", "--skin", "0", "--json", str(j)]) == 0
+    q = json.loads(j.read_text())
+    assert q["knobs"]["skin_mm"] == 0
+    r_skin = [x for x in p["runs"] if x["path"] == "0"][0]
+    r0 = q["runs"][0]
+    assert r0["diss_frac_interfaces"] > 3 * r_skin["diss_frac_interfaces"] and r0["diss_frac_interfaces"] > 0.05
+    assert r0["peak_T_kN"] < r_skin["peak_T_kN"]
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--lattice", "partial", "--skin", "-1"], "--skin -1"),
+    (["--lattice", "partial", "--skin", "20"], "below H"),
+    (["--skin", "5"], "--lattice partial only"),
+])
+def test_bad_skin(argv, match, capsys):
+    with pytest.raises(SystemExit):
+        nm.main(["--smoke", "--path", "0"] + argv)
+    assert match in capsys.readouterr().err
 
 
 def test_band_only_with_partial(capsys):

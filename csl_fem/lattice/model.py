@@ -16,7 +16,7 @@ import numpy as np
 from ..geometry.mesostructure import Mesostructure
 from . import kinematics as kin
 from .constitutive import NS, new_state
-from .material import NPK, CSLMaterial, P_E, global_constants, snapback_report, strut_constants
+from .material import NPK, CSLMaterial, P_E, P_SCALE, P_SS, P_ST, global_constants, snapback_report, strut_constants
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,7 +86,10 @@ class LatticeModel:
         """The full per-strut constants (ns, NP) of ``material.strut_constants`` (ℓ, K_s, strengths besides the
         kernel's columns), recomputed on demand — the model keeps only the NPK columns the kernel reads."""
         m = self.meso
-        return strut_constants(self.material, m.length, m.l_a, m.l_m)
+        T = strut_constants(self.material, m.length, m.l_a, m.l_m)
+        el = np.isinf(self.P[:, P_SCALE])                 # elastic_struts of build_model
+        T[el, P_SCALE] = T[el, P_ST] = T[el, P_SS] = np.inf
+        return T
 
     def omega_max_bound(self, extra_rows=None):
         """Upper bound of the highest angular frequency (rad/s) by Gershgorin on M⁻¹K, per node.
@@ -154,11 +157,21 @@ def _idx(a):
 
 
 def build_model(meso: Mesostructure, material: CSLMaterial | None = None, mass_scale: float = 1.0,
-                use_confinement: bool = True) -> LatticeModel:
-    """Precompute the lattice arrays for ``meso`` with ``material`` (default: paper Section 6)."""
+                use_confinement: bool = True, elastic_struts=None) -> LatticeModel:
+    """Precompute the lattice arrays for ``meso`` with ``material`` (default: paper Section 6).
+
+    elastic_struts: optional (ns,) bool mask of struts kept linear elastic (strength scale P_SCALE = +∞: the
+    boundary σ_b of eq. (10) is never reached, no damage, no dissipation) — e.g. the skin of a lattice glued to an
+    elastic FE region, whose artificial surface layer would otherwise be a weak plane (docs/fe_coupling.md).
+    """
     material = material or CSLMaterial()
     if not (np.isfinite(mass_scale) and mass_scale > 0):
         raise ValueError(f"mass_scale = {mass_scale!r} is invalid: it must be > 0")
+    if elastic_struts is not None:
+        elastic_struts = np.asarray(elastic_struts)
+        if elastic_struts.dtype != bool or elastic_struts.shape != (len(meso.struts),):
+            raise ValueError(f"elastic_struts must be a bool mask of shape ({len(meso.struts)},) (one entry per "
+                             f"strut), got dtype {elastic_struts.dtype} and shape {elastic_struts.shape}")
     x = np.ascontiguousarray(meso.x, dtype=float)
     struts = _idx(meso.struts)
     C = meso.contact_point
@@ -166,6 +179,9 @@ def build_model(meso: Mesostructure, material: CSLMaterial | None = None, mass_s
     frame_nl = np.ascontiguousarray(np.concatenate([meso.normal, meso.l_dir], axis=1))
     length = np.ascontiguousarray(meso.length)
     P, report = strut_constants(material, meso.length, meso.l_a, meso.l_m, return_report=True)
+    if elastic_struts is not None:
+        P[elastic_struts, P_SCALE] = np.inf
+        report = dict(report, n_elastic=int(elastic_struts.sum()))
     g = global_constants(material)
     tets = _idx(meso.tets)
     grads = kin.tet_gradients(x, tets)
