@@ -11,7 +11,9 @@ solver's instability message:
   mass scaling is a loading-rate change in disguise; stable, energy balance closed;
 * no damping: stable, zero damping work, energy balance closed;
 * coarsest d_0 (8 mm: sizes 8/10): fewer particles, stable;
-* smallest lattice zone (partial, a = 25 mm): stable, the lever still holds.
+* smallest lattice zone (partial, a = 25 mm): stable, the lever still holds;
+* Nooru-Mohamed (smoke plate): Δt factor 1.0, mass × 16, d_0 = 8 mm and the narrowest lattice band stable and close
+  to the base; Δt factor 1.2 refused.
 """
 import json
 import math
@@ -167,8 +169,10 @@ def test_nm_knob_extremes_stay_stable_and_close(tmp_path):
     fast = _nm(tmp_path, "--dt-estimate", "power", "--dt-factor", "1.0")      # the largest Δt the solver allows
     heavy = _nm(tmp_path, "--mass-scale", "16", "--rate", "10")                # ×16 mass at ¼ of the speed
     coarse = _nm(tmp_path, "--d0", "8")
+    lo, _ = __import__("nooru_mohamed").band_range(100.0)
+    narrow = _nm(tmp_path, "--dt-estimate", "power", "--lattice", "partial", "--band", str(lo))   # smallest band
     pk = lambda s: s["peak_loads_kN"]["0"]["peak_T_kN"]["mean"]   # noqa: E731
-    for s in (base, fast, heavy, coarse):
+    for s in (base, fast, heavy, coarse, narrow):
         assert s["runs"][0]["peak_reached"] and abs(s["energy_balance_error"]) < 1e-3
     assert fast["knobs"]["dt_factor"] == 1.0 and fast["n_steps"] < base["n_steps"]
     assert pk(fast) == pytest.approx(pk(base), rel=0.02)
@@ -176,6 +180,9 @@ def test_nm_knob_extremes_stay_stable_and_close(tmp_path):
     # soft start, whose duration is fixed in time (seen: −2.5 %)
     assert heavy["knobs"]["mass_scale"] == 16.0 and pk(heavy) == pytest.approx(pk(_nm(tmp_path)), rel=0.05)
     assert coarse["n_struts"] < base["n_struts"] and coarse["knobs"]["d0_mm"] == 8.0
+    # the narrowest lattice band (coupled ω_max for Δt, FE blocks following the frames): stable and within 5 %
+    assert narrow["knobs"]["band_mm"] == lo and narrow["n_struts"] < 0.7 * base["n_struts"]
+    assert pk(narrow) == pytest.approx(pk(base), rel=0.05)
 
 
 def test_nm_dt_factor_above_one_is_refused(tmp_path):
