@@ -12,8 +12,8 @@ solver's instability message:
 * no damping: stable, zero damping work, energy balance closed;
 * coarsest d_0 (8 mm: sizes 8/10): fewer particles, stable;
 * smallest lattice zone (partial, a = 25 mm): stable, the lever still holds;
-* Nooru-Mohamed (smoke plate): Δt factor 1.0, mass × 16, d_0 = 8 mm and the narrowest lattice band stable and close
-  to the base; Δt factor 1.2 refused.
+* Nooru-Mohamed (smoke plate): Δt factor 1.0, mass × 16, d_0 = 8 mm, the narrowest lattice band, twice the rate and
+  the heaviest damping of the table stable and close to the base; Δt factor 1.2 refused.
 """
 import json
 import math
@@ -171,8 +171,10 @@ def test_nm_knob_extremes_stay_stable_and_close(tmp_path):
     coarse = _nm(tmp_path, "--d0", "8")
     lo, _ = __import__("nooru_mohamed").band_range(100.0)
     narrow = _nm(tmp_path, "--dt-estimate", "power", "--lattice", "partial", "--band", str(lo))   # smallest band
+    rapid = _nm(tmp_path, "--dt-estimate", "power", "--rate", "80")           # twice the smoke rate (table: 2×)
+    damped = _nm(tmp_path, "--dt-estimate", "power", "--damping", "8000")     # the table's heaviest damping
     pk = lambda s: s["peak_loads_kN"]["0"]["peak_T_kN"]["mean"]   # noqa: E731
-    for s in (base, fast, heavy, coarse, narrow):
+    for s in (base, fast, heavy, coarse, narrow, rapid, damped):
         assert s["runs"][0]["peak_reached"] and abs(s["energy_balance_error"]) < 1e-3
     assert fast["knobs"]["dt_factor"] == 1.0 and fast["n_steps"] < base["n_steps"]
     assert pk(fast) == pytest.approx(pk(base), rel=0.02)
@@ -183,6 +185,8 @@ def test_nm_knob_extremes_stay_stable_and_close(tmp_path):
     # the narrowest lattice band (coupled ω_max for Δt, FE blocks following the frames): stable and within 5 %
     assert narrow["knobs"]["band_mm"] == lo and narrow["n_struts"] < 0.7 * base["n_struts"]
     assert pk(narrow) == pytest.approx(pk(base), rel=0.05)
+    assert rapid["knobs"]["rate_mm_s"] == 80.0 and pk(rapid) == pytest.approx(pk(base), rel=0.05)
+    assert damped["knobs"]["damping_per_s"] == 8000.0 and pk(damped) == pytest.approx(pk(base), rel=0.05)
 
 
 def test_nm_dt_factor_above_one_is_refused(tmp_path):
