@@ -450,7 +450,8 @@ def main(argv=None):
                              "δ_S [µm]", "F_S [kN]", f"Nooru-Mohamed path {p}, seed {seed}")
                 plots.energies(os.path.join(out, "energies.png"), h, h["time"] * 1e3, "time [ms]",
                                f"Nooru-Mohamed path {p}, seed {seed}")
-                crack_png(meso, res, model, size, os.path.join(out, "crack.png"), f"path {p}, seed {seed}")
+                crack_png(meso, res, model, size, os.path.join(out, "crack.png"), f"path {p}, seed {seed}"
+                          + (f" (lattice band ±{band:g} mm)" if band is not None else ""))
     summary = {"paths": paths, "seeds": seeds, "smoke": a.smoke, "frames": a.frames,
                "knobs": {"dt_factor": a.dt_factor, "dt_estimate": a.dt_estimate, "mass_scale": a.mass_scale,
                          "d0_mm": a.d0, "rate_mm_s": rate, "damping_per_s": a.damping, "lattice": a.lattice,
