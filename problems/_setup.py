@@ -53,10 +53,11 @@ def pin_rigid_modes(model, nodes, axis, name="pin"):
     return [Fixed([i0], (b, c), name=f"{name}0"), Fixed([i1], (c,), name=f"{name}1")]
 
 
-def platen_pair(model, bottom, top, axis, history_top, lateral="fixed", rotation="locked"):
-    """A fixed bottom platen and a displacement-controlled top platen (+ rigid-mode pins if frictionless)."""
-    bcs = [Platen.displacement(bottom, axis, 0.0, lateral=lateral, rotation=rotation, name="bot"),
-           Platen.displacement(top, axis, history_top, lateral=lateral, rotation=rotation, name="top")]
+def platen_pair(model, bottom, top, axis, history_top, lateral="fixed", rotation="locked", mu=None):
+    """A fixed bottom platen and a displacement-controlled top platen (+ rigid-mode pins if frictionless);
+    lateral="friction" with the Coulomb coefficient ``mu``."""
+    bcs = [Platen.displacement(bottom, axis, 0.0, lateral=lateral, rotation=rotation, name="bot", mu=mu),
+           Platen.displacement(top, axis, history_top, lateral=lateral, rotation=rotation, name="top", mu=mu)]
     if lateral == "free":
         bcs += pin_rigid_modes(model, bottom, axis)
     return bcs

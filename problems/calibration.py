@@ -209,19 +209,23 @@ def run_elastic(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True
 
 
 def run_compression(seed, cfg, material, mass_scale=1.0, rate=None, lateral="fixed", confinement=True,
-                    solver_dir=None, **_):
+                    solver_dir=None, mu=None, **_):
     Lx, Ly, Lz = cfg["size"]
     meso, model, tb = su.build(Box((Lx, Ly, Lz)), seed, material, mass_scale, confinement)
     v = float(rate or cfg["rate"])
     transit = Lz / su.wave_speed(material, mass_scale)
     hist_top, t_end = velocity_programme([(-v, -cfg["d_max"])], transit, cfg["ramp_transits"])
-    bcs = su.platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral=lateral)
+    bcs = su.platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral=lateral,
+                         mu=mu if lateral == "friction" else None)
     res = ExplicitSolver(model, bcs, t_end, output_every=100, out_dir=solver_dir).run()
     h = res.history
     delta, F = su.platen_curve(h)
     A = Lx * Ly
     k, Fp, dp = su.peak(delta, F, sign=-1.0)
-    out = {"seed": seed, "lateral": lateral, "f_c_MPa": Fp / A, "peak_force_N": Fp, "peak_disp_mm": dp,
+    fric = {}
+    if lateral == "friction":
+        fric = {"mu": float(mu), "friction_work_Nmm": float(h["bot_friction_work"][-1] + h["top_friction_work"][-1])}
+    out = {"seed": seed, "lateral": lateral, **fric, "f_c_MPa": Fp / A, "peak_force_N": Fp, "peak_disp_mm": dp,
            "peak_strain": dp / Lz, "rate_mm_per_s": v, "strain_rate_per_s": v / Lz,
            "F_end_over_peak": float(-F[-1] / Fp), "d_max_mm": cfg["d_max"],
            **_quasi_static(h, k, h["time"][k], transit), **_common(res, model, meso, tb)}
@@ -430,7 +434,7 @@ def replot(json_path, out, figures=None, tag=None):
                   curves, title + (f" [{tag}]" if tag else ""), test)
 
 
-def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both", rate_check=False,
+def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both", mu=None, rate_check=False,
         strength_function=None, material_overrides=(), no_confinement=False, out=None, figures=None,
         json_path=None, argv=None, verbose=True, tag=None, **cfg_overrides):
     """Run one calibration test on the given seeds; returns the summary dict (also written to json_path)."""
@@ -448,7 +452,7 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
             label = f"seed {s}" + (f", lateral={var}" if var else "")
             name = f"{test}_seed{s}" + (f"_{var}" if var else "")
             o, cv = runner(int(s), cfg, material, mass_scale=mass_scale, rate=rate, lateral=var or "fixed",
-                           confinement=not no_confinement,
+                           confinement=not no_confinement, mu=mu,
                            solver_dir=os.path.join(out, "runs", name) if out else None)
             per_seed.append(o)
             curves.append((label, cv))
@@ -465,7 +469,7 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
         for var in variants:
             name = f"{test}_seed{seeds[0]}" + (f"_{var}" if var else "") + "_halfrate"
             o2, cv2 = runner(int(seeds[0]), cfg, material, mass_scale=mass_scale, rate=v / 2,
-                             lateral=var or "fixed", confinement=not no_confinement,
+                             lateral=var or "fixed", confinement=not no_confinement, mu=mu,
                              solver_dir=os.path.join(out, "runs", name) if out else None)
             key = PAPER[test]["key"]
             o1 = next(p for p in per_seed if p["seed"] == int(seeds[0]) and p.get("lateral") == o2.get("lateral"))
@@ -514,13 +518,19 @@ def summarise(test, per_seed, variants, cfg, material, smoke, mass_scale, rate, 
     if test == "compression":
         glued = [r for r in per_seed if r["lateral"] == "fixed"]
         free = [r for r in per_seed if r["lateral"] == "free"]
+        fric = [r for r in per_seed if r["lateral"] == "friction"]
+        if fric:
+            add("f_c_friction_MPa", fric, "f_c_MPa")
+            add("peak_strain_friction", fric, "peak_strain")
+            if not glued:
+                mean["f_c_MPa"], std["f_c_MPa"] = mean["f_c_friction_MPa"], std["f_c_friction_MPa"]
         if glued:
             add("f_c_MPa", glued, "f_c_MPa")
             add("peak_strain", glued, "peak_strain")
         if free:
             add("f_c_frictionless_MPa", free, "f_c_MPa")
             add("peak_strain_frictionless", free, "peak_strain")
-            if not glued:
+            if not glued and not fric:
                 mean["f_c_MPa"], std["f_c_MPa"] = mean["f_c_frictionless_MPa"], std["f_c_frictionless_MPa"]
     else:
         add(key, per_seed, key)
@@ -563,8 +573,11 @@ def main(argv=None):
     ap.add_argument("--mass-scale", type=float, default=1.0, help="density multiplier (default 1)")
     ap.add_argument("--rate", type=float, help="platen speed, mm/s (default per test; see FULL/SMOKE)")
     ap.add_argument("--rate-check", action="store_true", help="rerun the first seed at half the rate")
-    ap.add_argument("--lateral", choices=("fixed", "free", "both"), default="both",
-                    help="compression platens: glued (fixed), frictionless (free) or both (default)")
+    ap.add_argument("--lateral", choices=("fixed", "free", "both", "friction"), default="both",
+                    help="compression platens: glued (fixed), frictionless (free), both (default), or Coulomb "
+                         "friction with --mu")
+    ap.add_argument("--mu", type=float, default=None,
+                    help="friction coefficient of --lateral friction (≥ 0)")
     ap.add_argument("--strength-function", choices=("hyperbola_cap", "ldpm_parabola"),
                     help="CSLMaterial.strength_function (default: the material's default)")
     ap.add_argument("--material", nargs="*", default=(), metavar="KEY=VALUE",
@@ -593,7 +606,12 @@ def main(argv=None):
         over["size"] = (cfg["size"][0], cfg["size"][1], a.length)
     # under mpirun every rank runs the (deterministic, lattice-only) job; only rank 0 writes and prints
     from csl_fem.parallel import is_root, root_only
-    s = run(a.test, seeds=seeds, smoke=a.smoke, mass_scale=a.mass_scale, rate=a.rate, lateral=a.lateral,
+    if (a.lateral == "friction") != (a.mu is not None):
+        raise SystemExit(f"--mu {a.mu!r} and --lateral {a.lateral}: --lateral friction needs --mu (≥ 0), and --mu "
+                         "applies to --lateral friction only")
+    if a.mu is not None and not (np.isfinite(a.mu) and a.mu >= 0):
+        raise SystemExit(f"--mu {a.mu!r} is invalid: the friction coefficient must be ≥ 0")
+    s = run(a.test, seeds=seeds, smoke=a.smoke, mass_scale=a.mass_scale, rate=a.rate, lateral=a.lateral, mu=a.mu,
             rate_check=a.rate_check, strength_function=a.strength_function, material_overrides=a.material,
             no_confinement=a.no_confinement, out=root_only(a.out), figures=root_only(a.figures),
             json_path=root_only(a.json), argv=argv, tag=a.tag, verbose=is_root(), **over)

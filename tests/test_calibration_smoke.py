@@ -101,6 +101,29 @@ def test_compression(smoke):
     assert glued["transits_to_peak"] > 20 and glued["Ek_over_Wint_at_peak"] < 0.02
 
 
+def test_compression_with_coulomb_friction_platens(smoke):
+    """Coulomb-friction platens bracket f_c between the frictionless and the glued platens and it grows with μ;
+    the friction dissipates (negative work), the energy balance stays closed."""
+    c = smoke["compression"]
+    glued = [r for r in c["per_seed"] if r["lateral"] == "fixed"][0]["f_c_MPa"]
+    free = [r for r in c["per_seed"] if r["lateral"] == "free"][0]["f_c_MPa"]
+    runs = [cal.run("compression", seeds=[1], smoke=True, lateral="friction", mu=mu, verbose=False)
+            for mu in (0.1, 0.4)]
+    fc = [r["mean"]["f_c_friction_MPa"] for r in runs]
+    assert free < fc[0] < fc[1] < glued
+    for r, mu in zip(runs, (0.1, 0.4)):
+        row = r["per_seed"][0]
+        assert row["lateral"] == "friction" and row["mu"] == mu and row["friction_work_Nmm"] < 0
+        assert r["energy_balance_error"] < 1e-6
+
+
+def test_friction_option_needs_mu(capsys):
+    with pytest.raises(SystemExit, match="--lateral friction needs --mu"):
+        cal.main(["--test", "compression", "--smoke", "--lateral", "friction"])
+    with pytest.raises(SystemExit, match="friction coefficient must be ≥ 0"):
+        cal.main(["--test", "compression", "--smoke", "--lateral", "friction", "--mu", "-1"])
+
+
 def test_tension(smoke):
     r = smoke["tension"]["per_seed"][0]
     assert 0.8 < r["f_t_MPa"] < 4.0

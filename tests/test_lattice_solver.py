@@ -438,3 +438,47 @@ def test_elastic_struts_never_damage(cube):
     assert np.all(np.isinf(model.strut_table()[mask, 4]))
     with pytest.raises(ValueError, match="elastic_struts must be a bool mask"):
         build_model(meso, elastic_struts=np.ones(3, bool))
+
+
+@pytest.mark.parametrize("ratio", [0.5, 1.6])
+def test_coulomb_friction_platens_stick_and_slip(cube, ratio):
+    """A cube pressed between two rotation-locked platens with Coulomb friction μ (bottom held, top under a load-
+    controlled normal force N) and pushed sideways by a mass-weighted force H on its interior nodes. Capacity 2μN:
+    at H = 0.5 × 2μN it sticks (the platens' friction forces balance H, the centre barely moves); at H = 1.6 × 2μN it
+    slides, the friction forces stay at their limit 2μN and their work is −2μN × the slip (energy balance closed:
+    the friction dissipation is part of W_ext)."""
+    meso, model = cube
+    bot, top = meso.nodes_on("z0"), meso.nodes_on("z1")
+    interior = np.setdiff1d(np.arange(model.n_nodes), np.union1d(bot, top))
+    mu, N = 0.3, 8.0e3                                          # N: 5 MPa on the 40 × 40 mm face (elastic)
+    H = ratio * 2 * mu * N
+    t1, t2, t_end = 4e-5, 8e-5, 1.6e-4                          # normal force ramp, lateral ramp, hold
+    w = model.mass[interior] / model.mass[interior].sum()
+    bcs = [Platen.displacement(bot, 2, 0.0, lateral="friction", mu=mu, name="bot"),
+           Platen.load(top, 2, PiecewiseLinear((0, t1), (0, -N)), lateral="friction", mu=mu, name="top"),
+           Load(interior, 0, PiecewiseLinear((0, t1, t2), (0, 0, H)), weights=w, name="push")]
+    res = ExplicitSolver(model, bcs, t_end=t_end, output_every=20, damping=2e4).run()
+    h = res.history
+    assert abs(res.energy_balance_error) < 1e-6
+    Fx = h["bot_lateral_force_0"] + h["top_lateral_force_0"]
+    late = h["time"] > t2 + 0.5 * (t_end - t2)
+    M = model.mass.sum()
+    ux = res.U[:, 0] @ model.mass / M
+    if ratio < 1:
+        np.testing.assert_allclose(Fx[late], -H, rtol=0.03)     # the friction forces hold the push
+        assert abs(ux) < 2e-3                                   # elastic shear (+ micro-slip at the face edges)
+        assert np.abs(res.U[bot, 0]).max() < 5e-3               # the face stays put (slip case: 0.05 mm)
+    else:
+        assert np.mean(Fx[late]) == pytest.approx(-2 * mu * N, rel=0.03)   # full slip: friction at its limit
+        assert np.all(np.abs(res.U[bot, 0]) > 0.5 * ux) and ux > 0.02     # the whole face slides
+        Wf = h["bot_friction_work"][-1] + h["top_friction_work"][-1]
+        assert Wf < 0 and Wf == pytest.approx(-2 * mu * N * ux, rel=0.05)  # work of μN over the slip
+
+
+def test_friction_platen_bad_input():
+    with pytest.raises(ValueError, match="mu"):
+        Platen.displacement(np.arange(3), 2, 0.0, lateral="friction")
+    with pytest.raises(ValueError, match="mu"):
+        Platen.displacement(np.arange(3), 2, 0.0, lateral="friction", mu=-0.1)
+    with pytest.raises(ValueError, match="lateral='friction'"):
+        Platen.displacement(np.arange(3), 2, 0.0, lateral="fixed", mu=0.2)

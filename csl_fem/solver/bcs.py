@@ -5,7 +5,7 @@
 * :class:`Load` — an external force history F(t) (N) spread over nodes with weights.
 * :class:`Platen` — a rigid, massless loading platen glued to a set of nodes, acting along one axis, under
   displacement or load control (switchable during the run), with locked or free rotation about the two
-  in-plane axes (eqs. 16–17), and lateral DOFs fixed (glued) or free (frictionless).
+  in-plane axes (eqs. 16–17), and lateral DOFs fixed (glued), free (frictionless) or with Coulomb friction.
 
 DOF numbering per node: 0, 1, 2 = u_x, u_y, u_z; 3, 4, 5 = θ_x, θ_y, θ_z.
 """
@@ -100,8 +100,12 @@ class Platen:
         load control imposes the total force F(t) the platen applies to the specimen along +axis.
     rotation : "locked" (all glued nodes move by δ along the axis) or "free" (the platen rotates about the two
         in-plane axes through ``pivot`` so that the reaction moments vanish, eqs. 16–17).
-    lateral : "fixed" (glued: in-plane translations held) or "free" (frictionless).
+    lateral : "fixed" (glued: in-plane translations held), "free" (frictionless) or "friction" (Coulomb friction
+        with coefficient ``mu``, node by node: a node sticks while the in-plane force needed to hold it is at most
+        μ times its compressive normal reaction, otherwise it slides under the force μN opposing the motion; no
+        lateral force under tension — the specimen may then slide freely).
     pivot : in-plane point the rotation is measured about (default: the mass centroid of the nodes).
+    mu : friction coefficient (≥ 0) of ``lateral="friction"``.
     """
     nodes: np.ndarray
     axis: int
@@ -110,6 +114,7 @@ class Platen:
     lateral: str = "fixed"
     pivot: tuple | None = None
     name: str = "platen"
+    mu: float | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "nodes", _nodes(self.nodes, f"Platen '{self.name}'"))
@@ -117,8 +122,16 @@ class Platen:
             raise ValueError(f"Platen '{self.name}': axis = {self.axis!r} is invalid: use 0, 1 or 2")
         if self.rotation not in ("locked", "free"):
             raise ValueError(f"Platen '{self.name}': rotation = '{self.rotation}' is invalid: use 'locked' or 'free'")
-        if self.lateral not in ("fixed", "free"):
-            raise ValueError(f"Platen '{self.name}': lateral = '{self.lateral}' is invalid: use 'fixed' or 'free'")
+        if self.lateral not in ("fixed", "free", "friction"):
+            raise ValueError(f"Platen '{self.name}': lateral = '{self.lateral}' is invalid: use 'fixed', 'free' or "
+                             "'friction' (with mu)")
+        if self.lateral == "friction":
+            if self.mu is None or not (np.isfinite(self.mu) and self.mu >= 0):
+                raise ValueError(f"Platen '{self.name}': mu = {self.mu!r} is invalid: lateral='friction' needs a "
+                                 "friction coefficient mu ≥ 0")
+        elif self.mu is not None:
+            raise ValueError(f"Platen '{self.name}': mu = {self.mu!r} is given but lateral = '{self.lateral}': "
+                             "use lateral='friction'")
         sch = tuple(self.schedule) if not isinstance(self.schedule, Segment) else (self.schedule,)
         if not sch or sch[0].start != 0.0 or any(b.start <= a.start for a, b in zip(sch, sch[1:])):
             raise ValueError(f"Platen '{self.name}': the schedule must start at t = 0 with increasing start times")

@@ -107,6 +107,11 @@ class PlatenState:
     seg_offset: float = 0.0  # δ at the start of the current displacement segment
     _qd: float = 0.0         # platen velocity δ̇^{n+1/2}
     _qw: np.ndarray = field(default_factory=lambda: np.zeros(2))  # platen angular velocity
+    # Coulomb friction (lateral="friction"): flat indices of the lateral DOFs, face side (+1 / −1 per node),
+    # and the friction work done on the specimen so far (≤ 0; part of W_ext)
+    fric_idx: np.ndarray | None = None
+    fric_side: np.ndarray | None = None
+    friction_work: float = 0.0
 
 
 @dataclass
@@ -256,10 +261,11 @@ class ExplicitSolver:
                     raise ValueError(f"Platen '{bc.name}': node index {bc.nodes.max()} ≥ number of nodes {n}")
                 names.append(bc.name)
                 claim(bc.nodes, (bc.axis,), len(names) - 1, f"Platen '{bc.name}'")
-                if bc.lateral == "fixed":
+                lat = [d for d in range(3) if d != bc.axis]
+                if bc.lateral in ("fixed", "friction"):
                     names.append(bc.name + ":lateral")
-                    lat = [d for d in range(3) if d != bc.axis]
                     claim(bc.nodes, lat, len(names) - 1, f"Platen '{bc.name}'")
+                if bc.lateral == "fixed":
                     self.fixed.append(Fixed(bc.nodes, lat, name=bc.name + ":lateral"))
                 a = bc.axis
                 b, c = (a + 1) % 3, (a + 2) % 3
@@ -274,7 +280,13 @@ class ExplicitSolver:
                     if np.linalg.cond(G) > 1e12:
                         raise ValueError(f"Platen '{bc.name}': its nodes are (nearly) collinear, a free rotation is "
                                          "undetermined; use rotation='locked'")
-                self.platens.append(PlatenState(bc, bc.nodes, phi, mJ))
+                ps = PlatenState(bc, bc.nodes, phi, mJ)
+                if bc.lateral == "friction":
+                    # which face: the platen's nodes lie on the specimen's max (+1) or min (−1) side along the axis
+                    side = 1.0 if xJ[:, a].mean() > self.m.x[:, a].mean() else -1.0
+                    ps.fric_idx = integ.dofs_flat(bc.nodes, lat)
+                    ps.fric_side = np.full(len(bc.nodes), side)
+                self.platens.append(ps)
             elif isinstance(bc, (Fixed, Prescribed)):
                 if bc.nodes.max() >= n:
                     raise ValueError(f"'{bc.name}': node index {bc.nodes.max()} ≥ number of nodes {n}")
@@ -291,6 +303,7 @@ class ExplicitSolver:
                 raise ValueError(f"Load '{ld.name}': DOF {ld.dof} of node {i} is also kinematically prescribed "
                                  f"by '{names[owner[i, ld.dof]]}': a DOF is either load- or displacement-controlled")
         self.constrained = owner >= 0
+        self._friction = [ps for ps in self.platens if ps.fric_idx is not None]
 
     # ------------------------------------------------------------------------------------------
     def _external(self, t, out):
@@ -404,10 +417,15 @@ class ExplicitSolver:
                     Vflat[idx] = (float(bc.history(t + dt)) - float(bc.history(t))) / dt
                 for ps in self.platens:
                     self._platen_step(ps, t, F, Fext, a, b, Vn, R)
+                    if ps.fric_idx is not None:
+                        integ.friction_update(ps.nodes, ps.platen.axis, ps.fric_side, float(ps.platen.mu), mass,
+                                              self.V, Vn, F, Fext, a, b)
                 integ.reactions(con_idx, Mdof_con, Vn, self.V, F, Fext, a, b, R)
                 # work of loads and reactions: first half with the previous increment
                 w_half = integ.dot_at(con_idx, R, dU_prev) + integ.dot_at(load_idx, Fext, dU_prev)
                 W_ext += 0.5 * w_half
+                for ps in self._friction:
+                    ps.friction_work += 0.5 * integ.dot_at(ps.fric_idx, R, dU_prev)
                 if self.C > 0 and step > 0:
                     # damping work over t_{n−1} → t_n consistent with the product-form kinetic energy:
                     # (CΔt/4) V^{n−1/2}ᵀ M (V^{n−3/2} + 2 V^{n−1/2} + V^{n+1/2}); the start-up half step
@@ -436,6 +454,11 @@ class ExplicitSolver:
                         row[f"{nm}_moment_c"] = ps.moment[1]
                         row[f"{nm}_rot_b"] = ps.theta[0]
                         row[f"{nm}_rot_c"] = ps.theta[1]
+                        if ps.fric_idx is not None:
+                            lat = [d for d in range(3) if d != ps.platen.axis]
+                            for d in lat:
+                                row[f"{nm}_lateral_force_{d}"] = float(R[ps.nodes, d].sum())
+                            row[f"{nm}_friction_work"] = ps.friction_work
                     for pv in self.providers:
                         row.update(pv.record())
                     for nm, fn in self.monitors.items():
@@ -468,6 +491,8 @@ class ExplicitSolver:
                     break
                 integ.advance(self.U, Vn, dt, dU)
                 W_ext += 0.5 * (integ.dot_at(con_idx, R, dU) + integ.dot_at(load_idx, Fext, dU))
+                for ps in self._friction:
+                    ps.friction_work += 0.5 * integ.dot_at(ps.fric_idx, R, dU)
                 dU_prev, dU = dU, dU_prev
                 if self.C > 0:
                     np.copyto(Vold, self.V)
@@ -566,6 +591,7 @@ def _save_checkpoint(path, solver, step, loop, hist, fields):
             g.attrs["seg_index"] = ps.seg_index
             g.attrs["seg_offset"] = ps.seg_offset
             g.attrs["qd"] = ps._qd
+            g.attrs["friction_work"] = ps.friction_work
             g.create_dataset("theta", data=ps.theta)
             g.create_dataset("moment", data=ps.moment)
             g.create_dataset("qw", data=ps._qw)
@@ -609,6 +635,7 @@ def _load_checkpoint(path, solver):
             ps.seg_index = int(g.attrs["seg_index"])
             ps.seg_offset = float(g.attrs["seg_offset"])
             ps._qd = float(g.attrs["qd"])
+            ps.friction_work = float(g.attrs.get("friction_work", 0.0))
             ps.theta = g["theta"][()]
             ps.moment = g["moment"][()]
             ps._qw = g["qw"][()]

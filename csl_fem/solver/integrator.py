@@ -4,6 +4,8 @@ Units: N, mm, s, tonne.
 """
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -93,3 +95,34 @@ def dofs_flat(nodes, dofs):
     """Flat indices (node*6 + dof) of a node set × DOF tuple."""
     nodes = np.asarray(nodes, dtype=np.int64)
     return (nodes[:, None] * 6 + np.asarray(dofs, dtype=np.int64)[None, :]).ravel()
+
+
+@numba.njit(**_JIT)
+def friction_update(nodes, ax, side, mu, mass, V, Vn, F, Fext, a, b):
+    """Coulomb friction of a platen's glued nodes (``Platen(lateral="friction")``), after the platen's normal
+    velocities Vn[:, ax] are set (eq. 15). Per node J: the normal reaction R_N = m(Vn − aV)/b − F_ext + F along
+    ``ax``; N = max(−side·R_N, 0) its compressive part (``side`` = +1 on the specimen's max-coordinate face, −1 on
+    its min face); the stick reaction of the two in-plane DOFs R_s = m(0 − aV)/b − F_ext + F. If |R_s| ≤ μN the
+    node sticks (Vn = 0), else it slides with the friction force R_f = μN R_s/|R_s| (the direction that opposes
+    the motion): Vn = aV + b(F_ext − F + R_f)/m. The solver's reaction formula then returns R_s or R_f for these
+    DOFs, so the friction work enters W_ext."""
+    b1 = (ax + 1) % 3
+    b2 = (ax + 2) % 3
+    for k in range(nodes.shape[0]):
+        J = nodes[k]
+        m = mass[J]
+        RN = m * (Vn[J, ax] - a * V[J, ax]) / b - Fext[J, ax] + F[J, ax]
+        N = -side[k] * RN
+        if N < 0.0:
+            N = 0.0
+        r1 = -m * a * V[J, b1] / b - Fext[J, b1] + F[J, b1]
+        r2 = -m * a * V[J, b2] / b - Fext[J, b2] + F[J, b2]
+        rs = math.sqrt(r1 * r1 + r2 * r2)
+        lim = mu * N
+        if rs <= lim:
+            Vn[J, b1] = 0.0
+            Vn[J, b2] = 0.0
+        else:
+            s = lim / rs
+            Vn[J, b1] = a * V[J, b1] + b * (Fext[J, b1] - F[J, b1] + s * r1) / m
+            Vn[J, b2] = a * V[J, b2] + b * (Fext[J, b2] - F[J, b2] + s * r2) / m
