@@ -13,7 +13,8 @@ elastic      E and ν of a 100 mm cube in uniaxial compression at a strain of 1e
              (d) the affine (Voigt) estimate of the lattice.
 compression  100 mm cube between rigid platens (rotation locked) under displacement control;
              f_c = peak force / 100². Glued (lateral = fixed, the steel platens of the experiment, no
-             anti-friction layer) and frictionless (lateral = free).
+             anti-friction layer) and frictionless (lateral = free); or Coulomb friction
+             (``--lateral friction --mu μ``, node-by-node stick/slip).
 tension      prism 100 × 100 × 200 mm (length 200 mm along z), glued platens with locked rotation;
              f_t = peak force / 100².
 fracture     notched cylinder Ø100 × 200 mm, circumferential notch 10 mm deep × 3 mm wide at mid-height
