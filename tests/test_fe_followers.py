@@ -165,6 +165,20 @@ def test_follower_direct_solve_and_rigid_translation(band, block):
     assert np.allclose(F[nm, 0], w[np.isin(plat, nm)] * PS, rtol=1e-9, atol=1e-12 * scale)
     # P_3 balances P_1 (massless region): Σ P_3 + Σ P_1 = 0
     assert np.abs(pv.P3.sum(axis=0) + np.array([PS, PT, f[d1][comp == 2].sum()])).max() < 1e-9 * scale
+    # the per-step call makes no interface-sized temporaries (peak traced memory below 4 kB over 200 calls; the
+    # smallest of three loops: NumPy's dot(out=) leaves small cyclic garbage the GC frees at its own moments).
+    # The follower gather/scatter are Numba kernels over preallocated CSR arrays (no temporaries at all).
+    import tracemalloc
+    for k in range(3):
+        pv.forces(U, 1e-6 * k)
+    peaks = []
+    for rep in range(3):
+        tracemalloc.start()
+        for k in range(200):
+            pv.forces(U, 1e-5 + 1e-7 * k)
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    assert min(peaks) < 4096, f"forces() with followers allocated {min(peaks)} bytes over 200 calls"
 
     # rigid translation: every set-1 DOF follows (x, y, z followers), the lattice translates by c
     op_all = condense(FERegion(_block_spec("upa", comps={"loaded": (0, 1, 2), "left": (0, 1, 2)},

@@ -303,14 +303,23 @@ class CondensedFERegion(ForceProvider):
                     raise ValueError(f"FE region '{self.name}': follower '{f.name}' names lattice node "
                                      f"{int(f.nodes.max())}, the model has {model.n_nodes}")
                 f.set_mass_weights(model.mass)
+        self._set_fw()
+
+    def _set_fw(self):
+        """(flat DOFs, weights) per follower, and the same flattened (CSR over followers) for the step kernels."""
         self._fw = [(f.flat_dofs, f.weights) for f in self.followers]
+        self._fw_dofs = np.ascontiguousarray(np.concatenate([fd for fd, _ in self._fw] + [np.zeros(0, np.int64)]),
+                                             dtype=np.int64)
+        self._fw_w = np.ascontiguousarray(np.concatenate([w for _, w in self._fw] + [np.zeros(0)]), dtype=float)
+        self._fw_ptr = np.zeros(len(self._fw) + 1, dtype=np.int64)
+        np.cumsum([fd.size for fd, _ in self._fw], out=self._fw_ptr[1:])
 
     def _need_weights(self):
         if any(f.weights is None for f in self.followers):
             raise RuntimeError(f"FE region '{self.name}': the follower weights are not set: give the lattice model "
                                "(couple(model, ...) or attach(model); the solver does it) or explicit weights")
         if len(getattr(self, "_fw", ())) != len(self.followers):
-            self._fw = [(f.flat_dofs, f.weights) for f in self.followers]
+            self._set_fw()
 
     def attach(self, model) -> None:
         """Take the follower weights (nodal masses) from the lattice model (called by the solver)."""
@@ -434,9 +443,7 @@ class CondensedFERegion(ForceProvider):
         fol = self.followers
         if fol:
             self._need_weights()
-            Uf = U.reshape(-1)
-            for j, (fd, w) in enumerate(self._fw):
-                self._xf[j] = w @ Uf[fd]                           # u_f = Σ w_i U[n_i, c]
+            _fol_gather(U.reshape(-1), self._fw_dofs, self._fw_w, self._fw_ptr, self._xf)   # u_f = Σ w_i U[n_i, c]
         if slave:
             slave_displacements(ties, U, out=self._u3)
         else:
@@ -451,8 +458,7 @@ class CondensedFERegion(ForceProvider):
         else:
             self._Fflat[self._cols] = self._pxi
         if fol:
-            for j, (fd, w) in enumerate(self._fw):
-                self._Fflat[fd] += w * self._pxf[j]               # w_i P_f back to the platen nodes
+            _fol_scatter(self._Fflat, self._fw_dofs, self._fw_w, self._fw_ptr, self._pxf)   # w_i P_f to the nodes
         return F
 
     def _evaluate(self, t, first):
@@ -730,12 +736,32 @@ def _kin_kernel(M, va, vb, mL, sa, sb):  # pragma: no cover
     return 0.5 * e
 
 
+def _fol_gather_kernel(Uf, dofs, w, ptr, xf):
+    """u_f = Σ_i w_i U.flat[dof_i] for each follower f (CSR ptr over followers)."""
+    for j in range(ptr.size - 1):
+        a = 0.0
+        for k in range(ptr[j], ptr[j + 1]):
+            a += w[k] * Uf[dofs[k]]
+        xf[j] = a
+
+
+def _fol_scatter_kernel(Ff, dofs, w, ptr, pf):
+    """F.flat[dof_i] += w_i P_f: the follower force back to its platen nodes (the transpose of the gather)."""
+    for j in range(ptr.size - 1):
+        p = pf[j]
+        for k in range(ptr[j], ptr[j + 1]):
+            Ff[dofs[k]] += w[k] * p
+
+
 if _HAVE_NUMBA:  # pragma: no branch
     import numba as _nb
     _reverse_step = _nb.njit(cache=True)(_reverse_step_kernel)
     _kin_fn = _nb.njit(cache=True)(_kin_kernel)
+    _fol_gather = _nb.njit(cache=True)(_fol_gather_kernel)
+    _fol_scatter = _nb.njit(cache=True)(_fol_scatter_kernel)
 else:  # pragma: no cover
     _reverse_step, _kin_fn = _reverse_step_kernel, _kin_kernel
+    _fol_gather, _fol_scatter = _fol_gather_kernel, _fol_scatter_kernel
 
 
 class LatticeSlaveFERegion(CondensedFERegion):
