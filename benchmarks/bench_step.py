@@ -525,11 +525,10 @@ def worker(case, threads, steps, repeat, numpy_steps, verify_steps, cache_dir, n
         out["verify_law"] = nps.verify_law(model.P, model.g)
     out["bytes_touched"] = bytes_accounting(model, fe, len(model.st_idx))
     sol = make_solver(U0, S0, 1)
-    # run()'s node work arrays for this scene (no force providers, no damping): Fext, R, Vn, dU, dU_prev
-    # (+ Ftot with providers, + V^{n−3/2} with damping; explicit.ExplicitSolver.run)
-    n_work = 5 + (1 if sol.providers else 0) + (1 if sol.C > 0 else 0)
-    solver_arrays = {"U": sol.U.nbytes, "V": sol.V.nbytes, "S": sol.S.nbytes,
-                     "run_temporaries": n_work * n * 6 * 8}
+    # run()'s node work arrays for this scene (ExplicitSolver.work_arrays: no force providers, no damping → Fext, R,
+    # Vn, dU, dU_prev)
+    work = sum(a.nbytes for a in sol.work_arrays().values() if a is not None)
+    solver_arrays = {"U": sol.U.nbytes, "V": sol.V.nbytes, "S": sol.S.nbytes, "run_temporaries": work}
     out["bytes_held"] = bytes_held(model, fe, solver_arrays)
     import resource
     out["peak_rss_MiB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

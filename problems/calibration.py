@@ -607,6 +607,9 @@ def main(argv=None):
         over["size"] = (cfg["size"][0], cfg["size"][1], a.length)
     # under mpirun every rank runs the (deterministic, lattice-only) job; only rank 0 writes and prints
     from csl_fem.parallel import is_root, root_only
+    if a.lateral == "friction" and a.test != "compression":
+        raise SystemExit(f"--lateral friction applies to --test compression only (the other tests use glued platens); "
+                         f"got --test {a.test}")
     if (a.lateral == "friction") != (a.mu is not None):
         raise SystemExit(f"--mu {a.mu!r} and --lateral {a.lateral}: --lateral friction needs --mu (≥ 0), and --mu "
                          "applies to --lateral friction only")

@@ -300,6 +300,9 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
             rows = r if rows is None else rows + r
         dt_bound = model.critical_time_step(rows, method="bound")
         if dt_estimate == "power":
+            if not (0 < dt_factor <= 1.0):   # the explicit step below bypasses the solver's own dt_factor check
+                raise ValueError(f"dt_factor = {dt_factor!r} is invalid: it must be in (0, 1] (fraction of the "
+                                 "estimated critical step)")
             w_max = coupled_omega_max(model, providers, seed=0)
             dt = dt_factor * max(dt_bound, 2.0 / (1.05 * w_max))
             sup = dt > dt_bound
@@ -331,7 +334,8 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
     diss = strut_fields(model, res.S)["dissipated"]
     yc = meso.contact_point[:, 1]
     near = (yc < g + FACE_ZONE) | (yc > size - g - FACE_ZONE)
-    d["diss_frac_faces"] = float(diss[near].sum() / max(diss.sum(), 1e-300))
+    # (partial mode: the top/bottom faces are FE, the zone holds no struts — reported as None)
+    d["diss_frac_faces"] = float(diss[near].sum() / max(diss.sum(), 1e-300)) if not fe_ops else None
     if fe_ops:   # share of the dissipated energy within FACE_ZONE of the band's faces toward the FE blocks
         lo_b, hi_b = float(meso.x[:, 1].min()), float(meso.x[:, 1].max())
         near_if = (yc < lo_b + FACE_ZONE) | (yc > hi_b - FACE_ZONE)

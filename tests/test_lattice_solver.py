@@ -366,25 +366,40 @@ def test_power_estimate_of_the_critical_step(cube):
         model.critical_time_step(method="exact")
 
 
-def test_checkpoint_resume_gives_the_uninterrupted_result(cube, tmp_path):
+@pytest.mark.parametrize("variant", ["glued_damped", "friction_undamped"])
+def test_checkpoint_resume_gives_the_uninterrupted_result(cube, tmp_path, variant):
+    """Resume from an HDF5 checkpoint = the uninterrupted run, bit for bit: glued platens with damping (V^{n−3/2}
+    stored), and Coulomb-friction platens in compression without damping (no V^{n−3/2}; the friction work restored)."""
     meso, model = cube
+    fric = variant == "friction_undamped"
 
-    def solver(**kw):
+    def solver(damping=None, **kw):
         bot, top = meso.nodes_on("z0"), meso.nodes_on("z1")
-        hist = PiecewiseLinear.soft_ramp(80.0, 1e-3, 5e-5)  # mm/s: into softening within the run
-        bcs = [Platen.displacement(bot, 2, 0.0, name="bot"), Platen.displacement(top, 2, hist, rotation="free", name="top")]
-        return ExplicitSolver(model, bcs, t_end=3e-4, damping=1e4, output_every=25, **kw)
+        v = -80.0 if fric else 80.0
+        hist = PiecewiseLinear.soft_ramp(v, 1e-3, 5e-5)  # mm/s: into softening within the run
+        lat = dict(lateral="friction", mu=0.2) if fric else {}
+        bcs = [Platen.displacement(bot, 2, 0.0, name="bot", **lat),
+               Platen.displacement(top, 2, hist, rotation="free", name="top", **lat)]
+        C = (0.0 if fric else 1e4) if damping is None else damping
+        return ExplicitSolver(model, bcs, t_end=3e-4, damping=C, output_every=25, **kw)
 
     ref = solver().run()
+    if fric:
+        # (this fast, undamped compression closes its balance to ≈ 3e-5 with glued platens as well)
+        assert ref.history["top_friction_work"][-1] < 0 and abs(ref.energy_balance_error) < 1e-4
     ck = tmp_path / "ck.h5"
     part = solver(out_dir=str(tmp_path / "a"), checkpoint_path=str(ck), checkpoint_every=100).run(max_steps=333)
     assert not part.completed and ck.exists()
     res = solver(out_dir=str(tmp_path / "a"), checkpoint_path=str(ck)).run(resume_from=str(ck))
     assert res.completed
     assert np.array_equal(res.U, ref.U) and np.array_equal(res.S, ref.S)
-    for k in ("time", "top_force", "top_rot_b", "W_ext", "W_diss_N", "W_damp", "energy_error"):
+    keys = ("time", "top_force", "top_rot_b", "W_ext", "W_diss_N", "W_damp", "energy_error")
+    for k in keys + (("top_friction_work", "bot_lateral_force_0") if fric else ()):
         assert np.array_equal(res.history[k], ref.history[k]), k
-    assert ref.history["W_diss_N"][-1] > 0  # the run did damage the specimen
+    assert ref.history["W_diss_N" if not fric else "W_diss_T"][-1] > 0  # the run did damage the specimen
+    if fric:   # a checkpoint written without damping cannot be resumed with damping: a clear message
+        with pytest.raises(ValueError, match="without damping"):
+            solver(damping=1e3).run(resume_from=str(ck))
     lines = (tmp_path / "a" / "history.csv").read_text().strip().splitlines()
     assert len(lines) == len(ref.history["time"]) + 1
     other = ExplicitSolver(model, [], t_end=1e-5)
@@ -399,11 +414,18 @@ def test_bytes_held_per_strut_within_target(cube):
     and the tetrahedron gradients as ∇N_1..∇N_3; both give the same bits as the full arrays (checked)."""
     from dataclasses import fields
     meso, model = cube
-    fe = ForceEvaluator(model)
     ns, n = model.n_struts, model.n_nodes
+    bcs = [Platen.displacement(meso.nodes_on("z0"), 2, 0.0, name="b"),
+           Platen.displacement(meso.nodes_on("z1"), 2, PiecewiseLinear((0, 1e-3), (0, 1e-3)), name="t")]
+    sol = ExplicitSolver(model, bcs, t_end=1e-6)
+    fe = sol.fe
     own = sum(getattr(model, f.name).nbytes for f in fields(model) if isinstance(getattr(model, f.name), np.ndarray))
     buf = fe.tet_eps.nbytes + fe.traction.nbytes + fe.lam.nbytes + fe.F.nbytes
-    state = model.new_state().nbytes + 2 * n * 6 * 8 + 5 * n * 6 * 8
+    work = sum(a.nbytes for a in sol.work_arrays().values() if a is not None)
+    assert work == 5 * n * 6 * 8                                   # no providers, no damping: 5 node arrays
+    assert sum(a.nbytes for a in ExplicitSolver(model, bcs, t_end=1e-6, damping=10.0).work_arrays().values()
+               if a is not None) == 6 * n * 6 * 8                  # + V^{n−3/2} with damping
+    state = sol.S.nbytes + sol.U.nbytes + sol.V.nbytes + work
     per = (own + buf + state) / ns
     assert per <= 500.0, f"{per:.0f} B/strut held"
     # the derived arrays the step does not hold are the meso-structure's exact values

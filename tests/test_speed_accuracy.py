@@ -189,7 +189,11 @@ def test_nm_knob_extremes_stay_stable_and_close(tmp_path):
     assert damped["knobs"]["damping_per_s"] == 8000.0 and pk(damped) == pytest.approx(pk(base), rel=0.05)
 
 
-def test_nm_dt_factor_above_one_is_refused(tmp_path):
+@pytest.mark.parametrize("extra", [[], ["--lattice", "partial"]])
+def test_nm_dt_factor_above_one_is_refused(tmp_path, extra):
+    """Refused in both lattice modes (the partial mode forms its Δt from the coupled ω_max itself)."""
     import nooru_mohamed as nm
     with pytest.raises(ValueError, match="dt_factor"):
-        nm.main(["--smoke", "--path", "0", "--dt-factor", "1.2"])
+        nm.main(["--smoke", "--path", "0", "--dt-estimate", "power", "--dt-factor", "1.2"] + extra)
+    with pytest.raises(ValueError, match="dt_factor"):
+        nm.main(["--smoke", "--path", "0", "--dt-factor", "1.2"] + extra)

@@ -1128,7 +1128,8 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
             raise ValueError("followers (set-1 DOFs following lattice platens) need the FE-slave tie: use "
                              "tie='fe_slaves' or 'auto'")
         tie = "fe_slaves"
-    model = meso if (hasattr(meso, "k_rows") and hasattr(meso, "mass")) else None
+    from csl_fem.lattice.model import LatticeModel
+    model = meso if isinstance(meso, LatticeModel) else None
     meso = getattr(meso, "meso", meso)
     if isinstance(spec_or_region, CondensedOperator):
         op = spec_or_region

@@ -328,6 +328,15 @@ class ExplicitSolver:
         Ek = integ.kinetic(Va, Va if Vb is None else Vb, m.mass, m.inertia)
         return W_N, W_T, D_N, D_T, Ek
 
+    def work_arrays(self) -> dict:
+        """The node work arrays ``run()`` holds during the loop (fresh, zeroed; V^{n−3/2} = a copy of V), only those
+        the scene uses: F_ext, R (reactions), V^{n+1/2}, ΔU and its previous value always; the total force with
+        force providers; V^{n−3/2} with damping (its work). ``None`` / empty for the others."""
+        n = self.m.n_nodes
+        z = lambda: np.zeros((n, 6))  # noqa: E731
+        return {"Fext": z(), "Ftot": z() if self.providers else None, "R": z(), "Vn": z(), "dU": z(),
+                "dU_prev": z(), "Vold": self.V.copy() if self.C > 0 else np.zeros((0, 6))}
+
     def run(self, resume_from=None, max_steps=None) -> Result:
         """Integrate to t_end (or for at most ``max_steps`` steps of this call) and return the :class:`Result`.
 
@@ -351,14 +360,8 @@ class ExplicitSolver:
         pres_idx = [integ.dofs_flat(bc.nodes, bc.dofs) for bc in self.prescribed]
         load_idx = (np.unique(np.concatenate([integ.dofs_flat(ld.nodes, (ld.dof,)) for ld in self.loads]))
                     if self.loads else np.zeros(0, dtype=np.int64))
-        # node work arrays: only those the scene uses (Ftot with force providers, V^{n−3/2} with damping)
-        Fext = np.zeros((n, 6))
-        Ftot = np.zeros((n, 6)) if self.providers else None
-        R = np.zeros((n, 6))
-        Vn = np.zeros((n, 6))
-        dU = np.zeros((n, 6))
-        dU_prev = np.zeros((n, 6))
-        Vold = self.V.copy() if self.C > 0 else np.zeros((0, 6))  # V^{n−3/2}, for the damping work
+        wa = self.work_arrays()
+        Fext, Ftot, R, Vn, dU, dU_prev, Vold = (wa[k] for k in ("Fext", "Ftot", "R", "Vn", "dU", "dU_prev", "Vold"))
         E0 = integ.kinetic(self.V, self.V, mass, m.inertia)
         W_ext = 0.0
         W_damp = 0.0
@@ -625,6 +628,9 @@ def _load_checkpoint(path, solver):
                              "another version of csl-fem and cannot be resumed")
         for k in ("U", "V", "S"):
             np.copyto(getattr(solver, k), f[k][()])
+        if solver.C > 0 and f["Vold"].shape != solver.V.shape:
+            raise ValueError(f"checkpoint {path} was written without damping (no V^(n-3/2) stored): resume it with "
+                             f"the damping it was run with (C = 0), not C = {solver.C:g} 1/s")
         out = {"step": int(f.attrs["step"]), "dU_prev": f["dU_prev"][()], "Vold": f["Vold"][()]}
         for k in ("W_ext", "W_damp", "e_scale", "E0"):
             out[k] = float(f.attrs[k])
