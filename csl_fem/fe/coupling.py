@@ -271,13 +271,12 @@ class CondensedFERegion(ForceProvider):
                 raise ValueError(f"FE region '{name}': a set-1 DOF follows two platens (follower '{f.name}')")
             taken[f.dofs] = True
             flat.append(f.flat_dofs)
-        if flat:
-            allf = np.concatenate(flat)
-            if np.unique(allf).size != allf.size:
-                raise ValueError(f"FE region '{name}': two followers act on the same lattice DOF")
-            self._fol_flat = allf
-        else:
-            self._fol_flat = np.zeros(0, dtype=np.int64)
+        # the followers' lattice DOFs, flattened (CSR over the followers) for the step kernels; weights come later
+        self._fw_dofs = np.ascontiguousarray(np.concatenate(flat + [np.zeros(0, np.int64)]), dtype=np.int64)
+        if np.unique(self._fw_dofs).size != self._fw_dofs.size:
+            raise ValueError(f"FE region '{name}': two followers act on the same lattice DOF")
+        self._fw_ptr = np.zeros(len(fol) + 1, dtype=np.int64)
+        np.cumsum([f.nodes.size for f in fol], out=self._fw_ptr[1:])
         self.followers = fol
         p = np.flatnonzero(~taken)
         self._p = p
@@ -306,13 +305,9 @@ class CondensedFERegion(ForceProvider):
         self._set_fw()
 
     def _set_fw(self):
-        """(flat DOFs, weights) per follower, and the same flattened (CSR over followers) for the step kernels."""
+        """(flat DOFs, weights) per follower, and the weights flattened in the order of ``_fw_dofs``."""
         self._fw = [(f.flat_dofs, f.weights) for f in self.followers]
-        self._fw_dofs = np.ascontiguousarray(np.concatenate([fd for fd, _ in self._fw] + [np.zeros(0, np.int64)]),
-                                             dtype=np.int64)
         self._fw_w = np.ascontiguousarray(np.concatenate([w for _, w in self._fw] + [np.zeros(0)]), dtype=float)
-        self._fw_ptr = np.zeros(len(self._fw) + 1, dtype=np.int64)
-        np.cumsum([fd.size for fd, _ in self._fw], out=self._fw_ptr[1:])
 
     def _need_weights(self):
         if any(f.weights is None for f in self.followers):
@@ -451,7 +446,7 @@ class CondensedFERegion(ForceProvider):
         self._evaluate(t, first)
         F = self._F
         if fol:
-            self._Fflat[self._fol_flat] = 0.0
+            self._Fflat[self._fw_dofs] = 0.0
         if slave:
             F[self._mids, :3] = 0.0
             scatter_to_masters(ties, self._P3v, F, 1.0)

@@ -107,10 +107,10 @@ class PlatenState:
     seg_offset: float = 0.0  # δ at the start of the current displacement segment
     _qd: float = 0.0         # platen velocity δ̇^{n+1/2}
     _qw: np.ndarray = field(default_factory=lambda: np.zeros(2))  # platen angular velocity
-    # Coulomb friction (lateral="friction"): flat indices of the lateral DOFs, face side (+1 / −1 per node),
-    # and the friction work done on the specimen so far (≤ 0; part of W_ext)
+    # Coulomb friction (lateral="friction"): flat indices of the lateral DOFs, face side (+1: the specimen's
+    # max-coordinate face along the axis, −1: its min face), and the friction work so far (≤ 0; part of W_ext)
     fric_idx: np.ndarray | None = None
-    fric_side: np.ndarray | None = None
+    fric_side: float = 0.0
     friction_work: float = 0.0
 
 
@@ -285,7 +285,7 @@ class ExplicitSolver:
                     # which face: the platen's nodes lie on the specimen's max (+1) or min (−1) side along the axis
                     side = 1.0 if xJ[:, a].mean() > self.m.x[:, a].mean() else -1.0
                     ps.fric_idx = integ.dofs_flat(bc.nodes, lat)
-                    ps.fric_side = np.full(len(bc.nodes), side)
+                    ps.fric_side = side
                 self.platens.append(ps)
             elif isinstance(bc, (Fixed, Prescribed)):
                 if bc.nodes.max() >= n:

@@ -101,8 +101,8 @@ def dofs_flat(nodes, dofs):
 def friction_update(nodes, ax, side, mu, mass, V, Vn, F, Fext, a, b):
     """Coulomb friction of a platen's glued nodes (``Platen(lateral="friction")``), after the platen's normal
     velocities Vn[:, ax] are set (eq. 15). Per node J: the normal reaction R_N = m(Vn − aV)/b − F_ext + F along
-    ``ax``; N = max(−side·R_N, 0) its compressive part (``side`` = +1 on the specimen's max-coordinate face, −1 on
-    its min face); the stick reaction of the two in-plane DOFs R_s = m(0 − aV)/b − F_ext + F. If |R_s| ≤ μN the
+    ``ax``; N = max(−side·R_N, 0) its compressive part (``side`` = +1 for a platen on the specimen's max-coordinate
+    face, −1 on its min face); the stick reaction of the two in-plane DOFs R_s = m(0 − aV)/b − F_ext + F. If |R_s| ≤ μN the
     node sticks (Vn = 0), else it slides with the friction force R_f = μN R_s/|R_s| (the direction that opposes
     the motion): Vn = aV + b(F_ext − F + R_f)/m. The solver's reaction formula then returns R_s or R_f for these
     DOFs, so the friction work enters W_ext."""
@@ -112,7 +112,7 @@ def friction_update(nodes, ax, side, mu, mass, V, Vn, F, Fext, a, b):
         J = nodes[k]
         m = mass[J]
         RN = m * (Vn[J, ax] - a * V[J, ax]) / b - Fext[J, ax] + F[J, ax]
-        N = -side[k] * RN
+        N = -side * RN
         if N < 0.0:
             N = 0.0
         r1 = -m * a * V[J, b1] / b - Fext[J, b1] + F[J, b1]
