@@ -127,6 +127,8 @@ class Result:
     wall_s: float
     out_dir: str | None = None
     completed: bool = True
+    #: why the run ended: "t_end", "max_steps", or the message of the ``stop_when`` criterion that ended it
+    stopped_by: str = "t_end"
 
     @property
     def energy_balance_error(self) -> float:
@@ -163,6 +165,9 @@ class ExplicitSolver:
     out_dir : directory for history.csv / history.npz / fields (None: in memory only).
     checkpoint_every, checkpoint_path : write an HDF5 checkpoint (h5py) every so many steps; ``run(resume_from=…)``
         continues from it to the same result as an uninterrupted run.
+    stop_when : optional callable(row) → str or None, evaluated at every history record with the record (a dict of
+        the history columns); a non-empty string ends the run after that record (``Result.stopped_by`` holds it),
+        e.g. a post-peak drop criterion (csl_fem.scene).
     blowup_tol : energy-balance error that counts as an instability.
     allow_supercritical : skip the Δt check (only for testing the runtime detector).
     """
@@ -170,8 +175,9 @@ class ExplicitSolver:
     def __init__(self, model: LatticeModel, bcs, t_end, dt=None, dt_factor=0.9, damping=0.0, output_every=100,
                  field_every=None, initial_velocity=None, providers=(), monitors=None, dt_estimate="bound", out_dir=None,
                  checkpoint_every=None, checkpoint_path=None,
-                 blowup_tol=0.5, allow_supercritical=False, progress=False):
+                 blowup_tol=0.5, allow_supercritical=False, progress=False, stop_when=None):
         self.m = model
+        self.stop_when = stop_when
         self.providers = list(providers)
         self.monitors = dict(monitors or {})
         if checkpoint_every is not None and (int(checkpoint_every) < 1 or not checkpoint_path):
@@ -389,6 +395,7 @@ class ExplicitSolver:
             bar = tqdm(total=self.n_steps, initial=first_step, unit="step", mininterval=1.0)
         t = 0.0
         completed = True
+        stopped_by = None
         try:
             for step in range(first_step, self.n_steps + 1):
                 t = step * dt
@@ -470,6 +477,10 @@ class ExplicitSolver:
                         for d in bc.dofs:
                             row[f"{bc.name}_reaction_{d}"] = float(R[bc.nodes, d].sum())
                     hist.append(row)
+                    if self.stop_when is not None and stopped_by is None:
+                        stopped_by = self.stop_when(row)
+                        if stopped_by:
+                            last = True
                     if fields is not None and (step % self.field_every == 0 or last):
                         fields.write(t, self.U, self.S)
                     # instability: NaN; or physical energy (kinetic from the mean velocity + elastic) above what
@@ -523,7 +534,8 @@ class ExplicitSolver:
                 hist.close()
         wall = time.perf_counter() - t0
         return Result(history=hist.arrays(), U=self.U, V=self.V, S=self.S, dt=dt, dt_critical=self.dt_crit,
-                      n_steps=self.n_steps, wall_s=wall, out_dir=self.out_dir, completed=completed)
+                      n_steps=self.n_steps, wall_s=wall, out_dir=self.out_dir, completed=completed,
+                      stopped_by=stopped_by or ("t_end" if completed else "max_steps"))
 
     # ------------------------------------------------------------------------------------------
     def _platen_step(self, ps: PlatenState, t, F, Fext, a, b, Vn, R):
