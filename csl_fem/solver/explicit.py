@@ -26,7 +26,6 @@ above it is refused. During the run a NaN, or an energy balance error above ``bl
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -35,62 +34,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..lattice.constitutive import state_fields
+from ..io import checkpoint as ckpt
 from ..lattice.model import ForceEvaluator, LatticeModel
 from . import integrator as integ
 from .bcs import Fixed, Load, Platen, Prescribed
+from .provider import ForceProvider  # noqa: F401  (re-exported: the protocol lives in solver/provider.py)
 
 
 class InstabilityError(RuntimeError):
     """The explicit integration became unstable (NaN or energy blow-up)."""
-
-
-class ForceProvider:
-    """Interface of an object that adds internal forces on lattice DOFs in the explicit loop (N, mm).
-
-    The solver calls, every step n: ``forces(U, t)`` → (n_nodes, 6) internal-force contribution at U^n
-    (added to the lattice's F, so the equation of motion is M Q̈ = F_ext − F_lattice − F_provider);
-    ``energy()`` → elastic energy stored in the provider at U^n (N·mm); ``external_work()`` → cumulative
-    work done on the provider by its own kinematic boundary conditions up to t_n (N·mm).
-    Once: ``stiffness_rows()`` → (n_nodes, 6) row sums of |K| the provider attaches to lattice DOFs (for
-    the critical time step). At output steps: ``record()`` → dict of scalars for the history.
-    """
-
-    def forces(self, U, t):
-        raise NotImplementedError
-
-    def energy(self) -> float:
-        return 0.0
-
-    def external_work(self) -> float:
-        return 0.0
-
-    def stiffness_rows(self):
-        raise NotImplementedError
-
-    def record(self) -> dict:
-        return {}
-
-    def get_state(self) -> dict:
-        """History the provider carries between steps (scalars, arrays or None), for checkpoints."""
-        return {}
-
-    def set_state(self, state: dict) -> None:
-        """Restore what :meth:`get_state` returned."""
-
-    # Optional: providers that own DOFs of their own (e.g. an FE region whose interface DOFs carry lattice slave
-    # nodes, csl_fem.fe.coupling.LatticeSlaveFERegion).  The defaults do nothing, so plain providers are unaffected.
-    def attach(self, model) -> None:
-        """Called once by the solver, before :meth:`stiffness_rows`, with the lattice model."""
-
-    def controlled_dofs(self):
-        """Flat lattice DOF indices (6 i + d) whose velocities :meth:`constrain_velocities` sets, or None."""
-        return None
-
-    def constrain_velocities(self, step, t, dt, damping, V, Vn, F, Fext, a, b) -> None:
-        """Called every step right after the free update V^{n+1/2} = a V^{n-1/2} + b M⁻¹(F_ext − F) (eq. (14)) with
-        V = V^{n-1/2}, Vn = V^{n+1/2}, F (lattice + all providers) and F_ext at t_n: may overwrite Vn on
-        :meth:`controlled_dofs` (which carry no boundary condition).  ``energy()`` and ``external_work()`` are
-        read after this call."""
 
 
 @dataclass
@@ -112,6 +64,19 @@ class PlatenState:
     fric_idx: np.ndarray | None = None
     fric_side: float = 0.0
     friction_work: float = 0.0
+
+    def checkpoint_state(self) -> dict:
+        """The platen's history between steps (for csl_fem.io.checkpoint): scalars and small arrays."""
+        return {"delta": self.delta, "force": self.force, "seg_index": self.seg_index, "seg_offset": self.seg_offset,
+                "qd": self._qd, "friction_work": self.friction_work, "theta": self.theta, "moment": self.moment,
+                "qw": self._qw}
+
+    def restore_state(self, st: dict) -> None:
+        """Restore what :meth:`checkpoint_state` returned."""
+        self.delta, self.force = float(st["delta"]), float(st["force"])
+        self.seg_index, self.seg_offset = int(st["seg_index"]), float(st["seg_offset"])
+        self._qd, self.friction_work = float(st["qd"]), float(st["friction_work"])
+        self.theta, self.moment, self._qw = st["theta"], st["moment"], st["qw"]
 
 
 @dataclass
@@ -163,8 +128,13 @@ class ExplicitSolver:
     monitors : dict name → callable(U) → float, evaluated at every history record (e.g. an extensometer:
         the relative displacement of two node sets).
     out_dir : directory for history.csv / history.npz / fields (None: in memory only).
-    checkpoint_every, checkpoint_path : write an HDF5 checkpoint (h5py) every so many steps; ``run(resume_from=…)``
-        continues from it to the same result as an uninterrupted run.
+    checkpoint_every, checkpoint_path : write an HDF5 checkpoint (h5py, csl_fem.io.checkpoint; the previous one is
+        kept as ``*.prev.h5``) every so many steps; ``run(resume_from=…)`` continues from it to the same result as an
+        uninterrupted run. Under MPI only rank 0 writes it; every rank resumes from it.
+    run_params : the caller's complete parameter set (a JSON-able mapping, e.g. a problem script's options). It is
+        stored in the checkpoint together with everything the solver knows (Δt, C, t_end, boundary conditions and
+        their histories, material, providers, digests of the model arrays); a resume with any difference is refused
+        with the list of differing parameters (csl_fem.io.checkpoint.CheckpointMismatch).
     stop_when : optional callable(row) → str or None, evaluated at every history record with the record (a dict of
         the history columns); a non-empty string ends the run after that record (``Result.stopped_by`` holds it),
         e.g. a post-peak drop criterion (csl_fem.scene).
@@ -175,8 +145,9 @@ class ExplicitSolver:
     def __init__(self, model: LatticeModel, bcs, t_end, dt=None, dt_factor=0.9, damping=0.0, output_every=100,
                  field_every=None, initial_velocity=None, providers=(), monitors=None, dt_estimate="bound", out_dir=None,
                  checkpoint_every=None, checkpoint_path=None,
-                 blowup_tol=0.5, allow_supercritical=False, progress=False, stop_when=None):
+                 blowup_tol=0.5, allow_supercritical=False, progress=False, stop_when=None, run_params=None):
         self.m = model
+        self.run_params = dict(run_params or {})
         self.stop_when = stop_when
         self.providers = list(providers)
         self.monitors = dict(monitors or {})
@@ -191,6 +162,7 @@ class ExplicitSolver:
         for pv in self.providers:
             r = pv.stiffness_rows()
             rows = r if rows is None else rows + r
+        self.stiffness_rows = rows   # the providers' |K| row sums (None without providers): in the checkpoint record
         self.dt_crit = model.critical_time_step(rows, method=dt_estimate)
         self._dt_crit_kind = ("Gershgorin bound, conservative: the true limit is larger" if dt_estimate == "bound"
                               else "power-iteration estimate with a 5 % margin")
@@ -225,6 +197,7 @@ class ExplicitSolver:
         self.V = np.zeros((n, 6)) if initial_velocity is None else np.array(initial_velocity, float, copy=True)
         if self.V.shape != (n, 6):
             raise ValueError(f"initial_velocity has shape {self.V.shape}, expected ({n}, 6)")
+        self.initial_velocity = None if initial_velocity is None else self.V.copy()
         self.S = model.new_state()
         self.fe = ForceEvaluator(model)
         self._setup_bcs(list(bcs))
@@ -377,8 +350,10 @@ class ExplicitSolver:
         hist = HistoryWriter(os.path.join(self.out_dir, "history.csv") if self.out_dir else None)
         fields = FieldWriter(self.out_dir, m) if (self.out_dir and self.field_every) else None
         first_step = 0
+        record = ckpt.scene_record(self, self.run_params) if (resume_from is not None or self.checkpoint_path) \
+            else None
         if resume_from is not None:
-            ck = _load_checkpoint(resume_from, self)
+            ck = ckpt.load(resume_from, self, record)
             first_step = ck["step"] + 1
             W_ext, W_damp, e_scale, E0 = ck["W_ext"], ck["W_damp"], ck["e_scale"], ck["E0"]
             np.copyto(dU_prev, ck["dU_prev"])
@@ -519,9 +494,10 @@ class ExplicitSolver:
                 stop = max_steps is not None and step + 1 - first_step >= max_steps
                 if self.checkpoint_path and ((self.checkpoint_every and (step + 1) % self.checkpoint_every == 0)
                                              or stop):
-                    _save_checkpoint(self.checkpoint_path, self, step, dict(
-                        W_ext=W_ext, W_damp=W_damp, e_scale=e_scale, E0=E0, dU_prev=dU_prev, Vold=Vold),
-                        hist, fields)
+                    if _is_root():   # under MPI the run is replicated: rank 0 writes, every rank resumes
+                        ckpt.save(self.checkpoint_path, self, step, dict(
+                            W_ext=W_ext, W_damp=W_damp, e_scale=e_scale, E0=E0, dU_prev=dU_prev, Vold=Vold),
+                            hist, fields, record)
                 if stop:
                     completed = False
                     break
@@ -577,97 +553,10 @@ class ExplicitSolver:
 
 
 # ----------------------------------------------------------------------------------------------
-# checkpoints (h5py)
+# checkpoints: csl_fem.io.checkpoint
 # ----------------------------------------------------------------------------------------------
-def _scene_signature(solver):
-    m = solver.m
-    return np.array([m.n_nodes, m.n_struts, len(m.tets), solver.n_steps, solver.dt, float(m.x.sum()),
-                     float(m.area.sum())])
-
-
-def _save_checkpoint(path, solver, step, loop, hist, fields):
-    """Everything the loop needs to continue after ``step``: U^{n+1}, V^{n+1/2}, law state, work accumulators,
-    platen and provider states, the history so far. Written to a temporary file, then renamed (atomic)."""
-    import h5py
-    tmp = str(path) + ".tmp"
-    with h5py.File(tmp, "w") as f:
-        f.attrs["step"] = int(step)
-        f.create_dataset("signature", data=_scene_signature(solver))
-        for k in ("U", "V", "S"):
-            f.create_dataset(k, data=getattr(solver, k))
-        for k in ("dU_prev", "Vold"):
-            f.create_dataset(k, data=loop[k])
-        for k in ("W_ext", "W_damp", "e_scale", "E0"):
-            f.attrs[k] = float(loop[k])
-        for i, ps in enumerate(solver.platens):
-            g = f.create_group(f"platen{i}")
-            g.attrs["delta"] = ps.delta
-            g.attrs["force"] = ps.force
-            g.attrs["seg_index"] = ps.seg_index
-            g.attrs["seg_offset"] = ps.seg_offset
-            g.attrs["qd"] = ps._qd
-            g.attrs["friction_work"] = ps.friction_work
-            g.create_dataset("theta", data=ps.theta)
-            g.create_dataset("moment", data=ps.moment)
-            g.create_dataset("qw", data=ps._qw)
-        for i, pv in enumerate(solver.providers):
-            g = f.create_group(f"provider{i}")
-            for k, v in pv.get_state().items():
-                if v is None:
-                    g.attrs[k + "__none"] = 1
-                elif np.ndim(v):
-                    g.create_dataset(k, data=np.asarray(v))
-                else:
-                    g.attrs[k] = v
-        h = f.create_group("history")
-        for k, v in hist.arrays().items():
-            h.create_dataset(k, data=v)
-        h.attrs["keys"] = json.dumps(list(hist.rows[0].keys()) if hist.rows else [])
-        f.attrs["fields"] = json.dumps(fields.entries if fields is not None else [])
-    os.replace(tmp, path)
-
-
-def _load_checkpoint(path, solver):
-    import h5py
-    with h5py.File(path, "r") as f:
-        sig = f["signature"][()]
-        if not np.allclose(sig, _scene_signature(solver), rtol=1e-12, atol=0):
-            raise ValueError(f"checkpoint {path} belongs to another scene (nodes, struts, steps, Δt or geometry "
-                             "differ): resume with the same meso-structure, material, boundary conditions and options")
-        if f["S"].shape != solver.S.shape:
-            raise ValueError(f"checkpoint {path}: constitutive state of shape {f['S'].shape}, this version keeps "
-                             f"{solver.S.shape} (NS = {solver.S.shape[1]} columns since 2026-12-13): it was written by "
-                             "another version of csl-fem and cannot be resumed")
-        for k in ("U", "V", "S"):
-            np.copyto(getattr(solver, k), f[k][()])
-        if solver.C > 0 and f["Vold"].shape != solver.V.shape:
-            raise ValueError(f"checkpoint {path} was written without damping (no V^(n-3/2) stored): resume it with "
-                             f"the damping it was run with (C = 0), not C = {solver.C:g} 1/s")
-        out = {"step": int(f.attrs["step"]), "dU_prev": f["dU_prev"][()], "Vold": f["Vold"][()]}
-        for k in ("W_ext", "W_damp", "e_scale", "E0"):
-            out[k] = float(f.attrs[k])
-        for i, ps in enumerate(solver.platens):
-            g = f[f"platen{i}"]
-            ps.delta = float(g.attrs["delta"])
-            ps.force = float(g.attrs["force"])
-            ps.seg_index = int(g.attrs["seg_index"])
-            ps.seg_offset = float(g.attrs["seg_offset"])
-            ps._qd = float(g.attrs["qd"])
-            ps.friction_work = float(g.attrs.get("friction_work", 0.0))
-            ps.theta = g["theta"][()]
-            ps.moment = g["moment"][()]
-            ps._qw = g["qw"][()]
-        for i, pv in enumerate(solver.providers):
-            g = f[f"provider{i}"]
-            st = {k: g[k][()] for k in g.keys()}
-            for k, v in g.attrs.items():
-                if k.endswith("__none"):
-                    st[k[:-6]] = None
-                else:
-                    st[k] = v.item() if hasattr(v, "item") else v
-            pv.set_state(st)
-        keys = json.loads(f["history"].attrs["keys"])
-        out["history"] = [{k: f["history"][k][i].item() for k in keys} for i in range(len(f["history"][keys[0]]))] \
-            if keys else []
-        out["fields"] = [tuple(e) for e in json.loads(f.attrs["fields"])]
-    return out
+def _is_root() -> bool:
+    """Rank 0 (or a serial run); mpi4py is only asked if something imported it already."""
+    import sys
+    mpi = sys.modules.get("mpi4py.MPI")
+    return mpi is None or mpi.COMM_WORLD.rank == 0

@@ -1,0 +1,365 @@
+"""Checkpoints of the explicit solver (HDF5 via h5py), bound to the whole scene. Units: N, mm, s, tonne.
+
+A checkpoint holds everything the loop of :class:`csl_fem.solver.explicit.ExplicitSolver` needs to continue
+after step n: U^{n+1}, V^{n+1/2}, the law's state, the work accumulators, platen and provider states and the
+history so far, so that a resumed run is bit-identical to an uninterrupted one.
+
+Signature (issue 13): the checkpoint stores, as JSON, the *complete parameter set* of the run — the caller's
+``run_params`` (e.g. the problem script's options) and everything the solver knows (Δt, damping C, t_end, steps,
+output interval, every boundary condition with its node set and load / displacement history, the material
+parameters, the force providers) — and SHA-256 digests of the lattice model's arrays (nodes, struts, areas,
+masses, per-strut constants, …: the meso-structure). Resuming with any difference is refused
+(:class:`CheckpointMismatch`) with the list of the differing parameters.
+
+Robustness: written to a temporary name, fsync-ed and renamed (csl_fem.io.atomic); the previous checkpoint is kept
+as ``<name>.prev<ext>`` (the last two are kept). A checkpoint that cannot be read (truncated, corrupt, a missing
+dataset) or holds a non-finite value (NaN/inf in the state) is reported as corrupt, naming the file, and the
+previous one is used; if none is good, :class:`CheckpointError` names both files.
+
+Public API: ``CheckpointError``, ``CheckpointMismatch``, ``previous_path(path)``, ``exists(path)``,
+``scene_record(solver, run_params)``, ``save(path, solver, step, loop, hist, fields, record)``,
+``load(path, solver, record, log=print)``, ``describe(obj)``, ``diff(a, b)``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import sys
+
+import numpy as np
+
+from ..validate import InputError
+from .atomic import fsync_dir, fsync_file, temporary_name
+
+__all__ = ["CheckpointError", "CheckpointMismatch", "previous_path", "exists", "scene_record", "save", "load",
+           "describe", "diff", "FORMAT"]
+
+FORMAT = 2   # 1: the seven-number signature of before issue 13 (refused: no parameter record)
+
+
+class CheckpointError(RuntimeError):
+    """No usable checkpoint: the file (and the kept previous one) is missing, truncated or corrupt."""
+
+
+class CheckpointMismatch(InputError):
+    """The checkpoint belongs to another scene or other parameters (the message lists the differences)."""
+
+
+def previous_path(path) -> str:
+    """Name of the kept previous checkpoint: ``checkpoint.h5`` → ``checkpoint.prev.h5``."""
+    root, ext = os.path.splitext(os.fspath(path))
+    return f"{root}.prev{ext}"
+
+
+def exists(path) -> bool:
+    """True if ``path`` or its kept previous checkpoint exists (something to resume from)."""
+    return bool(path) and (os.path.exists(path) or os.path.exists(previous_path(path)))
+
+
+# ------------------------------------------------------------------------------------------------
+# the parameter record
+# ------------------------------------------------------------------------------------------------
+def _digest(a) -> str:
+    a = np.ascontiguousarray(a)
+    h = hashlib.sha256()
+    h.update(str(a.dtype).encode())
+    h.update(repr(a.shape).encode())
+    h.update(a.view(np.uint8).reshape(-1) if a.size else b"")
+    return h.hexdigest()[:32]
+
+
+def describe(obj, depth: int = 0):
+    """A JSON-able description of ``obj``: dataclasses field by field (private fields skipped), arrays of more
+    than 16 entries by their SHA-256 digest and shape, floats exactly (JSON round-trips Python floats)."""
+    if depth > 8:
+        return repr(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        d = {"type": type(obj).__name__}
+        for f in dataclasses.fields(obj):
+            if not f.name.startswith("_"):
+                d[f.name] = describe(getattr(obj, f.name), depth + 1)
+        return d
+    if isinstance(obj, np.ndarray):
+        if obj.size <= 16 and obj.dtype.kind in "biuf":
+            return obj.tolist()
+        return {"sha256": _digest(obj), "shape": list(obj.shape), "dtype": str(obj.dtype)}
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    if isinstance(obj, (bool, int, float, str)) or obj is None:
+        return obj
+    if isinstance(obj, (list, tuple)):
+        return [describe(x, depth + 1) for x in obj]
+    if isinstance(obj, dict):
+        return {str(k): describe(v, depth + 1) for k, v in obj.items()}
+    return type(obj).__name__
+
+
+def _model_arrays(model) -> dict:
+    out = {}
+    for f in dataclasses.fields(model):
+        v = getattr(model, f.name)
+        if isinstance(v, np.ndarray):
+            out[f.name] = _digest(v)
+    return out
+
+
+def _provider_record(pv):
+    rec = {"type": type(pv).__name__, "name": getattr(pv, "name", None)}
+    fn = getattr(pv, "parameters", None)
+    if callable(fn):
+        rec["parameters"] = describe(fn())
+    return rec
+
+
+def scene_record(solver, run_params=None) -> dict:
+    """The complete parameter set of a solver run: ``run`` (the caller's ``run_params``), ``solver`` (Δt, C,
+    t_end, steps, intervals, boundary conditions, material, providers, monitors) and ``arrays`` (digests of the
+    model arrays, the initial velocity and the providers' stiffness rows)."""
+    m = solver.m
+    s = {"dt": solver.dt, "t_end": solver.t_end, "n_steps": solver.n_steps, "damping": solver.C,
+         "output_every": solver.output_every, "field_every": solver.field_every, "blowup_tol": solver.blowup_tol,
+         "material": describe(m.material), "use_confinement": bool(m.use_confinement),
+         "snapback": describe(m.snapback), "g": describe(np.asarray(m.g)),
+         "bcs": {"fixed": [describe(b) for b in solver.fixed], "prescribed": [describe(b) for b in solver.prescribed],
+                 "loads": [describe(b) for b in solver.loads], "platens": [describe(p.platen) for p in solver.platens]},
+         "providers": [_provider_record(pv) for pv in solver.providers],
+         "monitors": sorted(solver.monitors)}
+    arrays = _model_arrays(m)
+    v0 = getattr(solver, "initial_velocity", None)
+    arrays["initial_velocity"] = _digest(v0) if v0 is not None else None
+    rows = getattr(solver, "stiffness_rows", None)
+    arrays["provider_stiffness_rows"] = _digest(rows) if rows is not None else None
+    run = json.loads(json.dumps(run_params or {}, default=lambda o: describe(o)))
+    return {"format": FORMAT, "run": run, "solver": s, "arrays": arrays}
+
+
+def _flatten(d, prefix=""):
+    out = {}
+    if isinstance(d, dict):
+        for k, v in d.items():
+            out.update(_flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+    elif isinstance(d, list) and any(isinstance(x, (dict, list)) for x in d):
+        for i, v in enumerate(d):
+            out.update(_flatten(v, f"{prefix}[{i}]"))
+        out[f"{prefix}.len"] = len(d)
+    else:
+        out[prefix] = d
+    return out
+
+
+def diff(old: dict, new: dict) -> list:
+    """[(key, value in old, value in new)] of the flattened records where they differ."""
+    a, b = _flatten(old), _flatten(new)
+    same = lambda x, y: json.dumps(x, sort_keys=True) == json.dumps(y, sort_keys=True)  # noqa: E731 (NaN == NaN)
+    return [(k, a.get(k, "<absent>"), b.get(k, "<absent>")) for k in sorted(set(a) | set(b))
+            if not same(a.get(k, "<absent>"), b.get(k, "<absent>"))]
+
+
+def _short(v, n=60):
+    s = json.dumps(v) if not isinstance(v, str) else v
+    return s if len(s) <= n else s[:n - 1] + "…"
+
+
+# ------------------------------------------------------------------------------------------------
+# writing
+# ------------------------------------------------------------------------------------------------
+def save(path, solver, step, loop, hist, fields, record) -> None:
+    """Write the checkpoint after ``step`` atomically; the checkpoint it replaces is kept as
+    :func:`previous_path`. ``loop``: W_ext, W_damp, e_scale, E0, dU_prev, Vold; ``record``: :func:`scene_record`."""
+    import h5py
+    path = os.path.abspath(os.fspath(path))
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = temporary_name(path)
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = FORMAT
+            f.attrs["step"] = int(step)
+            f.attrs["params_json"] = json.dumps(record, sort_keys=True)
+            for k in ("U", "V", "S"):
+                f.create_dataset(k, data=getattr(solver, k))
+            for k in ("dU_prev", "Vold"):
+                f.create_dataset(k, data=loop[k])
+            for k in ("W_ext", "W_damp", "e_scale", "E0"):
+                f.attrs[k] = float(loop[k])
+            for i, ps in enumerate(solver.platens):
+                g = f.create_group(f"platen{i}")
+                for k, v in ps.checkpoint_state().items():
+                    if np.ndim(v):
+                        g.create_dataset(k, data=np.asarray(v))
+                    else:
+                        g.attrs[k] = v
+            for i, pv in enumerate(solver.providers):
+                g = f.create_group(f"provider{i}")
+                for k, v in pv.get_state().items():
+                    if v is None:
+                        g.attrs[k + "__none"] = 1
+                    elif np.ndim(v):
+                        g.create_dataset(k, data=np.asarray(v))
+                    else:
+                        g.attrs[k] = v
+            h = f.create_group("history")
+            for k, v in hist.arrays().items():
+                h.create_dataset(k, data=v)
+            h.attrs["keys"] = json.dumps(list(hist.rows[0].keys()) if hist.rows else [])
+            f.attrs["fields"] = json.dumps(fields.entries if fields is not None else [])
+            f.attrs["complete"] = 1      # last attribute: a file cut before it is recognised as incomplete
+        fsync_file(tmp)
+        if os.path.exists(path):
+            os.replace(path, previous_path(path))
+        os.replace(tmp, path)
+        fsync_dir(os.path.dirname(path))
+    except BaseException:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+        raise
+
+
+# ------------------------------------------------------------------------------------------------
+# reading
+# ------------------------------------------------------------------------------------------------
+class _Corrupt(Exception):
+    pass
+
+
+def _finite(name, v):
+    a = np.asarray(v)
+    if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):
+        raise _Corrupt(f"non-finite value (NaN or inf) in '{name}'")
+
+
+def _read(path) -> dict:
+    """Everything in the file, checked for completeness and finiteness; raises _Corrupt."""
+    import h5py
+    try:
+        with h5py.File(path, "r") as f:
+            if "params_json" not in f.attrs:
+                return {"old_format": True}
+            if int(f.attrs.get("complete", 0)) != 1:
+                raise _Corrupt("incomplete file (written by an interrupted run)")
+            raw = {"record": json.loads(f.attrs["params_json"]), "step": int(f.attrs["step"])}
+            for k in ("U", "V", "S", "dU_prev", "Vold"):
+                raw[k] = f[k][()]
+            for k in ("W_ext", "W_damp", "e_scale", "E0"):
+                raw[k] = float(f.attrs[k])
+            pl = []
+            i = 0
+            while f"platen{i}" in f:
+                g = f[f"platen{i}"]
+                st = {k: g[k][()] for k in g.keys()}
+                st.update({k: (v.item() if hasattr(v, "item") else v) for k, v in g.attrs.items()})
+                pl.append(st)
+                i += 1
+            raw["platens"] = pl
+            pv = []
+            i = 0
+            while f"provider{i}" in f:
+                g = f[f"provider{i}"]
+                st = {k: g[k][()] for k in g.keys()}
+                for k, v in g.attrs.items():
+                    if k.endswith("__none"):
+                        st[k[:-6]] = None
+                    else:
+                        st[k] = v.item() if hasattr(v, "item") else v
+                pv.append(st)
+                i += 1
+            raw["providers"] = pv
+            keys = json.loads(f["history"].attrs["keys"])
+            cols = {k: f["history"][k][()] for k in keys}
+            raw["history"] = [{k: cols[k][i].item() for k in keys} for i in range(len(cols[keys[0]]))] if keys else []
+            raw["fields"] = [tuple(e) for e in json.loads(f.attrs["fields"])]
+    except _Corrupt:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, IndexError) as e:
+        raise _Corrupt(f"unreadable ({type(e).__name__}: {e})") from None
+    for k in ("U", "V", "S", "dU_prev", "Vold", "W_ext", "W_damp", "e_scale", "E0"):
+        _finite(k, raw[k])
+    for i, p in enumerate(raw["platens"]):
+        for k, v in p.items():
+            _finite(f"platen{i}/{k}", v)
+    return raw
+
+
+def _check(path, raw, solver, record):
+    if raw.get("old_format"):
+        raise CheckpointMismatch(f"checkpoint {path} was written before checkpoints recorded their parameters "
+                                 "(format 1): it cannot be verified against this run and is not resumed; remove it "
+                                 "(or run with --overwrite) to start afresh")
+    d = diff(raw["record"], record)
+    old_c = raw["record"].get("solver", {}).get("damping")
+    if d and old_c == 0 and solver.C > 0 and raw["Vold"].shape != solver.V.shape:
+        raise CheckpointMismatch(f"checkpoint {path} was written without damping (no V^(n-3/2) stored): resume it "
+                                 f"with the damping it was run with (C = 0), not C = {solver.C:g} 1/s; all "
+                                 f"differences: " + "; ".join(f"{k}: {_short(a)} → {_short(b)}" for k, a, b in d[:12]))
+    if d:
+        lines = "; ".join(f"{k}: {_short(a)} in the checkpoint, {_short(b)} now" for k, a, b in d[:12])
+        more = f" (and {len(d) - 12} more)" if len(d) > 12 else ""
+        raise CheckpointMismatch(f"checkpoint {path} belongs to another scene or other parameters: {len(d)} "
+                                 f"difference{'s' if len(d) > 1 else ''}: {lines}{more}. Resume with the same "
+                                 "options, or start afresh (--overwrite / another --out)")
+    if raw["S"].shape != solver.S.shape:
+        raise CheckpointMismatch(f"checkpoint {path}: constitutive state of shape {raw['S'].shape}, this version "
+                                 f"keeps {solver.S.shape}: it was written by another version of csl-fem")
+    for k in ("U", "V"):
+        if raw[k].shape != getattr(solver, k).shape:
+            raise CheckpointMismatch(f"checkpoint {path}: {k} of shape {raw[k].shape}, this scene has "
+                                     f"{getattr(solver, k).shape}")
+    if solver.C > 0 and raw["Vold"].shape != solver.V.shape:
+        raise CheckpointMismatch(f"checkpoint {path} was written without damping (no V^(n-3/2) stored): resume it "
+                                 f"with the damping it was run with (C = 0), not C = {solver.C:g} 1/s")
+    if len(raw["platens"]) != len(solver.platens) or len(raw["providers"]) != len(solver.providers):
+        raise CheckpointMismatch(f"checkpoint {path}: {len(raw['platens'])} platens / {len(raw['providers'])} "
+                                 f"providers, this scene has {len(solver.platens)} / {len(solver.providers)}")
+
+
+def _apply(raw, solver) -> dict:
+    for k in ("U", "V", "S"):
+        np.copyto(getattr(solver, k), raw[k])
+    for ps, p in zip(solver.platens, raw["platens"]):
+        ps.restore_state(p)
+    for pv, st in zip(solver.providers, raw["providers"]):
+        pv.set_state(st)
+    return {k: raw[k] for k in ("step", "dU_prev", "Vold", "W_ext", "W_damp", "e_scale", "E0", "history", "fields")}
+
+
+def _barrier():
+    mpi = sys.modules.get("mpi4py.MPI")
+    if mpi is not None and mpi.COMM_WORLD.size > 1:
+        mpi.COMM_WORLD.Barrier()
+
+
+def load(path, solver, record, log=None) -> dict:
+    """Restore the solver from the checkpoint ``path`` (or, if it is missing, truncated, corrupt or holds a NaN,
+    from its kept previous one, reporting why through ``log``, default: stderr). Refuses a checkpoint of another
+    scene (:class:`CheckpointMismatch`). Returns the loop's state (step, accumulators, history, fields).
+
+    Under MPI every rank reads the same file (the run is replicated); a barrier after reading keeps rank 0 from
+    replacing it before the others have read it."""
+    if log is None:
+        def log(msg):
+            print(msg, file=sys.stderr, flush=True)
+    path = os.fspath(path)
+    problems = []
+    try:
+        for p in (path, previous_path(path)):
+            if not os.path.exists(p):
+                problems.append(f"{p}: missing")
+                continue
+            try:
+                raw = _read(p)
+            except _Corrupt as e:
+                problems.append(f"{p}: {e}")
+                log(f"csl-fem: checkpoint {p} is corrupt: {e}; "
+                    + ("trying the previous one" if p == path else "no other checkpoint"))
+                continue
+            _check(p, raw, solver, record)
+            if p != path:
+                log(f"csl-fem: resuming from the previous checkpoint {p} (step {raw['step']})")
+            return _apply(raw, solver)
+    finally:
+        _barrier()
+    raise CheckpointError("no usable checkpoint to resume from: " + "; ".join(problems)
+                          + ". Start afresh (--overwrite) or restore the files")

@@ -1,0 +1,211 @@
+"""One validation pass before any computation (issue 13, docs/reliability.md). Units: N, mm, s, tonne.
+
+Shared by the command line (csl_fem.cli), the problem scripts (problems/*.py) and the scene files: every
+parameter is checked for type, finiteness and range *before* anything is computed, unknown keys are refused
+with the closest valid name, and output files / directories are created and test-written before the run.
+Nothing here replaces a bad value by a default: a zero where zero is meaningless is an error.
+
+Every error is an :class:`InputError` (a ``ValueError``) whose message names the parameter, the value given
+and what would be valid, e.g. ``--rate = 0 is invalid: it must be > 0 (mm/s)``.
+
+Public API
+----------
+InputError                       the exception (subclass of ValueError)
+check_keys(given, allowed, where)      unknown keys → InputError with a "did you mean" suggestion
+number(name, value, lo=, hi=, lo_open=, hi_open=, integer=, unit=)   a checked float / int
+positive(name, value, unit=) / non_negative(name, value, unit=)    shorthands of :func:`number`
+choice(name, value, choices)           value must be one of ``choices`` (suggestion on a near miss)
+not_applicable(name, value, context)   an option given where it has no meaning → InputError
+prepare_output_file(path, name=)       create the parent directory, test-write the file's directory
+prepare_output_dir(path, overwrite=, resume=, name=)  create / check an output directory before the run
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import numbers
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable, Mapping
+
+__all__ = ["InputError", "check_keys", "number", "positive", "non_negative", "choice", "not_applicable",
+           "suggest", "prepare_output_file", "prepare_output_dir", "MANIFEST_NAME"]
+
+#: name of the run manifest every output directory gets (csl_fem.io.manifest); it does not make a directory
+#: "foreign" for :func:`prepare_output_dir` with ``resume=True``.
+MANIFEST_NAME = "run.json"
+
+
+class InputError(ValueError):
+    """Bad input (a parameter, a key, an output path), found before any computation. The message names the
+    parameter, the value and what would be valid."""
+
+
+def suggest(word: str, candidates: Iterable[str]) -> str | None:
+    """The closest of ``candidates`` to ``word`` (difflib, cutoff 0.6), or None."""
+    m = difflib.get_close_matches(str(word), [str(c) for c in candidates], n=1, cutoff=0.6)
+    return m[0] if m else None
+
+
+def _hint(word, candidates) -> str:
+    s = suggest(word, candidates)
+    return f" (did you mean '{s}'?)" if s else ""
+
+
+def check_keys(given: Mapping | Iterable[str], allowed: Iterable[str], where: str) -> None:
+    """Refuse keys of ``given`` (a mapping or an iterable of names) that are not in ``allowed``.
+
+    ``where`` names the place, e.g. ``"[shape] of my.toml"``. The message lists every unknown key with the closest
+    valid name and the valid keys: ``[shape] of my.toml: unknown key 'sise' (did you mean 'size'?); valid keys: …``.
+    """
+    allowed = list(allowed)
+    keys = list(given.keys()) if isinstance(given, Mapping) else list(given)
+    bad = [k for k in keys if k not in allowed]
+    if bad:
+        parts = [f"'{k}'{_hint(k, allowed)}" for k in bad]
+        raise InputError(f"{where}: unknown key{'s' if len(bad) > 1 else ''} {', '.join(parts)}; "
+                         f"valid keys: {', '.join(sorted(allowed))}")
+
+
+def _range_text(lo, hi, lo_open, hi_open) -> str:
+    if lo is not None and hi is not None:
+        return f"in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+    if lo is not None:
+        return f"{'>' if lo_open else '≥'} {lo:g}"
+    if hi is not None:
+        return f"{'<' if hi_open else '≤'} {hi:g}"
+    return "a finite number"
+
+
+def number(name: str, value, *, lo=None, hi=None, lo_open=False, hi_open=False, integer=False, unit: str = ""):
+    """``value`` as a float (or an int with ``integer=True``) after checking type, finiteness and range.
+
+    ``lo``/``hi``: bounds (None: unbounded); ``lo_open``/``hi_open``: exclude the bound itself (``lo=0,
+    lo_open=True`` is "> 0"). ``unit`` is only printed. Booleans, strings, None, NaN and ±inf are refused; with
+    ``integer=True`` a float with a fractional part is refused. Raises :class:`InputError` naming the parameter,
+    the value and the valid range, e.g. ``--rate = 0 is invalid: it must be > 0 mm/s``.
+    """
+    rng = _range_text(lo, hi, lo_open, hi_open)
+    u = f" {unit}" if unit else ""
+    what = "an integer" if integer else "a finite number"
+    if isinstance(value, bool) or value is None:
+        raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}")
+    if isinstance(value, str):
+        try:
+            value = int(value) if integer else float(value)
+        except ValueError:
+            raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}") from None
+    if not isinstance(value, numbers.Real):
+        raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}")
+    if integer:
+        if v != int(v):
+            raise InputError(f"{name} = {value!r} is invalid: it must be an integer {rng}{u}")
+        v = int(v)
+    bad = ((lo is not None and (v <= lo if lo_open else v < lo))
+           or (hi is not None and (v >= hi if hi_open else v > hi)))
+    if bad:
+        raise InputError(f"{name} = {value!r} is invalid: it must be {rng}{u}")
+    return v
+
+
+def positive(name: str, value, unit: str = "", integer: bool = False):
+    """:func:`number` with ``> 0``."""
+    return number(name, value, lo=0, lo_open=True, unit=unit, integer=integer)
+
+
+def non_negative(name: str, value, unit: str = "", integer: bool = False):
+    """:func:`number` with ``≥ 0``."""
+    return number(name, value, lo=0, unit=unit, integer=integer)
+
+
+def choice(name: str, value, choices: Iterable):
+    """``value`` if it is one of ``choices``, else :class:`InputError` with the valid ones and a suggestion."""
+    choices = list(choices)
+    if value not in choices:
+        raise InputError(f"{name} = {value!r} is invalid{_hint(value, [str(c) for c in choices])}: valid values "
+                         f"are {', '.join(repr(c) for c in choices)}")
+    return value
+
+
+def not_applicable(name: str, value, context: str) -> None:
+    """An option given where it has no meaning (e.g. ``--diameter`` for a box): refuse it instead of ignoring it."""
+    raise InputError(f"{name} = {value!r} does not apply to {context}: remove it")
+
+
+# ------------------------------------------------------------------------------------------------
+# output paths, checked before the run
+# ------------------------------------------------------------------------------------------------
+def _test_write(directory: str, what: str) -> None:
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".csl-write-test-", dir=directory)
+        os.close(fd)
+        os.remove(tmp)
+    except OSError as e:
+        raise InputError(f"{what}: cannot write into {directory!r} ({e.strerror or e})") from None
+
+
+def prepare_output_file(path, name: str = "output file") -> str:
+    """Create the parent directory of ``path`` and test-write it, before any computation; return the absolute
+    path. Refuses a path that is a directory and a parent that is a file or unwritable (``name``, e.g.
+    ``"--json"``, is put in the message)."""
+    if path is None or str(path) == "":
+        raise InputError(f"{name} = {path!r} is invalid: give a file path")
+    p = os.path.abspath(os.fspath(path))
+    if os.path.isdir(p):
+        raise InputError(f"{name} = {path!r} is a directory: give a file path")
+    parent = os.path.dirname(p)
+    try:
+        os.makedirs(parent, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"{name} = {path!r}: cannot create its directory {parent!r} ({e.strerror or e})") from None
+    if os.path.exists(p) and not os.access(p, os.W_OK):
+        raise InputError(f"{name} = {path!r} exists and is not writable")
+    _test_write(parent, f"{name} = {path!r}")
+    return p
+
+
+def _entries(p):
+    return [e for e in os.listdir(p)]
+
+
+def prepare_output_dir(path, overwrite: bool = False, resume: bool = False, name: str = "--out") -> str:
+    """Create the output directory ``path`` (and its parents) and test-write it, before any computation.
+
+    A directory that exists and is not empty is refused unless ``overwrite`` (its contents are removed first)
+    or ``resume`` (kept as it is: a run continues from its checkpoint). A path that is a file, or a directory
+    that cannot be created or written, is refused. Returns the absolute path.
+    """
+    if path is None or str(path) == "":
+        raise InputError(f"{name} = {path!r} is invalid: give a directory path")
+    if overwrite and resume:
+        raise InputError(f"{name}: --overwrite and --resume exclude each other (overwrite empties the directory, "
+                         "resume continues from what is in it)")
+    p = os.path.abspath(os.fspath(path))
+    if os.path.exists(p) and not os.path.isdir(p):
+        raise InputError(f"{name} = {path!r} is a file, not a directory")
+    try:
+        os.makedirs(p, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"{name} = {path!r}: cannot create the directory ({e.strerror or e})") from None
+    ents = _entries(p)
+    if ents and not resume:
+        if not overwrite:
+            raise InputError(f"{name} = {path!r} is not empty ({len(ents)} entries, e.g. {sorted(ents)[0]!r}): "
+                             "results of two runs would mix; use --overwrite to empty it first, --resume to "
+                             "continue a checkpointed run, or another directory")
+        for e in ents:
+            q = os.path.join(p, e)
+            try:
+                if os.path.isdir(q) and not os.path.islink(q):
+                    shutil.rmtree(q)
+                else:
+                    os.remove(q)
+            except OSError as err:
+                raise InputError(f"{name} = {path!r}: --overwrite cannot remove {e!r} ({err.strerror or err})") \
+                    from None
+    _test_write(p, f"{name} = {path!r}")
+    return p
