@@ -8,92 +8,193 @@ demo       the README's main job on a small default scene
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 
 
 def _load_toml(path):
+    from .validate import InputError
     try:
         import tomllib
     except ImportError:  # Python < 3.11
         import tomli as tomllib
-    with open(path, "rb") as f:
-        return tomllib.load(f)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise InputError(f"--config = {path!r}: no such file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"--config = {path!r} is not valid TOML: {e}") from None
 
 
-def _shape_from_args(a, cfg):
+#: the options each shape takes (CLI flags and the TOML [shape] keys besides ``name``); anything else is refused
+SHAPE_KEYS = {
+    "box": ("size",),
+    "cylinder": ("diameter", "height"),
+    "notched-cylinder": ("diameter", "height", "notch_depth", "notch_width"),
+    "nooru-mohamed": ("notch_depth", "notch_width"),
+    "four-point-shear": ("D", "thickness", "notch_width", "notch_ratio", "overhang"),
+}
+_SHAPE_FLAGS = ("size", "diameter", "height", "notch_depth", "notch_width", "D", "thickness")
+TOML_TABLES = ("shape", "mix", "generation")
+
+
+def _flag(k):
+    return "--" + k.replace("_", "-")
+
+
+def _shape_from_args(a, cfg, where="[shape]"):
+    """The Shape of the CLI flags and the TOML [shape] table (flags win), every key checked for the chosen shape."""
     from .geometry.shapes import make_shape
+    from .validate import check_keys, choice, number
     sc = dict(cfg.get("shape", {}))
-    name = a.shape or sc.pop("name", "box")
+    name = a.shape or sc.get("name", "box")
     sc.pop("name", None)
-    if a.size is not None:
-        sc["size"] = tuple(a.size)
-    for k in ("diameter", "height", "notch_depth", "notch_width", "D", "thickness"):
+    key = choice("--shape" if a.shape else f"{where} name", str(name).replace("_", "-").lower(), tuple(SHAPE_KEYS))
+    allowed = SHAPE_KEYS[key]
+    check_keys(sc, allowed, f"{where} of --config for shape '{key}'")
+    src = {k: f"{where} {k}" for k in sc}
+    for k in _SHAPE_FLAGS:
         v = getattr(a, k, None)
         if v is not None:
+            if k not in allowed:
+                from .validate import InputError
+                raise InputError(f"{_flag(k)} = {v if k != 'size' else ' '.join(f'{x:g}' for x in v)} does not "
+                                 f"apply to --shape {key} (its options: "
+                                 f"{', '.join(_flag(x) for x in allowed if x in _SHAPE_FLAGS) or 'none'}): remove it")
             sc[k] = v
-    if "size" in sc:
-        sc["size"] = tuple(float(x) for x in sc["size"])
-    return make_shape(name, **sc)
+            src[k] = _flag(k)
+    for k, v in list(sc.items()):
+        if k == "size":
+            if not isinstance(v, (list, tuple)) or len(v) != 3:
+                from .validate import InputError
+                raise InputError(f"{src[k]} = {v!r} is invalid: give three lengths LX LY LZ in mm")
+            sc[k] = tuple(number(f"{src[k]}[{i}]", x, lo=0, lo_open=True, unit="mm") for i, x in enumerate(v))
+        elif k in ("notch_ratio", "overhang"):
+            sc[k] = number(src[k], v, lo=0, hi=0.5, lo_open=True, hi_open=True)
+        else:
+            sc[k] = number(src[k], v, lo=0, lo_open=True, unit="mm")
+    if key == "notched-cylinder" and "notch_depth" in sc:
+        dia = sc.get("diameter", 100.0)
+        if sc["notch_depth"] >= dia / 2:
+            from .validate import InputError
+            raise InputError(f"{src['notch_depth']} = {sc['notch_depth']:g} mm is invalid: it must be below the "
+                             f"radius {dia / 2:g} mm")
+    return make_shape(key, **sc)
 
 
-def _mix_from_args(a, cfg):
+def _mix_from_args(a, cfg, where="[mix]"):
+    """MixDesign of the TOML [mix] table (densities/contents in kg/m³) and --sizes/--fractions/--fuller."""
+    import dataclasses
     from .geometry.sieve import MixDesign, KG_M3
+    from .validate import check_keys, number
     mc = dict(cfg.get("mix", {}))
+    check_keys(mc, [f.name for f in dataclasses.fields(MixDesign)], f"{where} of --config")
+    for k, v in list(mc.items()):
+        if k in ("sizes", "fractions"):
+            if v is not None and not isinstance(v, (list, tuple)):
+                v = [v]
+            mc[k] = None if v is None else tuple(number(f"{where} {k}[{i}]", x, lo=0, lo_open=True)
+                                                 for i, x in enumerate(v))
+        elif v is not None:
+            mc[k] = number(f"{where} {k}", v)
     for k in ("cement_content", "aggregate_density", "cement_density", "water_density"):
-        if k in mc:  # TOML files give densities and contents in kg/m³
+        if mc.get(k) is not None:  # TOML files give densities and contents in kg/m³
             mc[k] = mc[k] * KG_M3
     if a.sizes is not None:
-        mc["sizes"] = tuple(a.sizes)
+        mc["sizes"] = tuple(number(f"--sizes[{i}]", x, lo=0, lo_open=True, unit="mm") for i, x in enumerate(a.sizes))
     if a.fractions is not None:
-        mc["fractions"] = tuple(a.fractions)
+        if a.fuller:
+            from .validate import InputError
+            raise InputError("--fractions and --fuller exclude each other (given fractions, or the Fuller formula)")
+        mc["fractions"] = tuple(number(f"--fractions[{i}]", x, lo=0, hi=1, lo_open=True)
+                                for i, x in enumerate(a.fractions))
     if a.fuller:
         mc["fractions"] = None
     if "sizes" in mc and "fractions" not in mc and len(mc["sizes"]) != 3:
         mc["fractions"] = None
-    for k in ("sizes", "fractions"):
-        if mc.get(k) is not None:
-            mc[k] = tuple(mc[k])
     return MixDesign(**mc)
 
 
+def _options_from_args(a, cfg, where="[generation]"):
+    import dataclasses
+    from .geometry.mesostructure import GenerationOptions
+    from .validate import check_keys, number
+    oc = dict(cfg.get("generation", {}))
+    check_keys(oc, [f.name for f in dataclasses.fields(GenerationOptions)], f"{where} of --config")
+    for k, v in list(oc.items()):
+        oc[k] = number(f"{where} {k}", v, integer=k in ("seed", "max_tries_factor"))
+    if a.seed is not None:
+        oc["seed"] = number("--seed", a.seed, lo=0, integer=True)
+    return GenerationOptions(**oc)
+
+
 def cmd_generate(a):
-    from .geometry.mesostructure import GenerationOptions, generate
+    """Validate everything (shape, mix, options, output paths) before generating; write atomically + run.json."""
+    import dataclasses
+    from .geometry.mesostructure import generate
+    from .io.atomic import write_json
+    from .io.manifest import RunManifest
     from .io.paraview import write_mesostructure
+    from .validate import check_keys, prepare_output_dir, prepare_output_file
     cfg = _load_toml(a.config) if a.config else {}
-    t0 = time.perf_counter()
+    check_keys(cfg, TOML_TABLES, f"--config {a.config}: top-level tables")
     shape = _shape_from_args(a, cfg)
     mix = _mix_from_args(a, cfg)
-    oc = dict(cfg.get("generation", {}))
-    if a.seed is not None:
-        oc["seed"] = a.seed
-    opts = GenerationOptions(**oc)
-    meso = generate(shape, mix, opts)
-    wall = time.perf_counter() - t0
-    os.makedirs(a.out, exist_ok=True)
-    meso.save(os.path.join(a.out, "mesostructure.npz"))
-    if not a.no_vtu:
-        write_mesostructure(meso, a.out)
-    s = meso.summary()
-    s["wall_s"] = wall
-    s["out"] = os.path.abspath(a.out)
-    if a.json:
-        os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
-        with open(a.json, "w") as f:
-            json.dump(s, f, indent=2)
+    opts = _options_from_args(a, cfg)
+    out = prepare_output_dir(a.out, overwrite=a.overwrite, name="--out")
+    json_path = prepare_output_file(a.json, name="--json") if a.json else None
+    params = {"shape": {"name": shape.name, "cli": {k: getattr(a, k) for k in _SHAPE_FLAGS}, "toml": cfg.get("shape", {})},
+              "mix": {k: getattr(mix, k) for k in (f.name for f in dataclasses.fields(mix))},
+              "generation": dataclasses.asdict(opts), "config": a.config, "no_vtu": a.no_vtu, "json": json_path}
+    with RunManifest(out, params, kind="generate") as man:
+        t0 = time.perf_counter()
+        meso = generate(shape, mix, opts)
+        wall = time.perf_counter() - t0
+        meso.save(os.path.join(out, "mesostructure.npz"))
+        if not a.no_vtu:
+            write_mesostructure(meso, out)
+        s = meso.summary()
+        s["wall_s"] = wall
+        s["out"] = out
+        if json_path:
+            write_json(json_path, s)
+        man.update(n_particles=int(s["n_particles"]), n_struts=int(s["n_struts"]))
     keys = ("n_particles", "n_surface_nodes", "n_struts", "n_tets", "specimen_volume_mm3", "cell_volume_sum_mm3",
             "aggregate_volume_fraction_target", "aggregate_volume_fraction_realised", "min_gap_mm", "seed", "wall_s")
     print(f"[csl-fem] {shape.name}: " + ", ".join(f"{k}={s[k]:.6g}" if isinstance(s[k], float) else f"{k}={s[k]}"
                                               for k in keys))
-    print(f"[csl-fem] wrote {a.out}/mesostructure.npz" + ("" if a.no_vtu else " and particles/facets/struts/surface.vtu"))
+    print(f"[csl-fem] wrote {a.out}/mesostructure.npz" + ("" if a.no_vtu else " and particles/facets/struts/surface.vtu")
+          + " and run.json")
     return 0
+
+
+def _prepare_demo_dir(out, overwrite):
+    """The demo's directory: created; a previous demo's output (its run.json says kind "demo") is replaced; any
+    other non-empty directory is refused unless --overwrite."""
+    from .io.manifest import read_manifest
+    from .validate import InputError, prepare_output_dir
+    try:
+        return prepare_output_dir(out, overwrite=overwrite, name="--out")
+    except InputError:
+        try:
+            m = read_manifest(out) if os.path.isdir(out) else None
+        except (OSError, ValueError):
+            m = None
+        if m is None or m.get("kind") != "demo":
+            raise
+        return prepare_output_dir(out, overwrite=True, name="--out")
 
 
 def cmd_demo(a):
     from .demo import run_demo
-    s = run_demo(a.out, scene=a.scene, seed=a.seed, progress=not a.quiet)
+    from .io.manifest import RunManifest
+    from .validate import number
+    seed = number("--seed", a.seed, lo=0, integer=True)
+    out = _prepare_demo_dir(a.out, a.overwrite)
+    with RunManifest(out, {"scene": a.scene, "seed": seed}, kind="demo"):
+        s = run_demo(out, scene=a.scene, seed=seed, progress=not a.quiet)
     if s["scene"] == "tension":
         print(f"[csl-fem] demo (tension): {s['n_particles']} particles, {s['n_struts']} struts, tensile strength "
               f"{s['tension_strength_MPa']:.3f} MPa, {s['n_steps']} steps, energy balance error "
@@ -111,10 +212,7 @@ def cmd_demo(a):
     return 0
 
 
-def build_parser():
-    p = argparse.ArgumentParser(prog="csl-fem", description="CSL lattice model of concrete coupled to elastic FE "
-                                "(units: N, mm, s, tonne)")
-    sub = p.add_subparsers(dest="cmd", required=True)
+def add_generate_parser(sub):
     g = sub.add_parser("generate", help="build a specimen's meso-structure (paper Section 2)")
     g.add_argument("--config", help="TOML file with [shape], [mix] (kg/m³), [generation] tables")
     g.add_argument("--shape", help="box, cylinder, notched-cylinder, nooru-mohamed, four-point-shear")
@@ -129,17 +227,37 @@ def build_parser():
     g.add_argument("--fractions", type=float, nargs="+", help="mass fractions per size (default: paper Section 6)")
     g.add_argument("--fuller", action="store_true", help="mass fractions from the Fuller-curve formula")
     g.add_argument("--seed", type=int, help="random seed (default 1)")
-    g.add_argument("--out", default="out/generate", help="output directory")
+    g.add_argument("--out", default="out/generate", help="output directory (must be empty or new; see --overwrite)")
+    g.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
     g.add_argument("--json", help="write a JSON summary here")
     g.add_argument("--no-vtu", dest="no_vtu", action="store_true", help="skip the ParaView files")
     g.set_defaults(func=cmd_generate)
+    return g
+
+
+def add_demo_parser(sub):
     d = sub.add_parser("demo", help="run the main job on a small default scene (four-point shear D = 50 mm with "
                        "a steel FE loading beam, to past the peak; --scene tension: 50 mm cube in tension)")
-    d.add_argument("--out", default="out/demo")
+    d.add_argument("--out", default="out/demo", help="output directory (a previous demo's output there is replaced)")
+    d.add_argument("--overwrite", action="store_true", help="empty a non-empty --out that is not a demo's output")
     d.add_argument("--scene", choices=("four-point-shear", "tension"), default="four-point-shear")
     d.add_argument("--seed", type=int, default=1, help="meso-structure seed")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.set_defaults(func=cmd_demo)
+    return d
+
+
+#: subcommand builders, in the order ``--help`` lists them: each takes the subparsers object, adds its parser and
+#: sets ``func``; another layer adds its command by appending here (or calling ``build_parser`` and extending it)
+SUBCOMMANDS = [add_generate_parser, add_demo_parser]
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="csl-fem", description="CSL lattice model of concrete coupled to elastic FE "
+                                "(units: N, mm, s, tonne)")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    for add in SUBCOMMANDS:
+        add(sub)
     return p
 
 
@@ -151,6 +269,9 @@ def main(argv=None):
     except (ValueError, RuntimeError) as e:
         print(f"csl-fem: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("csl-fem: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

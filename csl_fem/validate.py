@@ -89,21 +89,23 @@ def number(name: str, value, *, lo=None, hi=None, lo_open=False, hi_open=False, 
     rng = _range_text(lo, hi, lo_open, hi_open)
     u = f" {unit}" if unit else ""
     what = "an integer" if integer else "a finite number"
+    if rng == "a finite number":
+        rng = ""
     if isinstance(value, bool) or value is None:
-        raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}")
+        raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}".rstrip())
     if isinstance(value, str):
         try:
             value = int(value) if integer else float(value)
         except ValueError:
-            raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}") from None
+            raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}".rstrip()) from None
     if not isinstance(value, numbers.Real):
-        raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}")
+        raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}".rstrip())
     v = float(value)
     if not math.isfinite(v):
-        raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}")
+        raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}".rstrip())
     if integer:
         if v != int(v):
-            raise InputError(f"{name} = {value!r} is invalid: it must be an integer {rng}{u}")
+            raise InputError(f"{name} = {value!r} is invalid: it must be an integer {rng}{u}".rstrip())
         v = int(v)
     bad = ((lo is not None and (v <= lo if lo_open else v < lo))
            or (hi is not None and (v >= hi if hi_open else v > hi)))
@@ -172,12 +174,14 @@ def _entries(p):
     return [e for e in os.listdir(p)]
 
 
-def prepare_output_dir(path, overwrite: bool = False, resume: bool = False, name: str = "--out") -> str:
+def prepare_output_dir(path, overwrite: bool = False, resume: bool = False, name: str = "--out",
+                       resumable: bool = False) -> str:
     """Create the output directory ``path`` (and its parents) and test-write it, before any computation.
 
     A directory that exists and is not empty is refused unless ``overwrite`` (its contents are removed first)
     or ``resume`` (kept as it is: a run continues from its checkpoint). A path that is a file, or a directory
-    that cannot be created or written, is refused. Returns the absolute path.
+    that cannot be created or written, is refused. ``resumable``: the command has a ``--resume`` (named in the
+    message). Returns the absolute path.
     """
     if path is None or str(path) == "":
         raise InputError(f"{name} = {path!r} is invalid: give a directory path")
@@ -195,8 +199,9 @@ def prepare_output_dir(path, overwrite: bool = False, resume: bool = False, name
     if ents and not resume:
         if not overwrite:
             raise InputError(f"{name} = {path!r} is not empty ({len(ents)} entries, e.g. {sorted(ents)[0]!r}): "
-                             "results of two runs would mix; use --overwrite to empty it first, --resume to "
-                             "continue a checkpointed run, or another directory")
+                             "results of two runs would mix; use --overwrite to empty it first"
+                             + (", --resume to continue a checkpointed run" if resumable else "")
+                             + ", or another directory")
         for e in ents:
             q = os.path.join(p, e)
             try:

@@ -186,21 +186,30 @@ class Mesostructure:
 
     # ---- save / load ------------------------------------------------------------------------
     def save(self, path) -> None:
-        """Write all arrays and metadata to one ``.npz`` file."""
+        """Write all arrays and metadata to one ``.npz`` file, atomically (the old file or the new one, never a mix)."""
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if isinstance(getattr(self, f.name), np.ndarray)}
         header = {"format_version": FORMAT_VERSION, "n_particles": int(self.n_particles),
                   "face_names": list(self.face_names), "specimen_volume": float(self.specimen_volume),
                   "meta": self.meta}
-        np.savez(path, _header=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8), **arrays)
+        # atomically (temporary name + fsync + rename, csl_fem.io.atomic): a kill never leaves a partial file
+        from ..io.atomic import savez
+        savez(path, _header=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8), **arrays)
 
     @classmethod
     def load(cls, path) -> "Mesostructure":
-        with np.load(path, allow_pickle=False) as z:
-            header = json.loads(bytes(z["_header"]).decode())
-            if header.get("format_version") != FORMAT_VERSION:
-                raise ValueError(f"{path}: format version {header.get('format_version')} is not supported "
-                                 f"(expected {FORMAT_VERSION})")
-            arrays = {k: z[k] for k in z.files if k != "_header"}
+        import zipfile
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                header = json.loads(bytes(z["_header"]).decode())
+                arrays = {k: z[k] for k in z.files if k != "_header"}
+        except FileNotFoundError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+            raise ValueError(f"{path} is not a complete meso-structure file (truncated or corrupt: "
+                             f"{type(e).__name__}: {e}); generate it again") from None
+        if header.get("format_version") != FORMAT_VERSION:
+            raise ValueError(f"{path}: format version {header.get('format_version')} is not supported "
+                             f"(expected {FORMAT_VERSION})")
         return cls(n_particles=header["n_particles"], face_names=tuple(header["face_names"]),
                    specimen_volume=header["specimen_volume"], meta=header["meta"], **arrays)
 

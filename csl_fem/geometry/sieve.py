@@ -78,6 +78,12 @@ class MixDesign:
         if any(b <= a for a, b in zip(sizes, sizes[1:])):
             raise ValueError(f"sizes = {sizes} is invalid: they must increase strictly from d_0 to d_a "
                              "(d_0 must be < d_a)")
+        if self.fractions is None and len(sizes) == 1:
+            # the Fuller formula gives ψ = F(d_a) − F(d_0) = 0 for d_0 = d_a: no particles at all (issue 13)
+            raise ValueError(f"sizes = {sizes} is a single aggregate size with Fuller-curve fractions: d_0 = d_a "
+                             "represents F(d_a) − F(d_0) = 0 of the aggregate mass, i.e. no particles; give the mass "
+                             "fraction of that size (fractions = (ψ,), e.g. --fractions 0.3) or at least two sizes "
+                             "d_0 < d_a")
         if self.fractions is not None:
             fr = tuple(float(f) for f in self.fractions)
             object.__setattr__(self, "fractions", fr)

@@ -14,6 +14,8 @@ import os
 import meshio
 import numpy as np
 
+from .atomic import atomic_path
+
 from ..geometry.tessellation import EDGES, EDGE_OTHERS
 
 
@@ -32,13 +34,19 @@ def facet_triangles(meso):
     return tris, strut
 
 
+def _write(path, mesh):
+    """meshio VTU write through a temporary name (csl_fem.io.atomic)."""
+    with atomic_path(path) as tmp:
+        meshio.write(tmp, mesh, file_format="vtu")
+
+
 def write_mesostructure(meso, outdir, strut_fields=None):
     """Write particles.vtu, facets.vtu, struts.vtu, surface.vtu into outdir. Returns the paths."""
     os.makedirs(outdir, exist_ok=True)
     paths = {}
     n = meso.n_nodes
     p = os.path.join(outdir, "particles.vtu")
-    meshio.write(p, meshio.Mesh(meso.x, [("vertex", np.arange(n).reshape(-1, 1))],
+    _write(p, meshio.Mesh(meso.x, [("vertex", np.arange(n).reshape(-1, 1))],
                                 point_data={"radius": meso.radius, "is_surface": meso.is_surface.astype(np.int8),
                                             "cell_volume": meso.cell_volume}))
     paths["particles"] = p
@@ -50,18 +58,18 @@ def write_mesostructure(meso, outdir, strut_fields=None):
     for k, v in (strut_fields or {}).items():
         cd[k] = [np.asarray(v)[strut]]
     p = os.path.join(outdir, "facets.vtu")
-    meshio.write(p, meshio.Mesh(pts, [("triangle", conn)], cell_data=cd))
+    _write(p, meshio.Mesh(pts, [("triangle", conn)], cell_data=cd))
     paths["facets"] = p
 
     cd = {"length": [meso.length], "area_projected": [meso.area], "l_a": [meso.l_a], "l_m": [meso.l_m]}
     for k, v in (strut_fields or {}).items():
         cd[k] = [np.asarray(v)]
     p = os.path.join(outdir, "struts.vtu")
-    meshio.write(p, meshio.Mesh(meso.x, [("line", meso.struts)], cell_data=cd))
+    _write(p, meshio.Mesh(meso.x, [("line", meso.struts)], cell_data=cd))
     paths["struts"] = p
 
     p = os.path.join(outdir, "surface.vtu")
-    meshio.write(p, meshio.Mesh(meso.x, [("triangle", meso.boundary_tris)],
+    _write(p, meshio.Mesh(meso.x, [("triangle", meso.boundary_tris)],
                                 cell_data={"face_tag": [meso.boundary_tag]}))
     paths["surface"] = p
     return paths

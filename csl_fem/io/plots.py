@@ -4,7 +4,16 @@ All functions write a PNG with matplotlib's Agg backend and return its path.
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
+
+
+def _savefig(fig, path, dpi=120):
+    """``fig.savefig`` through a temporary name (csl_fem.io.atomic): a PNG is complete or absent."""
+    from .atomic import atomic_path
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=os.path.splitext(str(path))[1].lstrip(".") or "png")
 
 
 def _plt():
@@ -30,7 +39,7 @@ def curves(path, series, xlabel, ylabel, title="", hlines=(), figsize=(6, 4.2), 
     if any(lab for _, _, lab in series) or hlines:
         ax.legend(fontsize=legend_size)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    _savefig(fig, path)
     plt.close(fig)
     return path
 
@@ -68,6 +77,6 @@ def crack_map(path, meso, dissipated, plane=(0, 1), title="", threshold=0.02, ax
     ax.set_title(title, fontsize=9)
     if own:
         fig.tight_layout()
-        fig.savefig(path, dpi=120)
+        _savefig(fig, path)
         plt.close(fig)
     return path

@@ -2,9 +2,12 @@
 
 Units: N, mm, s, tonne (energies N·mm).
 
-The CSV is appended and flushed at every output step, so a run that stops (instability, Ctrl-C, a crash)
-keeps everything recorded so far. Strut fields go to ``fields/struts_#####.vtu`` with a ``struts.pvd``
-collection (time values) that ParaView opens as a time series.
+The CSV is appended and flushed at every output step to ``history.partial.csv`` (a visible "incomplete" name) and
+renamed to ``history.csv`` when the run ends — normally or by an exception (instability, Ctrl-C, SIGTERM under a
+csl_fem.io.manifest.RunManifest) — so a run that stops keeps everything recorded so far, and a ``history.csv`` is
+always a finished file. After a SIGKILL only ``history.partial.csv`` (and the checkpoint) remain. The NPZ, the VTU
+files and the PVD collection are written atomically (csl_fem.io.atomic). Strut fields go to
+``fields/struts_#####.vtu`` with a ``struts.pvd`` collection (time values) that ParaView opens as a time series.
 """
 from __future__ import annotations
 
@@ -14,6 +17,8 @@ import os
 import meshio
 import numpy as np
 
+from . import atomic
+
 
 class HistoryWriter:
     """Collects history records (dicts of scalars) in memory and, if ``path`` is given, appends them to a CSV."""
@@ -21,6 +26,7 @@ class HistoryWriter:
     def __init__(self, path=None):
         self.rows = []
         self.path = path
+        self.partial_path = partial_name(path) if path is not None else None
         self._f = None
         self._w = None
 
@@ -30,7 +36,7 @@ class HistoryWriter:
             return
         if self._f is None:
             os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
-            self._f = open(self.path, "w", newline="")
+            self._f = open(self.partial_path, "w", newline="")
             self._w = csv.DictWriter(self._f, fieldnames=list(row.keys()))
             self._w.writeheader()
         self._w.writerow(row)
@@ -51,11 +57,22 @@ class HistoryWriter:
         return {k: np.array([r[k] for r in self.rows]) for k in self.rows[0]}
 
     def close(self, npz_path=None):
+        """Finish the CSV (fsync, rename ``history.partial.csv`` → ``history.csv``) and write the NPZ atomically."""
         if self._f is not None:
+            self._f.flush()
+            os.fsync(self._f.fileno())
             self._f.close()
             self._f = None
+            os.replace(self.partial_path, self.path)
+            atomic.fsync_dir(os.path.dirname(os.path.abspath(self.path)))
         if npz_path is not None and self.rows:
-            np.savez(npz_path, **self.arrays())
+            atomic.savez(npz_path, **self.arrays())
+
+
+def partial_name(path) -> str:
+    """``…/history.csv`` → ``…/history.partial.csv``: the name a CSV has while it is being written."""
+    root, ext = os.path.splitext(os.fspath(path))
+    return f"{root}.partial{ext}"
 
 
 def strut_fields(model, S):
@@ -91,10 +108,10 @@ class FieldWriter:
         mesh = meshio.Mesh(self.model.x, [("line", self.model.struts)],
                            point_data={"displacement": U[:, :3], "rotation": U[:, 3:]},
                            cell_data={k2: [v] for k2, v in f.items()})
-        meshio.write(os.path.join(self.dir, name), mesh)
+        with atomic.atomic_path(os.path.join(self.dir, name)) as tmp:
+            meshio.write(tmp, mesh, file_format="vtu")
         self.entries.append((t, name))
-        with open(self.pvd, "w") as fh:
-            fh.write('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n<Collection>\n')
-            for tt, nm in self.entries:
-                fh.write(f'<DataSet timestep="{tt:.9e}" file="fields/{nm}"/>\n')
-            fh.write("</Collection>\n</VTKFile>\n")
+        text = '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n<Collection>\n'
+        for tt, nm in self.entries:
+            text += f'<DataSet timestep="{tt:.9e}" file="fields/{nm}"/>\n'
+        atomic.write_text(self.pvd, text + "</Collection>\n</VTKFile>\n")
