@@ -18,6 +18,8 @@ choice(name, value, choices)           value must be one of ``choices`` (suggest
 not_applicable(name, value, context)   an option given where it has no meaning → InputError
 prepare_output_file(path, name=)       create the parent directory, test-write the file's directory
 prepare_output_dir(path, overwrite=, resume=, name=)  create / check an output directory before the run
+on_root(fn, ...)                       run an output pre-flight on MPI rank 0, same outcome on every rank
+guarded_main(main, argv, prog)         expected failures → one line on stderr and an exit status, no traceback
 """
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ import tempfile
 from collections.abc import Iterable, Mapping
 
 __all__ = ["InputError", "check_keys", "number", "positive", "non_negative", "choice", "not_applicable",
-           "suggest", "prepare_output_file", "prepare_output_dir", "MANIFEST_NAME"]
+           "suggest", "prepare_output_file", "prepare_output_dir", "on_root", "guarded_main", "MANIFEST_NAME"]
 
 #: name of the run manifest every output directory gets (csl_fem.io.manifest); it does not make a directory
 #: "foreign" for :func:`prepare_output_dir` with ``resume=True``.
@@ -214,3 +216,45 @@ def prepare_output_dir(path, overwrite: bool = False, resume: bool = False, name
                     from None
     _test_write(p, f"{name} = {path!r}")
     return p
+
+
+# ------------------------------------------------------------------------------------------------
+# command-line glue shared by csl-fem and the problem scripts
+# ------------------------------------------------------------------------------------------------
+def on_root(fn, *args, **kw):
+    """Run ``fn`` (an output pre-flight: it creates / empties directories) on MPI rank 0 only and give every rank
+    the same outcome: its return value, or an :class:`InputError` with rank 0's message (no rank is left waiting
+    in a collective while the others stop). Serial runs (mpi4py not imported, or one rank) just call ``fn``."""
+    import sys
+    mpi = sys.modules.get("mpi4py.MPI")
+    comm = mpi.COMM_WORLD if mpi is not None else None
+    if comm is None or comm.size == 1:
+        return fn(*args, **kw)
+    res = err = None
+    if comm.rank == 0:
+        try:
+            res = fn(*args, **kw)
+        except InputError as e:
+            err = str(e)
+    res, err = comm.bcast((res, err), root=0)
+    if err is not None:
+        raise InputError(err)
+    return res
+
+
+def guarded_main(main, argv=None, prog: str = "csl-fem") -> int:
+    """Call ``main(argv)`` and turn the expected failures into one line on stderr and an exit status, instead of a
+    traceback: bad input (ValueError, InputError, a refused checkpoint) → 2, a runtime failure (InstabilityError,
+    an unusable checkpoint) → 3, Ctrl-C / SIGTERM → 130. ``CSL_FEM_TRACEBACK=1`` re-raises (for debugging)."""
+    import sys
+    try:
+        return main(argv)
+    except (ValueError, RuntimeError, OSError) as e:
+        if os.environ.get("CSL_FEM_TRACEBACK"):
+            raise
+        code = 2 if isinstance(e, ValueError) else 3
+        print(f"{prog}: error: {e}", file=sys.stderr, flush=True)
+        return code
+    except KeyboardInterrupt as e:
+        print(f"{prog}: interrupted ({e or 'Ctrl-C'})", file=sys.stderr, flush=True)
+        return 130

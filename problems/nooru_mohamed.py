@@ -40,7 +40,6 @@ Run:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -50,8 +49,10 @@ import numpy as np
 from csl_fem.geometry.mesostructure import GenerationOptions, generate
 from csl_fem.geometry.shapes import nooru_mohamed_plate
 from csl_fem.geometry.sieve import mix_for_d0
-from csl_fem.io import plots
-from csl_fem.io.results import strut_fields
+from csl_fem.io import checkpoint, plots
+from csl_fem.io.atomic import write_json
+from csl_fem.io.manifest import RunManifest
+from csl_fem.io.results import peak_status, strut_fields
 from csl_fem.lattice.model import build_model
 from csl_fem.solver.bcs import Fixed, Platen, Segment
 from csl_fem.solver.explicit import ExplicitSolver
@@ -76,6 +77,7 @@ BAND_DEFAULT_SMOKE = 27.5   # mm, default H of the 100 mm smoke plate (25 = 50 �
 FACE_ZONE = 10.0  # mm: diss_frac_faces = share of the dissipated energy within GRIP + FACE_ZONE of top/bottom
 GRIP = 5.0      # mm, depth of the glued skin the rigid frames hold: d_a/2 (docs/validation_nooru_mohamed.md)
 SKIN = 5.0      # mm, partial mode: struts with their contact point within this depth of a band face stay elastic (d_a/2)
+PEAK_DROP = 0.10  # a peak is "reached" once the main force has dropped by this fraction after it (issue 13)
 
 
 def frames(meso, size, band=12.5):
@@ -278,15 +280,20 @@ def loading(path, v, t_end, force_scale=1.0):
 
 def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progress=False, damping=0.0,
              force_scale=1.0, checkpoint_every=None, resume=False, dt_estimate="bound", frame_model="sliding",
-             grip=None, dt_factor=0.9, fe_ops=None):
+             grip=None, dt_factor=0.9, fe_ops=None, run_params=None, checkpoint_dir=None):
     """One loading path; force_scale scales the held shear forces of paths 4 (ligament area ratio for the smoke plate).
+
+    ``run_params``: the script's complete parameter set, stored in the checkpoints (a resume with other options is
+    refused, listing them). ``checkpoint_dir``: where the checkpoint is read from (default ``out``); under MPI every
+    rank reads it (ranks > 0 have ``out`` None: only rank 0 writes).
 
     ``fe_ops``: the condensed FE blocks of the partial mode ({name: CondensedOperator}, :func:`condense_blocks`;
     None: full lattice).  With FE blocks, ``dt_estimate="power"`` takes ω_max of the coupled elastic system by ARPACK
     (csl_fem.fe.coupling.coupled_omega_max; the lattice power iteration knows no FE) with the same 5 % margin."""
     tension, shear, t_stop = loading(path, v, t_end, force_scale)
     bcs = frame_bcs(meso, size, tension, shear, frame_model, grip=GRIP if grip is None else grip)
-    ck = os.path.join(out, "checkpoint.h5") if (out and (checkpoint_every or resume)) else None
+    ck_dir = checkpoint_dir or out
+    ck = os.path.join(ck_dir, "checkpoint.h5") if (ck_dir and (checkpoint_every or resume)) else None
     providers, dt, sup, w_max = [], None, False, None
     ext_base = EXT_BASE
     if fe_ops:
@@ -311,8 +318,8 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
                             monitors={"delta_T": extensometer(meso, size, base=ext_base)}, out_dir=out,
                             progress=progress, field_every=None, checkpoint_every=checkpoint_every if ck else None,
                             checkpoint_path=ck, dt_estimate=dt_estimate, dt_factor=dt_factor, dt=dt,
-                            providers=providers, allow_supercritical=sup)
-    res = solver.run(resume_from=ck if (resume and ck and os.path.exists(ck)) else None)
+                            providers=providers, allow_supercritical=sup, run_params=run_params)
+    res = solver.run(resume_from=ck if (resume and ck and checkpoint.exists(ck)) else None)
     h = res.history
     d = {"path": path, "frames": frame_model, "grip_mm": GRIP if grip is None else grip,
          "n_steps": int(res.n_steps), "wall_s": res.wall_s, "dt_s": res.dt, "dt_critical_s": float(res.dt_critical),
@@ -329,7 +336,14 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
                              "condense_s": float(pv.op.info.get("time_total_s", 0.0)),
                              "peak_energy_N_mm": float(np.max(h[f"{pv.name}_energy"]))} for pv in providers}
     main_force = h["S_force"] if (path == "shear" or path in PATH_RATIO and PATH_RATIO[path] <= 1) else h["T_force"]
-    d["peak_reached"] = bool(np.argmax(main_force) < 0.95 * len(main_force))   # the peak is not the last point
+    if path in PATH_SHEAR:   # paths 4: the tension peak of the displacement-controlled phase
+        main_force = h["T_force"][h["time"] >= 0.4 * t_end]
+    ps = peak_status(main_force, PEAK_DROP)
+    # a peak counts once the load has dropped by PEAK_DROP after it (issue 13: no peak without softening)
+    d["peak_reached"] = ps["peak_reached"]
+    d["peak_drop_fraction"] = PEAK_DROP
+    d["drop_after_peak"] = ps["drop_after_peak"]
+    d["F_end_over_peak"] = ps["F_end_over_peak"]
     g = GRIP if grip is None else grip
     diss = strut_fields(model, res.S)["dissipated"]
     yc = meso.contact_point[:, 1]
@@ -370,7 +384,9 @@ def main(argv=None):
     ap.add_argument("--progress", action="store_true", help="progress bar with the estimated time left")
     ap.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, default=None,
                     help="write <out>/path_*/checkpoint.h5 every N steps (needs --out)")
-    ap.add_argument("--resume", action="store_true", help="continue each path from its checkpoint if there is one")
+    ap.add_argument("--resume", action="store_true", help="continue each path from its checkpoint if there is one "
+                    "(refused if any option differs from the checkpointed run's)")
+    ap.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
     ap.add_argument("--dt-estimate", dest="dt_estimate", default="bound", choices=("bound", "power"),
                     help="critical step: Gershgorin bound (safe) or power iteration (larger steps)")
     ap.add_argument("--dt-factor", dest="dt_factor", type=float, default=0.9,
@@ -397,17 +413,15 @@ def main(argv=None):
                          f"200 mm plate, {BAND_DEFAULT_SMOKE:g} with --smoke); valid range: see band_range")
     a = ap.parse_args(argv)
     # under mpirun every rank runs the (deterministic) lattice loop and FE regions are condensed over COMM_WORLD;
-    # only rank 0 writes files (csl_fem.parallel)
-    from csl_fem.parallel import root_only
-    a.out, a.json = root_only(a.out), root_only(a.json)
+    # only rank 0 writes files and prints (csl_fem.parallel); every rank reads the checkpoints (--resume)
+    from csl_fem.parallel import is_root, root_only
+    from csl_fem.validate import InputError, on_root, prepare_output_dir, prepare_output_file
+    try:
+        size, thick, nd, rate, t_end = check_args(a)
+    except InputError as e:
+        ap.error(str(e))
     paths = list(ALL_PATHS) if a.path == ["all"] else a.path
     seeds = a.seeds or [a.seed]
-    if a.smoke:
-        size, thick, nd = 100.0, 25.0, 12.5
-        rate, t_end = a.rate or 40.0, a.t_end or 1.0e-3
-    else:
-        size, thick, nd = 200.0, 50.0, 25.0
-        rate, t_end = a.rate or 10.0, a.t_end or 6.0e-3
     band = None
     if a.lattice == "partial":
         band = a.band if a.band is not None else (BAND_DEFAULT_SMOKE if a.smoke else BAND_DEFAULT)
@@ -423,6 +437,62 @@ def main(argv=None):
     if skin_mm is not None and not (np.isfinite(skin_mm) and 0 <= skin_mm < band - FRAME_BAND):
         ap.error(f"--skin {skin_mm!r} mm is invalid: it must be ≥ 0 (0 = none) and below H − {FRAME_BAND:g} = "
                  f"{band - FRAME_BAND:g} mm (the elastic skin must stay clear of the notch band)")
+    try:   # output paths created and test-written before anything is computed (rank 0; same outcome on all ranks)
+        out_all = on_root(prepare_output_dir, a.out, overwrite=a.overwrite, resume=a.resume, name="--out",
+                          resumable=True) if a.out else None
+        json_path = on_root(prepare_output_file, a.json, name="--json") if a.json else None
+    except InputError as e:
+        ap.error(str(e))
+    a.out, a.json = root_only(out_all), root_only(json_path)
+    a.progress = a.progress and is_root()
+    say = print if is_root() else (lambda *x, **k: None)
+    grip = GRIP if a.grip is None else a.grip
+    params = {"paths": paths, "seeds": seeds, "smoke": a.smoke, "rate_mm_s": rate, "t_end_s": a.t_end,
+              "t_end_default_s": t_end, "damping_per_s": a.damping, "dt_factor": a.dt_factor,
+              "dt_estimate": a.dt_estimate, "mass_scale": a.mass_scale, "d0_mm": a.d0, "frames": a.frames,
+              "grip_mm": grip, "lattice": a.lattice, "band_mm": band, "skin_mm": skin_mm,
+              "checkpoint_every": a.checkpoint_every, "resume": a.resume, "out": out_all, "json": json_path}
+    with RunManifest(a.out, params, kind="nooru-mohamed") as man:
+        summary = _run(a, params, size, thick, nd, rate, t_end, band, skin_mm, out_all, say)
+        if a.json:
+            write_json(a.json, summary)
+        man.update(json=a.json, n_runs=len(summary["runs"]),
+                   peak_reached={f"{r['path']}_seed{r['seed']}": r["peak_reached"] for r in summary["runs"]})
+    return 0
+
+
+def check_args(a):
+    """Every option checked before anything is computed (issue 13); returns (size, thick, notch depth, rate, t_end).
+    Raises csl_fem.validate.InputError naming the option, the value and the valid range."""
+    from csl_fem.validate import InputError, choice, non_negative, number, positive
+    for p in (a.path if a.path != ["all"] else []):
+        choice("--path", p, ALL_PATHS)
+    for s in (a.seeds or [a.seed]):
+        number("--seed(s)", s, lo=0, integer=True)
+    size, thick, nd = (100.0, 25.0, 12.5) if a.smoke else (200.0, 50.0, 25.0)
+    rate = positive("--rate", a.rate, "mm/s") if a.rate is not None else (40.0 if a.smoke else 10.0)
+    t_end = positive("--t-end", a.t_end, "s") if a.t_end is not None else (1.0e-3 if a.smoke else 6.0e-3)
+    non_negative("--damping", a.damping, "1/s")
+    number("--dt-factor", a.dt_factor, lo=0, hi=1, lo_open=True)
+    positive("--mass-scale", a.mass_scale)
+    if a.d0 is not None:
+        number("--d0", a.d0, lo=0, hi=10.0, lo_open=True, hi_open=True, unit="mm (below d_a = 10 mm)")
+    if a.grip is not None:
+        number("--grip", a.grip, lo=0, hi=size / 2 - FRAME_BAND, hi_open=True,
+               unit=f"mm (the gripped skin must stay clear of the unframed strip |y − {size / 2:g}| ≤ {FRAME_BAND:g} mm "
+                    f"of the {size:g} mm plate)")
+    if a.checkpoint_every is not None:
+        number("--checkpoint-every", a.checkpoint_every, lo=1, integer=True, unit="steps")
+        if not a.out:
+            raise InputError(f"--checkpoint-every {a.checkpoint_every} needs --out (the checkpoints are written to "
+                             "<out>/path_*/checkpoint.h5): without it nothing would be written")
+    if a.resume and not a.out:
+        raise InputError("--resume needs --out (the directory whose path_*/checkpoint.h5 the run continues from)")
+    return size, thick, nd, rate, t_end
+
+
+def _run(a, params, size, thick, nd, rate, t_end, band, skin_mm, out_all, say):
+    paths, seeds = params["paths"], params["seeds"]
     t0 = time.perf_counter()
     fe_ops = condense_blocks(fe_block_specs(size, thick, band, a.frames)) if band is not None else None
     rows = []
@@ -436,14 +506,19 @@ def main(argv=None):
         model = build_model(meso, mass_scale=a.mass_scale, elastic_struts=skin)
         for p in paths:
             out = os.path.join(a.out, f"path_{p}_seed{seed}") if a.out else None
-            t_p = a.t_end if a.t_end else t_end * PATH_DURATION.get(p, 1.0)
+            ck_dir = os.path.join(out_all, f"path_{p}_seed{seed}") if out_all else None
+            t_p = a.t_end if a.t_end is not None else t_end * PATH_DURATION.get(p, 1.0)
+            run_params = {k: v for k, v in params.items() if k not in ("paths", "seeds", "checkpoint_every", "resume",
+                                                                        "out", "json")}
+            run_params.update(path=p, seed=seed, t_end_path_s=t_p)
             res, d = run_path(meso, model, size, p, rate, t_p, out=out, progress=a.progress, damping=a.damping,
                               force_scale=(size * thick) / (200.0 * 50.0), checkpoint_every=a.checkpoint_every,
                               resume=a.resume, dt_estimate=a.dt_estimate,
-                              frame_model=a.frames, grip=a.grip, dt_factor=a.dt_factor, fe_ops=fe_ops)
+                              frame_model=a.frames, grip=a.grip, dt_factor=a.dt_factor, fe_ops=fe_ops,
+                              run_params=run_params, checkpoint_dir=ck_dir)
             d.update(seed=seed, n_struts=model.n_struts, t_end_s=t_p)
             rows.append(d)
-            print(f"[nooru-mohamed] path {p:5s} seed {seed}: peak F_T = {d['peak_T_kN']:.2f} kN, peak F_S = "
+            say(f"[nooru-mohamed] path {p:5s} seed {seed}: peak F_T = {d['peak_T_kN']:.2f} kN, peak F_S = "
                   f"{d['peak_S_kN']:.2f} kN, {d['n_steps']} steps, {d['wall_s']:.1f} s, energy error "
                   f"{d['energy_balance_error']:.1e}", flush=True)
             if out:
@@ -484,12 +559,11 @@ def main(argv=None):
     summary["peak_loads_kN"] = {p: stats[p] for p in paths}
     summary["reductions"] = {p: stats[p]["reduction"] for p in PATH_SHEAR if p in stats and "reduction" in stats[p]}
     summary["paper"] = PAPER
-    if a.json:
-        os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
-        with open(a.json, "w") as f:
-            json.dump(summary, f, indent=2)
-    return 0
+    summary["peak_drop_fraction"] = PEAK_DROP
+    summary["all_peaks_reached"] = bool(all(r["peak_reached"] for r in rows))
+    return summary
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from csl_fem.validate import guarded_main
+    sys.exit(guarded_main(main, prog="nooru_mohamed.py"))

@@ -82,7 +82,7 @@ def describe(obj, depth: int = 0):
                 d[f.name] = describe(getattr(obj, f.name), depth + 1)
         return d
     if isinstance(obj, np.ndarray):
-        if obj.size <= 16 and obj.dtype.kind in "biuf":
+        if obj.size <= 16 and obj.dtype.kind in "fc":
             return obj.tolist()
         return {"sha256": _digest(obj), "shape": list(obj.shape), "dtype": str(obj.dtype)}
     if isinstance(obj, (np.floating, np.integer, np.bool_)):
@@ -153,8 +153,30 @@ def diff(old: dict, new: dict) -> list:
     """[(key, value in old, value in new)] of the flattened records where they differ."""
     a, b = _flatten(old), _flatten(new)
     same = lambda x, y: json.dumps(x, sort_keys=True) == json.dumps(y, sort_keys=True)  # noqa: E731 (NaN == NaN)
-    return [(k, a.get(k, "<absent>"), b.get(k, "<absent>")) for k in sorted(set(a) | set(b))
+    order = {"run": 0, "solver": 1, "arrays": 2}
+    keys = sorted(set(a) | set(b), key=lambda k: (order.get(k.split(".")[0].split("[")[0], 3), k))
+    return [(k, a.get(k, "<absent>"), b.get(k, "<absent>")) for k in keys
             if not same(a.get(k, "<absent>"), b.get(k, "<absent>"))]
+
+
+def _summarise(d, n=10) -> str:
+    """The differences as text: the caller's options (``run.*``) with both values first, then the solver / scene
+    entries (array digests collapsed onto the array's name)."""
+    parts, seen = [], set()
+    for k, x, y in d:
+        if k.startswith("run."):
+            parts.append(f"{k[4:]}: {_short(x)} in the checkpoint, {_short(y)} now")
+            continue
+        base = k.rsplit(".", 1)[0] if k.rsplit(".", 1)[-1] in ("sha256", "shape", "dtype") else k
+        if base in seen:
+            continue
+        seen.add(base)
+        if base == k:
+            parts.append(f"{k}: {_short(x)} in the checkpoint, {_short(y)} now")
+        else:
+            parts.append(f"{base}: other array")
+    more = f" (and {len(parts) - n} more)" if len(parts) > n else ""
+    return "; ".join(parts[:n]) + more
 
 
 def _short(v, n=60):
@@ -293,13 +315,11 @@ def _check(path, raw, solver, record):
     if d and old_c == 0 and solver.C > 0 and raw["Vold"].shape != solver.V.shape:
         raise CheckpointMismatch(f"checkpoint {path} was written without damping (no V^(n-3/2) stored): resume it "
                                  f"with the damping it was run with (C = 0), not C = {solver.C:g} 1/s; all "
-                                 f"differences: " + "; ".join(f"{k}: {_short(a)} → {_short(b)}" for k, a, b in d[:12]))
+                                 f"differences: " + _summarise(d))
     if d:
-        lines = "; ".join(f"{k}: {_short(a)} in the checkpoint, {_short(b)} now" for k, a, b in d[:12])
-        more = f" (and {len(d) - 12} more)" if len(d) > 12 else ""
-        raise CheckpointMismatch(f"checkpoint {path} belongs to another scene or other parameters: {len(d)} "
-                                 f"difference{'s' if len(d) > 1 else ''}: {lines}{more}. Resume with the same "
-                                 "options, or start afresh (--overwrite / another --out)")
+        raise CheckpointMismatch(f"checkpoint {path} belongs to another scene or other parameters: "
+                                 f"{_summarise(d)}. Resume with the same options, or start afresh (--overwrite / "
+                                 "another --out)")
     if raw["S"].shape != solver.S.shape:
         raise CheckpointMismatch(f"checkpoint {path}: constitutive state of shape {raw['S'].shape}, this version "
                                  f"keeps {solver.S.shape}: it was written by another version of csl-fem")

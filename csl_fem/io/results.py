@@ -115,3 +115,32 @@ class FieldWriter:
         for tt, nm in self.entries:
             text += f'<DataSet timestep="{tt:.9e}" file="fields/{nm}"/>\n'
         atomic.write_text(self.pvd, text + "</Collection>\n</VTKFile>\n")
+
+
+#: default drop after the peak that makes a peak "reached": the load must fall below (1 − PEAK_DROP) × peak
+PEAK_DROP = 0.10
+
+
+def peak_status(force, drop: float = PEAK_DROP, sign: float = 1.0, skip_first: bool = True) -> dict:
+    """Whether a recorded peak of ``sign``·force is a real peak (issue 13, "no peak without softening").
+
+    The peak is the maximum of sign·F (the first record, t = 0, skipped with ``skip_first``: it holds the start-up
+    impulse); it counts as *reached* when, after it, the load has dropped below (1 − ``drop``) × peak. A run that
+    stops while the load still rises (or only levels off) reports ``peak_reached: False``: its "peak" is a lower
+    bound of the strength, not the strength. Returns ``{"peak", "peak_index", "peak_is_last_point",
+    "peak_reached", "drop_fraction", "drop_after_peak", "F_end_over_peak"}`` (forces in the units of ``force``).
+    """
+    from ..validate import number
+    drop = number("drop", drop, lo=0, hi=1, lo_open=True, hi_open=True)
+    f = sign * np.asarray(force, float)
+    k0 = 1 if (skip_first and len(f) > 1) else 0
+    if len(f) <= k0:
+        return {"peak": None, "peak_index": None, "peak_is_last_point": True, "peak_reached": False,
+                "drop_fraction": drop, "drop_after_peak": 0.0, "F_end_over_peak": None}
+    k = k0 + int(np.argmax(f[k0:]))
+    fp = float(f[k])
+    fmin = float(f[k:].min())
+    dropped = (fp - fmin) / fp if fp > 0 else 0.0
+    return {"peak": sign * fp, "peak_index": k, "peak_is_last_point": bool(k == len(f) - 1),
+            "peak_reached": bool(fp > 0 and dropped >= drop), "drop_fraction": drop,
+            "drop_after_peak": float(dropped), "F_end_over_peak": float(f[-1] / fp) if fp != 0 else None}
