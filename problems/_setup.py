@@ -7,7 +7,6 @@ writers. Nothing here changes the model.
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import platform
@@ -19,6 +18,8 @@ import time
 import numpy as np
 
 from csl_fem.geometry.mesostructure import GenerationOptions, generate
+from csl_fem.io import atomic
+from csl_fem.io.results import peak_status
 from csl_fem.lattice.material import P_E, CSLMaterial
 from csl_fem.lattice.model import build_model
 from csl_fem.solver.bcs import Fixed, Platen
@@ -152,9 +153,9 @@ def stats(values):
 
 
 def write_history_csv(path, hist, keys=None):
+    """The history columns ``keys`` as a CSV, written atomically (csl_fem.io.atomic)."""
     keys = list(hist.keys()) if keys is None else [k for k in keys if k in hist]
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path, "w", newline="") as f:
+    with atomic.atomic_open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(keys)
         for row in zip(*(np.asarray(hist[k]) for k in keys)):
@@ -184,17 +185,17 @@ def environment():
 
 
 def write_json(path, obj):
-    os.makedirs(os.path.dirname(os.path.abspath(path)) or ".", exist_ok=True)
+    """``obj`` as JSON (numpy scalars/arrays converted), written atomically (csl_fem.io.atomic)."""
+    atomic.write_json(path, obj)
 
-    def conv(o):
-        if isinstance(o, (np.floating, np.integer)):
-            return o.item()
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-        if isinstance(o, np.bool_):
-            return bool(o)
-        raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
-    with open(path, "w") as f:
-        json.dump(obj, f, indent=2, default=conv)
-        f.write("\n")
+#: a peak counts as reached once the load has dropped by this fraction after it (issue 13)
+PEAK_DROP = 0.10
+
+
+def peak_flags(F, sign=1.0, drop=None):
+    """``peak_reached`` (the load sign·F dropped by ``drop`` = PEAK_DROP after its maximum), the drop after the
+    peak and ``peak_is_last_point`` (csl_fem.io.results.peak_status), for the per-seed summaries."""
+    st = peak_status(F, PEAK_DROP if drop is None else drop, sign=sign)
+    return {"peak_reached": st["peak_reached"], "peak_drop_fraction": st["drop_fraction"],
+            "drop_after_peak": st["drop_after_peak"], "peak_is_last_point": st["peak_is_last_point"]}

@@ -213,7 +213,7 @@ def run_compression(seed, cfg, material, mass_scale=1.0, rate=None, lateral="fix
                     solver_dir=None, mu=None, **_):
     Lx, Ly, Lz = cfg["size"]
     meso, model, tb = su.build(Box((Lx, Ly, Lz)), seed, material, mass_scale, confinement)
-    v = float(rate or cfg["rate"])
+    v = float(rate if rate is not None else cfg["rate"])
     transit = Lz / su.wave_speed(material, mass_scale)
     hist_top, t_end = velocity_programme([(-v, -cfg["d_max"])], transit, cfg["ramp_transits"])
     bcs = su.platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral=lateral,
@@ -226,7 +226,8 @@ def run_compression(seed, cfg, material, mass_scale=1.0, rate=None, lateral="fix
     fric = {}
     if lateral == "friction":
         fric = {"mu": float(mu), "friction_work_Nmm": float(h["bot_friction_work"][-1] + h["top_friction_work"][-1])}
-    out = {"seed": seed, "lateral": lateral, **fric, "f_c_MPa": Fp / A, "peak_force_N": Fp, "peak_disp_mm": dp,
+    out = {"seed": seed, "lateral": lateral, **fric, "f_c_MPa": Fp / A, **su.peak_flags(F, sign=-1.0),
+           "peak_force_N": Fp, "peak_disp_mm": dp,
            "peak_strain": dp / Lz, "rate_mm_per_s": v, "strain_rate_per_s": v / Lz,
            "F_end_over_peak": float(-F[-1] / Fp), "d_max_mm": cfg["d_max"],
            **_quasi_static(h, k, h["time"][k], transit), **_common(res, model, meso, tb)}
@@ -238,7 +239,7 @@ def run_compression(seed, cfg, material, mass_scale=1.0, rate=None, lateral="fix
 def run_tension(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True, solver_dir=None, **_):
     Lx, Ly, Lz = cfg["size"]
     meso, model, tb = su.build(Box((Lx, Ly, Lz)), seed, material, mass_scale, confinement)
-    v = float(rate or cfg["rate"])
+    v = float(rate if rate is not None else cfg["rate"])
     transit = Lz / su.wave_speed(material, mass_scale)
     hist_top, t_end = velocity_programme([(v, cfg["d_max"])], transit, cfg["ramp_transits"])
     bcs = su.platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral="fixed")
@@ -250,7 +251,8 @@ def run_tension(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True
     # initial (platen) modulus from the first 40 % of the peak force, and the post-peak drop
     pre = (F > 0.05 * Fp) & (F < 0.4 * Fp) & (np.arange(len(F)) < k)
     E_init = float(np.polyfit(delta[pre] / Lz, F[pre] / A, 1)[0]) if pre.sum() >= 3 else None
-    out = {"seed": seed, "length_mm": Lz, "f_t_MPa": Fp / A, "peak_force_N": Fp, "peak_disp_mm": dp,
+    out = {"seed": seed, "length_mm": Lz, "f_t_MPa": Fp / A, **su.peak_flags(F), "peak_force_N": Fp,
+           "peak_disp_mm": dp,
            "rate_mm_per_s": v, "strain_rate_per_s": v / Lz, "F_end_over_peak": float(F[-1] / Fp),
            "d_max_mm": cfg["d_max"], "softening": bool(F[-1] < 0.7 * Fp), "E_platen_initial_GPa": None if E_init is None else E_init / 1e3,
            "W_diss_end_Nmm": float(h["W_diss_N"][-1] + h["W_diss_T"][-1]),
@@ -267,7 +269,7 @@ def run_fracture(seed, cfg, material, mass_scale=1.0, rate=None, drop=0.02, conf
     meso, model, tb = su.build(shape, seed, material, mass_scale, confinement)
     H = cfg["height"]
     transit = H / su.wave_speed(material, mass_scale)
-    v0 = float(rate or cfg["rate"])
+    v0 = float(rate if rate is not None else cfg["rate"])
     # v0 through the peak and the steep part of the softening (to d_slow), then tail_factor·v0 in the tail
     hist_top, t_end = velocity_programme([(v0, cfg["d_slow"]), (v0 * cfg["tail_factor"], cfg["d_max"])],
                                          transit, cfg["ramp_transits"])
@@ -281,7 +283,7 @@ def run_fracture(seed, cfg, material, mass_scale=1.0, rate=None, drop=0.02, conf
     W, d_end, reached, f_end = su.work_until_drop(delta, F, frac=drop)
     W_all = float(np.trapz(F, delta))
     D_end = float(h["W_diss_N"][-1] + h["W_diss_T"][-1])
-    out = {"seed": seed, "G_F_N_per_m": W / A_lig * 1e3, "ligament_area_mm2": A_lig,
+    out = {"seed": seed, "G_F_N_per_m": W / A_lig * 1e3, **su.peak_flags(F), "ligament_area_mm2": A_lig,
            "work_to_drop_Nmm": W, "d_end_mm": d_end, "drop_fraction": drop, "drop_reached": reached,
            "F_end_over_peak": f_end, "G_F_whole_record_N_per_m": W_all / A_lig * 1e3,
            "G_F_dissipated_N_per_m": D_end / A_lig * 1e3,
@@ -303,16 +305,25 @@ RUNNERS = {"elastic": run_elastic, "compression": run_compression, "tension": ru
 # driver
 # =================================================================================================
 def make_material(strength_function=None, overrides=()):
+    """CSLMaterial with ``--material key=value`` overrides: unknown keys refused (closest name suggested), values
+    parsed as numbers (csl_fem.validate); the material's own checks then apply."""
+    import dataclasses
+    from csl_fem.validate import InputError, check_keys, number
     kw = {}
     if strength_function:
         kw["strength_function"] = strength_function
+    fields = {f.name: f for f in dataclasses.fields(CSLMaterial)}
     for item in overrides or ():
         k, _, v = item.partition("=")
         if not _:
-            raise SystemExit(f"--material expects key=value, got {item!r}")
+            raise InputError(f"--material expects key=value, got {item!r}")
         k = k.strip()
-        kw[k] = v.strip() if k in ("strength_function", "slope_plane") else float(v)
-    return CSLMaterial(**kw)
+        check_keys([k], fields, "--material")
+        kw[k] = v.strip() if k in ("strength_function", "slope_plane") else number(f"--material {k}", v.strip())
+    try:
+        return CSLMaterial(**kw)
+    except TypeError as e:
+        raise InputError(f"--material: {e}") from None
 
 
 def _variants(test, lateral):
@@ -379,8 +390,9 @@ def _plot(path, curves, title, test):
             a.grid(alpha=0.3)
             a.legend(fontsize=8)
     fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path)
+    from csl_fem.io.atomic import atomic_path
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
     plt.close(fig)
 
 
@@ -439,12 +451,20 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
         strength_function=None, material_overrides=(), no_confinement=False, out=None, figures=None,
         json_path=None, argv=None, verbose=True, tag=None, **cfg_overrides):
     """Run one calibration test on the given seeds; returns the summary dict (also written to json_path)."""
+    from csl_fem.validate import prepare_output_file
     if test not in TESTS:
         raise ValueError(f"test = {test!r} is unknown: use one of {TESTS}")
     t0 = time.perf_counter()
     material = make_material(strength_function, material_overrides)
     cfg = dict((SMOKE if smoke else FULL)[test])
     cfg.update({k: v for k, v in cfg_overrides.items() if v is not None})
+    check_options(test, cfg, seeds, mass_scale, rate)
+    # output paths created and test-written before anything is computed
+    if json_path:
+        json_path = prepare_output_file(json_path, name="--json")
+    for d in (out, figures):
+        if d:
+            prepare_output_file(os.path.join(d, _png_name(test, smoke, tag)), name="--out" if d == out else "--figures")
     runner = RUNNERS[test]
     per_seed, curves = [], []
     variants = _variants(test, lateral)
@@ -465,7 +485,7 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
                 su.write_history_csv(os.path.join(out, name + ".csv"), cv["hist"], HIST_KEYS)
     rate_info = None
     if rate_check and test != "elastic":
-        v = float(rate or cfg["rate"])
+        v = float(rate if rate is not None else cfg["rate"])
         rate_info = {"rate_mm_per_s": v, "rate_half_mm_per_s": v / 2, "seed": int(seeds[0]), "runs": []}
         for var in variants:
             name = f"{test}_seed{seeds[0]}" + (f"_{var}" if var else "") + "_halfrate"
@@ -487,6 +507,12 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
                       f"({ch:+.2f} %)", flush=True)
 
     summary = summarise(test, per_seed, variants, cfg, material, smoke, mass_scale, rate, seeds)
+    if test != "elastic":   # no peak without softening (issue 13): flag runs that stopped before the load dropped
+        summary["peak_drop_fraction"] = su.PEAK_DROP
+        summary["peak_reached"] = bool(all(r["peak_reached"] for r in per_seed))
+        summary["peak_not_reached"] = [{"seed": r["seed"], "lateral": r.get("lateral"),
+                                        "F_end_over_peak": r["F_end_over_peak"]}
+                                       for r in per_seed if not r["peak_reached"]]
     summary["rate_check"] = rate_info
     summary["wall_s"] = time.perf_counter() - t0
     summary["command"] = su.command_line(argv) if argv is not None else None
@@ -500,11 +526,33 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
              f" ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})")
     for d in (out, figures):
         if d:
-            _plot(os.path.join(d, f"calibration_{test}{'_smoke' if smoke else ''}{'_' + tag if tag else ''}.png"),
-                  curves, title + (f" [{tag}]" if tag else ""), test)
+            _plot(os.path.join(d, _png_name(test, smoke, tag)), curves, title + (f" [{tag}]" if tag else ""), test)
     if json_path:
         su.write_json(json_path, summary)
     return summary
+
+
+def _png_name(test, smoke, tag):
+    return f"calibration_{test}{'_smoke' if smoke else ''}{'_' + tag if tag else ''}.png"
+
+
+def check_options(test, cfg, seeds, mass_scale, rate):
+    """The loading options checked before anything is computed (issue 13): zero or negative values are refused,
+    never replaced by the defaults. Raises csl_fem.validate.InputError naming the option."""
+    from csl_fem.validate import InputError, number, positive
+    for s in seeds:
+        number("--seed(s)", s, lo=0, integer=True)
+    positive("--mass-scale", mass_scale)
+    if rate is not None:
+        positive("--rate", rate, "mm/s")
+    for k, flag, unit in (("d_max", "--d-max", "mm"), ("tail_factor", "--tail-factor", ""),
+                          ("d_slow", "--d-slow", "mm")):
+        if k in cfg:
+            positive(flag, cfg[k], unit)
+    if "size" in cfg:
+        positive("--length" if test == "tension" else "size", cfg["size"][2], "mm")
+    if test == "fracture" and cfg["d_slow"] >= cfg["d_max"]:
+        raise InputError(f"--d-slow = {cfg['d_slow']:g} mm is invalid: it must be below --d-max = {cfg['d_max']:g} mm")
 
 
 def summarise(test, per_seed, variants, cfg, material, smoke, mass_scale, rate, seeds):
@@ -592,6 +640,7 @@ def main(argv=None):
                     help="fracture: platen speed after d_slow, as a multiple of --rate (default 4)")
     ap.add_argument("--d-slow", type=float, help="fracture: displacement loaded at --rate before speeding up, mm")
     ap.add_argument("--length", type=float, help="tension: prism length along the load, mm (default 200)")
+    ap.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
     a = ap.parse_args(argv)
     if a.replot:
         if not (a.json and a.out):
@@ -615,10 +664,28 @@ def main(argv=None):
                          "applies to --lateral friction only")
     if a.mu is not None and not (np.isfinite(a.mu) and a.mu >= 0):
         raise SystemExit(f"--mu {a.mu!r} is invalid: the friction coefficient must be ≥ 0")
-    s = run(a.test, seeds=seeds, smoke=a.smoke, mass_scale=a.mass_scale, rate=a.rate, lateral=a.lateral, mu=a.mu,
-            rate_check=a.rate_check, strength_function=a.strength_function, material_overrides=a.material,
-            no_confinement=a.no_confinement, out=root_only(a.out), figures=root_only(a.figures),
-            json_path=root_only(a.json), argv=argv, tag=a.tag, verbose=is_root(), **over)
+    from csl_fem.io.manifest import RunManifest
+    from csl_fem.validate import InputError, on_root, prepare_output_dir
+    try:   # every option and the output paths checked before anything is computed
+        make_material(a.strength_function, a.material)
+        cfg = dict((SMOKE if a.smoke else FULL)[a.test])
+        cfg.update({k: v for k, v in over.items() if v is not None})
+        check_options(a.test, cfg, seeds, a.mass_scale, a.rate)
+        out = on_root(prepare_output_dir, a.out, overwrite=a.overwrite, name="--out") if a.out else None
+    except InputError as e:
+        raise SystemExit(f"calibration.py: error: {e}") from None
+    params = {k: v for k, v in vars(a).items() if k not in ("replot",)}
+    params["seeds"] = seeds
+    with RunManifest(root_only(out), params, kind=f"calibration-{a.test}") as man:
+        try:
+            s = run(a.test, seeds=seeds, smoke=a.smoke, mass_scale=a.mass_scale, rate=a.rate, lateral=a.lateral,
+                    mu=a.mu, rate_check=a.rate_check, strength_function=a.strength_function,
+                    material_overrides=a.material, no_confinement=a.no_confinement, out=root_only(out),
+                    figures=root_only(a.figures), json_path=root_only(a.json), argv=argv, tag=a.tag,
+                    verbose=is_root(), **over)
+        except InputError as e:
+            raise SystemExit(f"calibration.py: error: {e}") from None
+        man.update(**{s["key"]: s["mean"].get(s["key"]), "peak_reached": s.get("peak_reached"), "json": a.json})
     key = s["key"]
     if is_root() and s["mean"].get(key) is not None:
         p = s["paper"]
@@ -626,8 +693,13 @@ def main(argv=None):
               f"paper lattice {p['lattice']}, experiment {p['experiment']} "
               f"({s['deviation']['vs_lattice_pct']:+.1f} % / {s['deviation']['vs_experiment_pct']:+.1f} %); "
               f"wall {s['wall_s']:.1f} s")
+        if s.get("peak_reached") is False:
+            print(f"[{a.test}] WARNING: no peak: the load had not dropped by {100 * su.PEAK_DROP:g} % after its "
+                  f"maximum when the run stopped ({s['peak_not_reached']}): {key} is a lower bound, not the "
+                  "strength; load further (--d-max)", flush=True)
     return s
 
 
 if __name__ == "__main__":
-    main()
+    from csl_fem.validate import guarded_main
+    sys.exit(guarded_main(lambda av: main(av) and 0, prog="calibration.py"))
