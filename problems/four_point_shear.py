@@ -743,6 +743,7 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
         "delta_at_peak_mm": float(delta[k]), "delta1_at_peak_mm": float(h["delta_1"][k]),
         "nominal_strength_MPa": Fp / bD, "nominal_shear_strength_MPa": float(F1[k] - F2[k]) / (geo["b"] * geo["ligament"]),
         "F_end_over_peak": float(F[post_idx] / Fp), "delta_end_mm": float(delta[post_idx]), "softening": bool(F[post_idx] < 0.7 * Fp),
+        **_peak_flags(F),
         "F2_over_F1_prepeak": ratio_el, "lever_ratio": geo["lever_ratio_F2_over_F1"],
         "lever_ratio_error_prepeak": ratio_el / geo["lever_ratio_F2_over_F1"] - 1.0,
         "equilibrium_error_prepeak": eq_el,
@@ -931,6 +932,54 @@ def compare_figures(run_dirs, prefix):
 
 
 # ------------------------------------------------------------------------------------------------------ CLI
+def _peak_flags(F):
+    """peak_reached: the actuator force dropped by PEAK_DROP after its maximum (issue 13: no peak without softening)."""
+    from csl_fem.io.results import peak_status
+    st = peak_status(F, PEAK_DROP)
+    return {"peak_reached": st["peak_reached"], "peak_drop_fraction": PEAK_DROP,
+            "drop_after_peak": st["drop_after_peak"]}
+
+
+PEAK_DROP = 0.10   # a peak is "reached" once the force has dropped by this fraction after it
+
+
+def check_args(a):
+    """Every option checked before anything is computed (issue 13): zero / negative / non-finite values and options
+    that do not apply are refused (csl_fem.validate.InputError naming the option), never replaced by defaults."""
+    from csl_fem.validate import InputError, non_negative, number, positive
+    if a.smoke and a.D is not None:
+        raise InputError(f"--D = {a.D:g} does not apply with --smoke (the smoke beam has D = {SMOKE['D']:g} mm): "
+                         "remove one of them")
+    if a.D is not None:
+        positive("--D", a.D, "mm")
+    number("--c-over-D", a.c_over_D, lo=0, hi=0.5, lo_open=True, hi_open=True)
+    if a.thickness is not None:
+        positive("--thickness", a.thickness, "mm")
+    for opt, v in (("--zone", a.zone), ("--E-ends", a.E_ends)):
+        if v is not None:
+            if a.lattice != "partial":
+                raise InputError(f"{opt} = {v:g} applies to --lattice partial only (got --lattice {a.lattice})")
+            positive(opt, v, "mm" if opt == "--zone" else "MPa")
+    for s in (a.seeds or [a.seed]):
+        number("--seed(s)", s, lo=0, integer=True)
+    if a.rate is not None:
+        positive("--rate", a.rate, "mm/s")
+    positive("--periods-to-peak", a.periods)
+    if a.t_end is not None:
+        positive("--t-end", a.t_end, "s")
+    number("--stop-drop", a.stop_drop, lo=0, hi=1, lo_open=True, hi_open=True)
+    non_negative("--damping-ratio", a.damping_ratio)
+    positive("--dt-factor", a.dt_factor, "(fraction of the critical step; above 1 the run becomes unstable)")
+    positive("--mass-scale", a.mass_scale)
+    if a.d0 is not None:
+        number("--d0", a.d0, lo=0, hi=10.0, lo_open=True, hi_open=True, unit="mm (below d_a = 10 mm)")
+    if a.field_every is not None:
+        number("--field-every", a.field_every, lo=1, integer=True, unit="steps")
+        if not a.out:
+            raise InputError(f"--field-every {a.field_every} needs --out (the ParaView fields go to <out>/…/fields): "
+                             "without it nothing would be kept")
+
+
 def _stats(rows, key):
     v = np.array([r[key] for r in rows], float)
     return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if len(v) > 1 else 0.0, "per_seed": v.tolist()}
@@ -938,7 +987,7 @@ def _stats(rows, key):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--D", type=float, default=100.0, help="depth D [mm]: 50, 100, 200")
+    ap.add_argument("--D", type=float, default=None, help="depth D [mm]: 50, 100 (default), 200")
     ap.add_argument("--c-over-D", dest="c_over_D", type=float, default=0.2, help="c/D: 0.2 or 0.4")
     ap.add_argument("--lattice", choices=("full", "partial"), default="full")
     ap.add_argument("--zone", type=float, default=None, help="partial: lattice zone half-length a [mm] (default D)")
@@ -966,7 +1015,8 @@ def main(argv=None):
                     f"(default {E_ENDS_DEFAULT:g})")
     ap.add_argument("--field-every", dest="field_every", type=int, default=None,
                     help="steps between ParaView strut fields (time series)")
-    ap.add_argument("--out", default=None, help="output directory")
+    ap.add_argument("--out", default=None, help="output directory (must be empty or new; see --overwrite)")
+    ap.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
     ap.add_argument("--json", default=None, help="summary JSON")
     ap.add_argument("--progress", action="store_true")
     ap.add_argument("--replot", nargs="+", metavar="RUN_DIR", help="only redraw the crack maps of finished runs")
@@ -975,8 +1025,9 @@ def main(argv=None):
     a = ap.parse_args(argv)
     # under mpirun every rank runs the (deterministic) lattice loop and FE regions are condensed over COMM_WORLD;
     # only rank 0 writes files (csl_fem.parallel)
-    from csl_fem.parallel import root_only
-    a.out, a.json = root_only(a.out), root_only(a.json)
+    from csl_fem.parallel import is_root, root_only
+    if a.compare or a.replot:
+        a.out, a.json = root_only(a.out), root_only(a.json)
     if a.compare:
         print("\n".join(compare_figures(a.compare, a.fig_prefix)))
         return 0
@@ -984,9 +1035,30 @@ def main(argv=None):
         for d in a.replot:
             print(d, json.dumps(replot(d)))
         return 0
-    D, thick = a.D, a.thickness or THICKNESS
+    from csl_fem.io.manifest import RunManifest
+    from csl_fem.validate import on_root, prepare_output_dir, prepare_output_file
+    check_args(a)
+    # output paths created and test-written before anything is computed (rank 0; same outcome on all ranks)
+    out_dir = on_root(prepare_output_dir, a.out, overwrite=a.overwrite, name="--out") if a.out else None
+    json_path = on_root(prepare_output_file, a.json, name="--json") if a.json else None
+    a.out, a.json = root_only(out_dir), root_only(json_path)
+    a.progress = a.progress and is_root()
+    D = a.D if a.D is not None else 100.0
+    thick = a.thickness if a.thickness is not None else THICKNESS
     if a.smoke:
-        D, thick = SMOKE["D"], a.thickness or SMOKE["thickness"]
+        D, thick = SMOKE["D"], a.thickness if a.thickness is not None else SMOKE["thickness"]
+    params = {k: v for k, v in vars(a).items() if k not in ("replot", "compare", "fig_prefix")}
+    params.update(D_mm=D, thickness_mm=thick)
+    with RunManifest(a.out, params, kind="four-point-shear") as man:
+        rc = _main_runs(a, argv, D, thick)
+        man.update(rc=rc, json=a.json)
+    return rc
+
+
+def _main_runs(a, argv, D, thick):
+    from csl_fem.io.atomic import write_text
+    from csl_fem.parallel import is_root
+    print_ = print if is_root() else (lambda *x, **k: None)
     seeds = a.seeds or [a.seed]
     t0 = time.perf_counter()
     rows = []
@@ -1000,14 +1072,12 @@ def main(argv=None):
             s, _ = run_one(D, a.c_over_D, a.lattice, seed, thick, a.zone, rate=a.rate, t_end=a.t_end,
                            n_periods_peak=a.periods, damping_ratio=a.damping_ratio, dt_factor=a.dt_factor,
                            field_every=a.field_every, stop_drop=a.stop_drop, out=out, E_ends=a.E_ends,
-                           progress=a.progress, d0=a.d0, mass_scale=a.mass_scale)
+                           progress=a.progress, d0=a.d0, mass_scale=a.mass_scale, verbose=is_root())
         except InstabilityError as e:
             # the solver's runtime detector stopped the run (e.g. --dt-factor above 1: Δt above 2/ω_max)
-            print(f"[fps] seed {seed}: unstable: {e}", flush=True)
+            print_(f"[fps] seed {seed}: unstable: {e}", flush=True)
             if a.json:
-                os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
-                with open(a.json, "w") as f:
-                    json.dump({"D": D, "c_over_D": a.c_over_D, "lattice": a.lattice, "thickness": thick,
+                write_text(a.json, json.dumps({"D": D, "c_over_D": a.c_over_D, "lattice": a.lattice, "thickness": thick,
                                "smoke": a.smoke, "seeds": seeds, "seed": seed, "unstable": True, "instability": str(e),
                                "knobs": {"lattice": a.lattice, "zone_mm": a.zone, "d0_mm": a.d0,
                                          "dt_factor": a.dt_factor, "periods_to_peak": a.periods,
@@ -1015,12 +1085,11 @@ def main(argv=None):
                                          "damping_ratio": a.damping_ratio},
                                "wall_s": time.perf_counter() - t0,
                                "command": "problems/four_point_shear.py " + " ".join(sys.argv[1:] if argv is None
-                                                                                      else argv)}, f, indent=1)
+                                                                                      else argv)}, indent=1))
             return 3
         rows.append(s)
         if out:
-            with open(os.path.join(out, "summary.json"), "w") as f:
-                json.dump(s, f, indent=1, default=float)
+            write_text(os.path.join(out, "summary.json"), json.dumps(s, indent=1, default=float))
     summary = {"D": D, "c_over_D": a.c_over_D, "lattice": a.lattice, "thickness": thick, "smoke": a.smoke,
                "seeds": seeds, "runs": rows, "wall_s": time.perf_counter() - t0, "unstable": False,
                "n_struts": rows[0]["n_struts"], "n_steps": int(sum(r["n_steps"] for r in rows)),
@@ -1032,14 +1101,15 @@ def main(argv=None):
         summary[key] = _stats(rows, key)
     summary["peak_loads_kN"] = {"F1": summary["F1_at_peak_kN"]["mean"], "F2": summary["F2_at_peak_kN"]["mean"],
                                 "F": summary["peak_F_kN"]["mean"]}
-    print(f"[fps] {len(rows)} run(s): peak F = {summary['peak_F_kN']['mean']:.2f} ± {summary['peak_F_kN']['std']:.2f} kN, "
+    summary["peak_drop_fraction"] = PEAK_DROP
+    summary["peak_reached"] = bool(all(r["peak_reached"] for r in rows))
+    print_(f"[fps] {len(rows)} run(s): peak F = {summary['peak_F_kN']['mean']:.2f} ± {summary['peak_F_kN']['std']:.2f} kN, "
           f"σ_N = {summary['nominal_strength_MPa']['mean']:.3f} MPa, {summary['wall_s']:.0f} s", flush=True)
     if a.json:
-        os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
-        with open(a.json, "w") as f:
-            json.dump(summary, f, indent=1, default=float)
+        write_text(a.json, json.dumps(summary, indent=1, default=float))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from csl_fem.validate import guarded_main
+    sys.exit(guarded_main(main, prog="four_point_shear.py"))

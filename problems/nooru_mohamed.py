@@ -415,11 +415,8 @@ def main(argv=None):
     # under mpirun every rank runs the (deterministic) lattice loop and FE regions are condensed over COMM_WORLD;
     # only rank 0 writes files and prints (csl_fem.parallel); every rank reads the checkpoints (--resume)
     from csl_fem.parallel import is_root, root_only
-    from csl_fem.validate import InputError, on_root, prepare_output_dir, prepare_output_file
-    try:
-        size, thick, nd, rate, t_end = check_args(a)
-    except InputError as e:
-        ap.error(str(e))
+    from csl_fem.validate import on_root, prepare_output_dir, prepare_output_file
+    size, thick, nd, rate, t_end = check_args(a)     # InputError (a ValueError) naming the option
     paths = list(ALL_PATHS) if a.path == ["all"] else a.path
     seeds = a.seeds or [a.seed]
     band = None
@@ -437,12 +434,10 @@ def main(argv=None):
     if skin_mm is not None and not (np.isfinite(skin_mm) and 0 <= skin_mm < band - FRAME_BAND):
         ap.error(f"--skin {skin_mm!r} mm is invalid: it must be ≥ 0 (0 = none) and below H − {FRAME_BAND:g} = "
                  f"{band - FRAME_BAND:g} mm (the elastic skin must stay clear of the notch band)")
-    try:   # output paths created and test-written before anything is computed (rank 0; same outcome on all ranks)
-        out_all = on_root(prepare_output_dir, a.out, overwrite=a.overwrite, resume=a.resume, name="--out",
-                          resumable=True) if a.out else None
-        json_path = on_root(prepare_output_file, a.json, name="--json") if a.json else None
-    except InputError as e:
-        ap.error(str(e))
+    # output paths created and test-written before anything is computed (rank 0; same outcome on all ranks)
+    out_all = on_root(prepare_output_dir, a.out, overwrite=a.overwrite, resume=a.resume, name="--out",
+                      resumable=True) if a.out else None
+    json_path = on_root(prepare_output_file, a.json, name="--json") if a.json else None
     a.out, a.json = root_only(out_all), root_only(json_path)
     a.progress = a.progress and is_root()
     say = print if is_root() else (lambda *x, **k: None)
@@ -473,7 +468,7 @@ def check_args(a):
     rate = positive("--rate", a.rate, "mm/s") if a.rate is not None else (40.0 if a.smoke else 10.0)
     t_end = positive("--t-end", a.t_end, "s") if a.t_end is not None else (1.0e-3 if a.smoke else 6.0e-3)
     non_negative("--damping", a.damping, "1/s")
-    number("--dt-factor", a.dt_factor, lo=0, hi=1, lo_open=True)
+    number("--dt-factor", a.dt_factor, lo=0, hi=1, lo_open=True, unit="(dt_factor: fraction of the critical step)")
     positive("--mass-scale", a.mass_scale)
     if a.d0 is not None:
         number("--d0", a.d0, lo=0, hi=10.0, lo_open=True, hi_open=True, unit="mm (below d_a = 10 mm)")
