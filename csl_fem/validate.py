@@ -224,10 +224,12 @@ def prepare_output_dir(path, overwrite: bool = False, resume: bool = False, name
 def on_root(fn, *args, **kw):
     """Run ``fn`` (an output pre-flight: it creates / empties directories) on MPI rank 0 only and give every rank
     the same outcome: its return value, or an :class:`InputError` with rank 0's message (no rank is left waiting
-    in a collective while the others stop). Serial runs (mpi4py not imported, or one rank) just call ``fn``."""
-    import sys
-    mpi = sys.modules.get("mpi4py.MPI")
-    comm = mpi.COMM_WORLD if mpi is not None else None
+    in a collective while the others stop). Serial runs (one rank) just call ``fn``."""
+    try:
+        from mpi4py import MPI
+        comm = MPI.COMM_WORLD
+    except ImportError:  # pragma: no cover - mpi4py is a declared dependency
+        comm = None
     if comm is None or comm.size == 1:
         return fn(*args, **kw)
     res = err = None

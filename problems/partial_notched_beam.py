@@ -163,19 +163,36 @@ def main(argv=None):
     ap.add_argument("--E", type=float, default=None, help=f"FE ends' modulus [MPa] (default {E_CONCRETE_DEFAULT})")
     ap.add_argument("--nu", type=float, default=None, help=f"FE ends' Poisson ratio (default {NU_CONCRETE_DEFAULT})")
     ap.add_argument("--hold-periods", type=float, default=3.0)
+    ap.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
     a = ap.parse_args(argv)
+    from csl_fem.io.atomic import write_text
+    from csl_fem.io.manifest import RunManifest
+    from csl_fem.parallel import is_root, root_only
+    from csl_fem.validate import number, on_root, positive, prepare_output_dir, prepare_output_file
+    # every option checked before anything is computed (issue 13)
+    number("--seed", a.seed, lo=0, integer=True)
+    if a.delta is not None:
+        number("--delta", a.delta, lo=0, lo_open=True, unit="mm (actuator displacement)")
+    if a.E is not None:
+        positive("--E", a.E, "MPa")
+    if a.nu is not None:
+        number("--nu", a.nu, lo=-1, hi=0.5, lo_open=True, hi_open=True)
+    positive("--hold-periods", a.hold_periods)
+    out = on_root(prepare_output_dir, a.out, overwrite=a.overwrite, name="--out") if a.out else None
+    js = on_root(prepare_output_file, a.json, name="--json") if a.json else None
     size = dict(SMOKE if a.smoke else FULL)
     if a.delta is not None:
         size["delta"] = a.delta
-    r = run(size, seed=a.seed, E=a.E, nu=a.nu, hold_periods=a.hold_periods, out=a.out)
-    txt = json.dumps({k: v for k, v in r.items() if not k.startswith("_")}, indent=1, default=float)
-    print(txt)
-    if a.json:
-        os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
-        with open(a.json, "w") as f:
-            f.write(txt)
+    with RunManifest(root_only(out), {k: v for k, v in vars(a).items()}, kind="partial-notched-beam"):
+        r = run(size, seed=a.seed, E=a.E, nu=a.nu, hold_periods=a.hold_periods, out=root_only(out))
+        txt = json.dumps({k: v for k, v in r.items() if not k.startswith("_")}, indent=1, default=float)
+        if is_root():
+            print(txt)
+        if root_only(js):
+            write_text(js, txt)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from csl_fem.validate import guarded_main
+    sys.exit(guarded_main(main, prog="partial_notched_beam.py"))

@@ -293,20 +293,38 @@ def main(argv=None):
                    help="interface tie direction (auto: lattice face nodes follow a much coarser FE interface)")
     p.add_argument("--fe-mass", action="store_true", help="reverse tie: add the FE interface lumped mass")
     p.add_argument("--undamped", action="store_true", help="no damping (energy-balance check; no static end state)")
+    p.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
     a = p.parse_args(argv)
+    from csl_fem.io.atomic import write_text
+    from csl_fem.io.manifest import RunManifest
+    from csl_fem.parallel import is_root, root_only
+    from csl_fem.validate import number, on_root, positive, prepare_output_dir, prepare_output_file
+    # every option checked before anything is computed (issue 13): zero where zero is meaningless is refused
+    number("--seed", a.seed, lo=0, integer=True)
+    number("--strain", a.strain, lo=0, hi=1e-3, lo_open=True, unit="(nominal δ/L; keep ≲ 1e-5: elastic)")
+    for opt, v in (("--E", a.E), ("--lc", a.lc), ("--lc-interface", a.lc_interface)):
+        if v is not None:
+            positive(opt, v, "MPa" if opt == "--E" else "mm")
+    if a.nu is not None:
+        number("--nu", a.nu, lo=-1, hi=0.5, lo_open=True, hi_open=True)
+    number("--xi", a.xi, lo=0, hi=2, lo_open=True)
+    positive("--hold-periods", a.hold_periods)
+    out = on_root(prepare_output_dir, a.out, overwrite=a.overwrite, name="--out") if a.out else None
+    js = on_root(prepare_output_file, a.json, name="--json") if a.json else None
     size = SMOKE if a.smoke else FULL
-    r = run(**size, seed=a.seed, strain=a.strain, lateral=a.lateral, E=a.E, nu=a.nu, lc=a.lc,
-            lc_interface=a.lc_interface, xi=a.xi, hold_periods=a.hold_periods, out=a.out, tie=a.tie,
-            fe_mass=a.fe_mass, damping_factor=0.0 if a.undamped else 1.0)
-    pub = _public(r)
-    txt = json.dumps(pub, indent=1, default=float)
-    print(txt)
-    if a.json:
-        os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
-        with open(a.json, "w") as f:
-            f.write(txt)
+    with RunManifest(root_only(out), {k: v for k, v in vars(a).items()}, kind="partial-prism"):
+        r = run(**size, seed=a.seed, strain=a.strain, lateral=a.lateral, E=a.E, nu=a.nu, lc=a.lc,
+                lc_interface=a.lc_interface, xi=a.xi, hold_periods=a.hold_periods, out=root_only(out), tie=a.tie,
+                fe_mass=a.fe_mass, damping_factor=0.0 if a.undamped else 1.0)
+        pub = _public(r)
+        txt = json.dumps(pub, indent=1, default=float)
+        if is_root():
+            print(txt)
+        if root_only(js):
+            write_text(js, txt)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from csl_fem.validate import guarded_main
+    sys.exit(guarded_main(main, prog="partial_prism.py"))
