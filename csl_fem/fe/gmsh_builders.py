@@ -20,11 +20,14 @@ numbering on every machine with the same gmsh version.  The scripts ``meshes/ste
 """
 from __future__ import annotations
 
+import math
 import typing
 
 import numpy as np
 
-__all__ = ["build_steel_beam", "build_elastic_block", "write_msh", "FACES"]
+__all__ = ["build_steel_beam", "build_elastic_block", "build_steel_beam_y", "build_rocker_pad_y", "build_block_y",
+           "write_msh", "FACES", "set_common_options", "surfaces_in_box", "curves_in_box", "set_size_on", "finish",
+           "xz_rectangle", "transfinite_strip"]
 
 #: face keys of an axis-aligned box accepted by :func:`build_elastic_block`
 FACES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
@@ -35,7 +38,10 @@ def _gmsh():
     return gmsh
 
 
-def _set_common_options(lc_max: float, lc_min: float, algorithm3d: int = 1) -> None:
+def set_common_options(lc_max: float, lc_min: float, algorithm3d: int = 1) -> None:
+    """The meshing options of every builder, on the current gmsh session: one thread (deterministic node
+    numbering), Frontal-Delaunay 2-D, ``algorithm3d`` 3-D (1 = Delaunay), linear elements, optimisation on, element
+    sizes in [lc_min, lc_max] [mm] taken from the points and extended from the boundary (no curvature sizing)."""
     g = _gmsh()
     g.option.setNumber("General.NumThreads", 1)
     g.option.setNumber("Mesh.Algorithm", 6)        # Frontal-Delaunay 2-D
@@ -49,19 +55,24 @@ def _set_common_options(lc_max: float, lc_min: float, algorithm3d: int = 1) -> N
     g.option.setNumber("Mesh.Optimize", 1)
 
 
-def _surfaces_in_box(lo, hi, eps):
+def surfaces_in_box(lo, hi, eps):
+    """Tags of the surfaces of the current (synchronised) model inside the box [lo − eps, hi + eps] [mm]; a flat box
+    (lo = hi along one axis) finds the faces in that plane."""
     g = _gmsh()
     return [t for (d, t) in g.model.getEntitiesInBoundingBox(
         lo[0] - eps, lo[1] - eps, lo[2] - eps, hi[0] + eps, hi[1] + eps, hi[2] + eps, 2)]
 
 
-def _curves_in_box(lo, hi, eps):
+def curves_in_box(lo, hi, eps):
+    """Tags of the curves of the current (synchronised) model inside the box [lo − eps, hi + eps] [mm] (e.g. a line
+    across the thickness: lo, hi its two end points)."""
     g = _gmsh()
     return [t for (d, t) in g.model.getEntitiesInBoundingBox(
         lo[0] - eps, lo[1] - eps, lo[2] - eps, hi[0] + eps, hi[1] + eps, hi[2] + eps, 1)]
 
 
-def _set_size_on(dim_tags, size):
+def set_size_on(dim_tags, size):
+    """Element size ``size`` [mm] at every point on the boundary of the entities ``dim_tags`` [(dim, tag), …]."""
     g = _gmsh()
     pts = g.model.getBoundary(dim_tags, combined=False, oriented=False, recursive=True)
     pts = sorted({t for (d, t) in pts if d == 0})
@@ -69,13 +80,43 @@ def _set_size_on(dim_tags, size):
         g.model.mesh.setSize([(0, t) for t in pts], float(size))
 
 
-def _finish(groups: dict) -> dict:
+def finish(groups: dict) -> dict:
+    """Generate the 3-D mesh of the current model and return the builders' result ``{"groups": groups, "n_nodes":
+    int, "n_tets": int}`` (``groups``: {name: (dim, physical tag)}, as given)."""
     g = _gmsh()
     g.model.mesh.generate(3)
     ntags, _, _ = g.model.mesh.getNodes()
     et, etags, _ = g.model.mesh.getElements(3)
     ntet = int(sum(len(t) for ty, t in zip(et, etags) if int(ty) == 4))
     return {"groups": groups, "n_nodes": int(len(ntags)), "n_tets": ntet}
+
+
+def xz_rectangle(occ, x0, y, z0, dx, dz):
+    """An OCC rectangle in the plane y = const [mm]: x ∈ [x0, x0+dx], z ∈ [z0, z0+dz] (returns its surface tag)."""
+    r = occ.addRectangle(x0, 0.0, 0.0, dx, dz)          # in the x–y plane: x ∈ [x0, x0+dx], y ∈ [0, dz]
+    occ.rotate([(2, r)], 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, math.pi / 2)   # (x, y, 0) → (x, 0, y)
+    occ.translate([(2, r)], 0.0, y, z0)
+    return r
+
+
+def transfinite_strip(g, surf, divisions):
+    """Structured nodes on a rectangular strip normal to y: its x-edges get divisions[0]+1 nodes, its z-edges
+    divisions[1]+1 (``g``: the gmsh module, ``surf``: the surface tag)."""
+    curves = [t for (d, t) in g.model.getBoundary([(2, surf)], combined=False, oriented=False) if d == 1]
+    for cv in curves:
+        lo = np.array(g.model.getBoundingBox(1, cv)[:3])
+        hi = np.array(g.model.getBoundingBox(1, cv)[3:])
+        along_x = (hi - lo)[0] > (hi - lo)[2]
+        g.model.mesh.setTransfiniteCurve(cv, int(divisions[0 if along_x else 1]) + 1)
+    g.model.mesh.setTransfiniteSurface(surf)
+
+
+# the former private names (kept for old callers)
+_set_common_options = set_common_options
+_surfaces_in_box = surfaces_in_box
+_curves_in_box = curves_in_box
+_set_size_on = set_size_on
+_finish = finish
 
 
 def build_steel_beam(length: float = 480.0, height: float = 60.0, thickness: float = 100.0,
@@ -220,6 +261,137 @@ def build_elastic_block(size: typing.Sequence[float] = (100.0, 100.0, 100.0),
     for name, (d, t) in groups.items():
         g.model.setPhysicalName(d, t, name)
     return _finish(groups)
+
+
+# --------------------------------------------------------------------------------------- y-up builders
+# The four-point-shear parts of the paper (Sect. 6) with y up (the specimen's depth axis) and z across the
+# thickness, the axes of csl_fem.geometry's beams — unlike the z-up build_steel_beam / build_elastic_block above.
+# (Kept as separate, clearly named builders: an ``up`` argument would change the OCC operations and so the meshes.)
+
+def build_steel_beam_y(length, height, thickness, x_apex, x_actuator, origin=(0.0, 0.0, 0.0), lc=None,
+                       lc_patch=5.0, n_line=None, model_name="steel_beam_y"):
+    """Steel loading beam with y up (the specimen's depth axis): x ∈ [x0, x0 + length], y ∈ [y0, y0 + height],
+    z ∈ [z0, z0 + thickness]. Groups: "apex_1", "apex_2" = lines across the thickness at x = x_apex[i] on the bottom
+    face, where the rocker pads (:func:`build_rocker_pad_y`) touch it (``n_line`` structured nodes, identical to the
+    pads' apex lines); "actuator" = the hinge line across the thickness at x = x_actuator on the top face; "steel"."""
+    g = _gmsh()
+    x0, y0, z0 = (float(v) for v in origin)
+    L, H, T = float(length), float(height), float(thickness)
+    lc = float(lc) if lc is not None else H / 3.0
+    g.model.add(model_name)
+    set_common_options(lc, min(lc, lc_patch) * 0.2)
+    occ = g.model.occ
+    beam = occ.addBox(x0, y0, z0, L, H, T)
+    lines = [(1, occ.addLine(occ.addPoint(xx, yy, z0), occ.addPoint(xx, yy, z0 + T)))
+             for xx, yy in ((x_apex[0], y0), (x_apex[1], y0), (x_actuator, y0 + H))]
+    occ.fragment([(3, beam)], lines)
+    occ.synchronize()
+    eps = 1e-6 * max(L, H, T)
+    vols = [t for (d, t) in g.model.getEntities(3)]
+    found = [curves_in_box((xx, yy, z0), (xx, yy, z0 + T), eps)
+             for xx, yy in ((x_apex[0], y0), (x_apex[1], y0), (x_actuator, y0 + H))]
+    if len(vols) != 1 or any(len(q) != 1 for q in found):
+        raise RuntimeError(f"unexpected OCC result: volumes {vols}, lines {found}")
+    g.model.mesh.setSize(g.model.getEntities(0), lc)
+    for q in found:
+        set_size_on([(1, q[0])], lc_patch)
+    if n_line is not None:
+        for q in found[:2]:
+            g.model.mesh.setTransfiniteCurve(q[0], int(n_line))
+    groups = {"steel": (3, g.model.addPhysicalGroup(3, vols)),
+              "apex_1": (1, g.model.addPhysicalGroup(1, found[0])),
+              "apex_2": (1, g.model.addPhysicalGroup(1, found[1])),
+              "actuator": (1, g.model.addPhysicalGroup(1, found[2]))}
+    for name, (d, t) in groups.items():
+        g.model.setPhysicalName(d, t, name)
+    return finish(groups)
+
+
+def build_rocker_pad_y(x_center, y_base, width, height, thickness, down=False, lc_patch=5.0, base_divisions=None,
+                       n_line=None, model_name="rocker_pad"):
+    """Steel rocker pad: a triangular prism across the thickness z ∈ [0, thickness] with its base x ∈ x_center ±
+    width/2 on the plane y = y_base (group "base", glued to the specimen; ``base_divisions`` = (n_x, n_z) makes it
+    structured) and its apex line at x = x_center, y = y_base ± height (+ upwards for a loading pad under the steel
+    beam, − with ``down`` for a support pad; group "apex", ``n_line`` structured nodes). A load or support acting on
+    the apex line only transmits no moment about z: the pad is a hinge (a knife edge)."""
+    g = _gmsh()
+    w, h, T = float(width), float(height), float(thickness)
+    ya = y_base - h if down else y_base + h
+    lcp = min(lc_patch, w / 2)
+    g.model.add(model_name)
+    set_common_options(lcp, lcp * 0.2)
+    occ = g.model.occ
+    pts = [occ.addPoint(x_center - w / 2, y_base, 0.0), occ.addPoint(x_center + w / 2, y_base, 0.0),
+           occ.addPoint(x_center, ya, 0.0)]
+    ls = [occ.addLine(pts[0], pts[1]), occ.addLine(pts[1], pts[2]), occ.addLine(pts[2], pts[0])]
+    tri = occ.addPlaneSurface([occ.addCurveLoop(ls)])
+    occ.extrude([(2, tri)], 0.0, 0.0, T)
+    occ.synchronize()
+    eps = 1e-6 * max(w, h, T)
+    vols = [t for (d, t) in g.model.getEntities(3)]
+    base = surfaces_in_box((x_center - w / 2, y_base, 0.0), (x_center + w / 2, y_base, T), eps)
+    apex = curves_in_box((x_center, ya, 0.0), (x_center, ya, T), eps)
+    if len(vols) != 1 or len(base) != 1 or len(apex) != 1:
+        raise RuntimeError(f"unexpected OCC result: volumes {vols}, base {base}, apex {apex}")
+    g.model.mesh.setSize(g.model.getEntities(0), lcp)
+    if base_divisions is not None:
+        transfinite_strip(g, base[0], base_divisions)
+    if n_line is not None:
+        g.model.mesh.setTransfiniteCurve(apex[0], int(n_line))
+    groups = {"pad": (3, g.model.addPhysicalGroup(3, vols)), "base": (2, g.model.addPhysicalGroup(2, base)),
+              "apex": (1, g.model.addPhysicalGroup(1, apex))}
+    for name, (d, t) in groups.items():
+        g.model.setPhysicalName(d, t, name)
+    return finish(groups)
+
+
+def build_block_y(size, origin, interface, lc, lc_interface, support_x=None, strip_x=None, strip_width=None,
+                  strip_divisions=None, lc_patch=5.0, model_name="end_block"):
+    """Elastic end block with y up: box origin + [0, size]; group "interface" = face ``interface`` ("xmin"/"xmax");
+    optional "support" = knife-edge line across the thickness at x = support_x on the bottom face y = y0; optional
+    "bearing" = structured strip |x − strip_x| ≤ strip_width/2 on the top face; volume "domain"."""
+    g = _gmsh()
+    o = np.asarray(origin, float)
+    s = np.asarray(size, float)
+    g.model.add(model_name)
+    set_common_options(max(lc, lc_interface), min(lc, lc_interface, lc_patch) * 0.2)
+    occ = g.model.occ
+    box = occ.addBox(*o, *s)
+    tools = []
+    if support_x is not None:
+        tools.append((1, occ.addLine(occ.addPoint(support_x, o[1], o[2]), occ.addPoint(support_x, o[1], o[2] + s[2]))))
+    if strip_x is not None:
+        tools.append((2, xz_rectangle(occ, strip_x - strip_width / 2, o[1] + s[1], o[2], strip_width, s[2])))
+    if tools:
+        occ.fragment([(3, box)], tools)
+    occ.synchronize()
+    eps = 1e-6 * float(s.max())
+    vols = [t for (d, t) in g.model.getEntities(3)]
+    xi = o[0] if interface == "xmin" else o[0] + s[0]
+    face = surfaces_in_box((xi, o[1], o[2]), (xi, o[1] + s[1], o[2] + s[2]), eps)
+    if len(vols) != 1 or len(face) != 1:
+        raise RuntimeError(f"unexpected OCC result: volumes {vols}, interface {face}")
+    g.model.mesh.setSize(g.model.getEntities(0), lc)
+    set_size_on([(2, face[0])], lc_interface)
+    groups = {"domain": (3, g.model.addPhysicalGroup(3, vols)), "interface": (2, g.model.addPhysicalGroup(2, face))}
+    if support_x is not None:
+        sup = curves_in_box((support_x, o[1], o[2]), (support_x, o[1], o[2] + s[2]), eps)
+        if len(sup) != 1:
+            raise RuntimeError(f"support line: found curves {sup}")
+        set_size_on([(1, sup[0])], lc_patch)
+        groups["support"] = (1, g.model.addPhysicalGroup(1, sup))
+    if strip_x is not None:
+        yt = o[1] + s[1]
+        st = surfaces_in_box((strip_x - strip_width / 2, yt, o[2]), (strip_x + strip_width / 2, yt, o[2] + s[2]), eps)
+        if len(st) != 1:
+            raise RuntimeError(f"bearing strip: found surfaces {st}")
+        set_size_on([(2, st[0])], lc_patch)
+        if strip_divisions is not None:
+            transfinite_strip(g, st[0], strip_divisions)
+        groups["bearing"] = (2, g.model.addPhysicalGroup(2, st))
+    for name, (d, t) in groups.items():
+        g.model.setPhysicalName(d, t, name)
+    return finish(groups)
 
 
 def write_msh(builder: typing.Callable[..., dict], path: str, **kwargs) -> dict:
