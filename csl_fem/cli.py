@@ -60,7 +60,7 @@ def _shape_from_args(a, cfg, where="[shape]"):
         if v is not None:
             if k not in allowed:
                 from .validate import InputError
-                raise InputError(f"{_flag(k)} = {v if k != 'size' else ' '.join(f'{x:g}' for x in v)} does not "
+                raise InputError(f"{_flag(k)} = {' '.join(f'{x:g}' for x in v) if k == 'size' else f'{v:g}'} does not "
                                  f"apply to --shape {key} (its options: "
                                  f"{', '.join(_flag(x) for x in allowed if x in _SHAPE_FLAGS) or 'none'}): remove it")
             sc[k] = v
