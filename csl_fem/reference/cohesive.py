@@ -1,0 +1,747 @@
+"""Cohesive-crack references for notched three-point bending (units: N, mm, s, tonne; stress MPa, G_F N/mm).
+
+Two models, independent of the lattice and of each other, of a beam of depth ``D``, notch ``a0`` (zero width, at
+mid-span, from the tension face), span ``S`` and thickness ``b``, loaded at mid-span on the face opposite the
+notch (plane stress, 2-D):
+
+1. :func:`notched_beam_curve` — Hillerborg's fictitious crack (Hillerborg, Modéer & Petersson 1976) on the
+   ligament above the notch, in a dolfinx FE model of the half beam (symmetry plane x = 0). The bulk is linear
+   elastic (9-node Lagrange quadrilaterals, Q2, so that the coarse elements away from the ligament do not lock in
+   bending); the ligament nodes on the symmetry plane carry the cohesive tractions as nodal forces
+   ``b T_i σ(w_i)`` with the opening ``w_i = 2 u_x`` and the tributary lengths ``T_i`` of the consistent
+   (Simpson) edge weights. The elastic half beam is condensed once onto the ligament x-DOFs
+   (``K_c``), the load and the two measured quantities (CMOD, load-point deflection); the nonlinear problem is
+   then small and dense: under CMOD control, Newton on the open nodes' openings and the load, with an active
+   set — an uncracked node holds ``u_x = 0`` until its tensile nodal force reaches ``b T_i f_t``, after which it
+   follows σ(w) (secant unloading to the origin below the largest opening reached, contact if it closes).
+   CMOD is monotonic through the peak of a notched beam, so the load–CMOD curve is traced through and past
+   the peak.
+2. :func:`cracked_hinge_curve` — the cracked-hinge model of Ulfkjaer, Krenk & Brincker (1995) / Olesen (2001):
+   a band of width ``s`` (default half the ligament, ``s = (D − a0)/2``) around the crack is a row of
+   independent layers, each elastic (E) in series with the cohesive crack; the two faces of the band stay
+   plane and rotate by ±φ. For a piecewise-linear σ(w) each layer's opening is closed-form
+   (``w + s σ(w)/E = s ε`` is piecewise linear in w); the neutral axis follows from N = 0 and
+   ``F = 4 M / S``. The elastic CMOD and deflection of the notched beam (which the hinge does not contain) are
+   added from :func:`notched_beam_elastic` or given by the caller.
+
+Softening laws: :class:`SofteningLaw` — ``linear(f_t, G_F)``, ``bilinear_petersson(f_t, G_F)`` (Petersson 1981:
+kink at ``(0.8 G_F/f_t, f_t/3)``, ``w_c = 3.6 G_F/f_t``) and ``tabulated(w, sigma)`` (any piecewise-linear
+σ(w) ending at σ = 0, e.g. the lattice's own from the notched cylinder).
+
+Handbook formulas for the checks (three-point bending with S/D = 4, Tada, Paris & Irwin, *The Stress Analysis
+of Cracks Handbook*, 3rd ed., 2000, p. 2.16; Srawley 1976): :func:`tada_k_geometry_factor`,
+:func:`tada_cmod_compliance`, :func:`lefm_peak_load`; the rigid-plastic limit of a cohesive crack
+:func:`plastic_limit_load` (``F_pl = 2 f_t b (D − a0)² / S``: uniform tension f_t over the whole ligament, the
+compression as a resultant at the top face; moment ``f_t b h²/2 = F S/4``, i.e. σ_N = 3 F S/(2 b h²) = 3 f_t).
+
+Only dolfinx calls common to 0.5–0.9 are used (``create_rectangle``, ``fem.form``/assembly through
+:mod:`csl_fem.compat`, ``tabulate_dof_coordinates``, ``Mat.getValuesCSR``); the one version-dependent call (a
+vector Lagrange space of degree 2) is :func:`_vector_space` below, written like :func:`csl_fem.compat.vector_p1_space`.
+Runs in serial (``MPI.COMM_SELF``) on any rank.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+import scipy.sparse
+import scipy.sparse.linalg
+
+__all__ = [
+    "SofteningLaw", "CohesiveCurve", "ElasticBeam", "notched_beam_curve", "notched_beam_elastic",
+    "cracked_hinge_curve", "tada_k_geometry_factor", "tada_cmod_compliance", "lefm_peak_load",
+    "plastic_limit_load",
+]
+
+
+def _positive(name: str, value, allow_zero: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number; got {value!r}") from None
+    if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero):
+        raise ValueError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}; got {value!r}")
+    return v
+
+
+# ================================================================================================ softening
+@dataclasses.dataclass(frozen=True)
+class SofteningLaw:
+    """Piecewise-linear cohesive law σ(w) of a Hillerborg fictitious crack (σ in MPa, w in mm).
+
+    ``w`` starts at 0 and increases strictly; ``sigma`` starts at f_t > 0 and ends at 0 (the crack is
+    traction-free beyond ``w_c = w[-1]``); all values ≥ 0. Build with :meth:`linear`,
+    :meth:`bilinear_petersson` or :meth:`tabulated`.
+    """
+
+    w: typing.Tuple[float, ...]
+    sigma: typing.Tuple[float, ...]
+    name: str = "tabulated"
+
+    def __post_init__(self):
+        w = np.asarray(self.w, dtype=float)
+        s = np.asarray(self.sigma, dtype=float)
+        if w.ndim != 1 or s.shape != w.shape or len(w) < 2:
+            raise ValueError(f"SofteningLaw: w and sigma must be 1-D of the same length >= 2; got shapes "
+                             f"{w.shape} and {s.shape}")
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(s))):
+            raise ValueError("SofteningLaw: w and sigma must be finite (no NaN/inf)")
+        if w[0] != 0.0:
+            raise ValueError(f"SofteningLaw: w[0] must be 0 (the crack opens at w = 0); got w[0] = {w[0]!r}")
+        if np.any(np.diff(w) <= 0.0):
+            k = int(np.nonzero(np.diff(w) <= 0.0)[0][0])
+            raise ValueError(f"SofteningLaw: w must increase strictly; w[{k}] = {w[k]!r} >= w[{k + 1}] = {w[k + 1]!r}")
+        if s[0] <= 0.0:
+            raise ValueError(f"SofteningLaw: sigma[0] is the tensile strength f_t and must be > 0; got {s[0]!r}")
+        if np.any(s < 0.0):
+            raise ValueError(f"SofteningLaw: sigma must be >= 0; got min {s.min()!r}")
+        if s[-1] != 0.0:
+            raise ValueError(f"SofteningLaw: the last sigma must be 0 (traction-free crack at w_c = w[-1]); got "
+                             f"sigma[-1] = {s[-1]!r} — append a point (w_c, 0) stating how the tail is closed")
+        object.__setattr__(self, "w", tuple(float(x) for x in w))
+        object.__setattr__(self, "sigma", tuple(float(x) for x in s))
+
+    # -------------------------------------------------------------------------------- constructors
+    @classmethod
+    def linear(cls, f_t: float, G_F: float) -> "SofteningLaw":
+        """Linear softening σ = f_t (1 − w/w_c), w_c = 2 G_F / f_t (f_t MPa, G_F N/mm)."""
+        f_t, G_F = _positive("f_t", f_t), _positive("G_F", G_F)
+        return cls((0.0, 2.0 * G_F / f_t), (f_t, 0.0), name="linear")
+
+    @classmethod
+    def bilinear_petersson(cls, f_t: float, G_F: float) -> "SofteningLaw":
+        """Petersson's (1981) bilinear law: (0, f_t) → (0.8 G_F/f_t, f_t/3) → (3.6 G_F/f_t, 0); area G_F."""
+        f_t, G_F = _positive("f_t", f_t), _positive("G_F", G_F)
+        return cls((0.0, 0.8 * G_F / f_t, 3.6 * G_F / f_t), (f_t, f_t / 3.0, 0.0), name="bilinear_petersson")
+
+    @classmethod
+    def tabulated(cls, w, sigma, name: str = "tabulated") -> "SofteningLaw":
+        """Any piecewise-linear σ(w): points (w_k, σ_k), w_0 = 0, σ_0 = f_t, last σ = 0 (mm, MPa)."""
+        return cls(tuple(np.asarray(w, float).ravel()), tuple(np.asarray(sigma, float).ravel()), name=name)
+
+    # -------------------------------------------------------------------------------- properties
+    @property
+    def f_t(self) -> float:
+        """Tensile strength σ(0) [MPa]."""
+        return self.sigma[0]
+
+    @property
+    def w_c(self) -> float:
+        """Opening beyond which the crack is traction-free [mm]."""
+        return self.w[-1]
+
+    @property
+    def G_F(self) -> float:
+        """Fracture energy ∫σ dw [N/mm] (exact for the piecewise-linear law)."""
+        w, s = np.asarray(self.w), np.asarray(self.sigma)
+        return float(np.sum(0.5 * (s[1:] + s[:-1]) * np.diff(w)))
+
+    def characteristic_length(self, E: float) -> float:
+        """Hillerborg's l_ch = E G_F / f_t² [mm] for Young's modulus E [MPa]."""
+        return _positive("E", E) * self.G_F / self.f_t ** 2
+
+    def stress(self, w) -> np.ndarray:
+        """Envelope σ(w) [MPa] for openings w ≥ 0 [mm] (0 beyond w_c); w < 0 is an error."""
+        w = np.asarray(w, dtype=float)
+        if np.any(w < 0):
+            raise ValueError(f"SofteningLaw.stress: openings must be >= 0; got min {w.min()!r}")
+        return np.interp(w, self.w, self.sigma, right=0.0)
+
+    def _stress_tangent(self, w: np.ndarray) -> typing.Tuple[np.ndarray, np.ndarray]:
+        """(σ, dσ/dw) of the envelope at w ≥ 0 (right derivative at the knots; 0 beyond w_c)."""
+        wk, sk = np.asarray(self.w), np.asarray(self.sigma)
+        slopes = np.diff(sk) / np.diff(wk)
+        seg = np.clip(np.searchsorted(wk, w, side="right") - 1, 0, len(slopes) - 1)
+        sig = np.interp(w, wk, sk, right=0.0)
+        tan = np.where(w >= wk[-1], 0.0, slopes[seg])
+        return sig, tan
+
+
+# ================================================================================================ handbook
+def _alpha(a0_over_D) -> float:
+    a = float(a0_over_D)
+    if not (0.0 < a < 1.0) or not math.isfinite(a):
+        raise ValueError(f"a0_over_D must lie in (0, 1); got {a0_over_D!r}")
+    return a
+
+
+def _check_span4(D, span, what):
+    if abs(float(span) / float(D) - 4.0) > 1e-9:
+        raise ValueError(f"{what}: the handbook formula is for span/D = 4; got span/D = {float(span) / float(D)!r}")
+
+
+def tada_k_geometry_factor(a0_over_D: float, span_over_D: float = 4.0) -> float:
+    """k(α) with K_I = F k(α) / (b √D) for three-point bending, S/D = 4 (Srawley 1976; Tada p. 2.16, 0.5 %).
+
+    k(α) = (S/D) · 3 √α [1.99 − α(1 − α)(2.15 − 3.93 α + 2.7 α²)] / [2 (1 + 2α)(1 − α)^{3/2}]  (K in MPa√mm).
+    """
+    a = _alpha(a0_over_D)
+    _check_span4(1.0, span_over_D, "tada_k_geometry_factor")
+    num = 1.99 - a * (1.0 - a) * (2.15 - 3.93 * a + 2.7 * a * a)
+    return 4.0 * 3.0 * math.sqrt(a) * num / (2.0 * (1.0 + 2.0 * a) * (1.0 - a) ** 1.5)
+
+
+def tada_cmod_compliance(D: float, a0_over_D: float, span: float, thickness: float, E: float) -> float:
+    """Elastic CMOD per unit load [mm/N], three-point bending S/D = 4, plane stress (Tada p. 2.16, 1 %).
+
+    CMOD = 4 σ a V₁(α) / E with σ = 3 F S / (2 b D²), V₁(α) = 0.76 − 2.28α + 3.87α² − 2.04α³ + 0.66/(1 − α)².
+    """
+    D, b, E = _positive("D", D), _positive("thickness", thickness), _positive("E", E)
+    a = _alpha(a0_over_D)
+    _check_span4(D, span, "tada_cmod_compliance")
+    V1 = 0.76 - 2.28 * a + 3.87 * a ** 2 - 2.04 * a ** 3 + 0.66 / (1.0 - a) ** 2
+    sigma_per_F = 3.0 * float(span) / (2.0 * b * D * D)
+    return 4.0 * sigma_per_F * a * D * V1 / E
+
+
+def lefm_peak_load(D: float, a0_over_D: float, span: float, thickness: float, E: float, G_F: float) -> float:
+    """LEFM peak load [N] of the notched beam (S/D = 4): K_I(F) = K_Ic = √(E G_F) (plane stress)."""
+    D, b = _positive("D", D), _positive("thickness", thickness)
+    K_Ic = math.sqrt(_positive("E", E) * _positive("G_F", G_F))
+    return K_Ic * b * math.sqrt(D) / tada_k_geometry_factor(a0_over_D, float(span) / D)
+
+
+def plastic_limit_load(D: float, a0_over_D: float, span: float, thickness: float, f_t: float) -> float:
+    """Rigid-plastic limit of a cohesive crack [N]: F_pl = 2 f_t b (D − a0)² / S.
+
+    Uniform tension f_t over the whole ligament h = D − a0 (openings ≪ w_c as l_ch/D → ∞) and the
+    compression as a resultant at the loaded face: f_t b h · h/2 = M = F S / 4; σ_N = 3 F S/(2 b h²) = 3 f_t.
+    """
+    D = _positive("D", D)
+    h = D * (1.0 - _alpha(a0_over_D))
+    return 2.0 * _positive("f_t", f_t) * _positive("thickness", thickness) * h * h / _positive("span", span)
+
+
+# ================================================================================================ results
+@dataclasses.dataclass(frozen=True)
+class CohesiveCurve:
+    """A load–CMOD–deflection record (N, mm) of a notched beam.
+
+    Attributes:
+        cmod: crack-mouth opening [mm] (full beam: 2 u_x of the mouth node).
+        F: total load of the full beam [N].
+        deflection: load-point deflection relative to the supports [mm] (work-conjugate to F).
+        crack_length: depth of the cohesive crack tip above the notch tip [mm] (last node that opened).
+        model: "fe" or "hinge"; info: the inputs and model settings (for reports).
+        cohesive_work: (FE only) work done on the cohesive tractions [N·mm], Σ b T_i (Φ(w_max) −
+            σ(w_max) w_max/2 + σ w/2), Φ(w) = ∫₀ʷ σ dw (= Σ b T_i Φ(w_i) for monotonic opening);
+        elastic_energy: (FE only) strain energy of the bulk [N·mm], (F δ − Σ b T_i σ_i w_i)/2 (Clapeyron);
+            ∫F dδ = cohesive_work + elastic_energy (energy balance).
+    """
+
+    cmod: np.ndarray
+    F: np.ndarray
+    deflection: np.ndarray
+    crack_length: np.ndarray
+    model: str
+    info: dict
+    cohesive_work: typing.Optional[np.ndarray] = None
+    elastic_energy: typing.Optional[np.ndarray] = None
+
+    def peak(self) -> typing.Tuple[float, float]:
+        """(F_max [N], CMOD at F_max [mm]); a parabola through the highest recorded point and its two
+        neighbours (in CMOD) refines both when the maximum is interior."""
+        k = int(np.argmax(self.F))
+        if 0 < k < len(self.F) - 1:
+            x, y = self.cmod[k - 1:k + 2], self.F[k - 1:k + 2]
+            A = np.vander(x, 3)
+            try:
+                c2, c1, c0 = np.linalg.solve(A, y)
+            except np.linalg.LinAlgError:
+                return float(self.F[k]), float(self.cmod[k])
+            if c2 < 0:
+                xm = -c1 / (2 * c2)
+                if x[0] <= xm <= x[2]:
+                    return float(c0 + c1 * xm + c2 * xm * xm), float(xm)
+        return float(self.F[k]), float(self.cmod[k])
+
+    def to_dict(self) -> dict:
+        Fp, cp = self.peak()
+        return {"model": self.model, "F_peak_N": Fp, "cmod_at_peak_mm": cp, "info": self.info,
+                "cmod_mm": self.cmod.tolist(), "F_N": self.F.tolist(), "deflection_mm": self.deflection.tolist()}
+
+
+# ================================================================================================ FE model
+def _vector_space(mesh, degree: int):
+    """Vector Lagrange space of ``degree`` on a 2-D mesh (the version-tolerant spelling of
+    :func:`csl_fem.compat.vector_p1_space`, which is degree 1 only)."""
+    import dolfinx.fem
+    from csl_fem import compat
+    if compat.NEW_API:  # dolfinx >= 0.7
+        return dolfinx.fem.functionspace(mesh, ("Lagrange", degree, (mesh.geometry.dim,)))
+    return dolfinx.fem.VectorFunctionSpace(mesh, ("Lagrange", degree))
+
+
+def _graded(length: float, h0: float, ratio: float, hmax: float) -> np.ndarray:
+    """Points 0 = x_0 < … < x_n = length, first spacing h0 growing by ``ratio`` up to hmax (last scaled)."""
+    xs = [0.0]
+    h = h0
+    while xs[-1] + h < length - 0.5 * min(h, hmax):
+        xs.append(xs[-1] + h)
+        h = min(h * ratio, hmax)
+    xs.append(length)
+    return np.asarray(xs)
+
+
+@dataclasses.dataclass(frozen=True)
+class ElasticBeam:
+    """The condensed elastic half beam (N, mm): everything the cohesive solve needs.
+
+    ``K_c`` (n × n) — ligament x-reactions per ligament x-displacement; ``r_F`` (n) — ligament reactions per unit
+    total load F (ligament held); ``c_u``, ``c_F`` — CMOD = c_F F + c_u·u; ``d_u``, ``d_F`` — deflection likewise;
+    ``y`` (n) — heights of the ligament nodes above the beam's bottom face; ``T`` (n) — their tributary lengths
+    (consistent edge weights). ``n_dofs`` — size of the FE problem.
+    """
+
+    K_c: np.ndarray
+    r_F: np.ndarray
+    c_u: np.ndarray
+    c_F: float
+    d_u: np.ndarray
+    d_F: float
+    y: np.ndarray
+    T: np.ndarray
+    n_dofs: int
+    info: dict
+
+    @property
+    def cmod_compliance(self) -> float:
+        """Elastic CMOD / F [mm/N] with the whole ligament bonded."""
+        return self.c_F
+
+    @property
+    def deflection_compliance(self) -> float:
+        """Elastic deflection / F [mm/N] with the whole ligament bonded."""
+        return self.d_F
+
+
+def notched_beam_elastic(D: float, a0_over_D: float, span: float, thickness: float, E: float, nu: float, *,
+                         mesh_size: typing.Optional[float] = None, load_pad: float = 0.0,
+                         support_pad: float = 0.0, overhang: float = 0.0, grading: float = 1.2,
+                         degree: int = 2) -> ElasticBeam:
+    """Plane-stress FE model of the half notched beam, condensed onto the ligament (dolfinx; N, mm, MPa).
+
+    Geometry: half beam 0 ≤ x ≤ S/2 + overhang, 0 ≤ y ≤ D; symmetry plane x = 0, zero-width notch 0 ≤ y < a0
+    on it (traction-free), ligament a0 ≤ y ≤ D (x-DOFs condensed). Load: total F, i.e. F/2 on the half beam,
+    as a uniform pressure over 0 ≤ x ≤ load_pad/2 of the top face (a nodal force at x = 0 if load_pad = 0);
+    support: u_y = 0 on the bottom nodes with |x − S/2| ≤ support_pad/2 (frictionless, rigid; the node at
+    x = S/2 if 0). Deflection = the pad-averaged (work-conjugate) load-point displacement. With point load /
+    support the deflection contains the mesh-dependent local indentation; CMOD does not.
+
+    Mesh: 9-node quadrilaterals (``degree`` 2), uniform spacing ``mesh_size`` (default (D − a0)/60) along the
+    ligament, growing geometrically by ``grading`` away from it (to D/6 at most), grid lines at the pad edges.
+    """
+    from mpi4py import MPI
+    import dolfinx.fem
+    import dolfinx.mesh
+    import ufl
+    from csl_fem import compat
+
+    D = _positive("D", D)
+    a = _alpha(a0_over_D)
+    S = _positive("span", span)
+    b = _positive("thickness", thickness)
+    E = _positive("E", E)
+    nu = float(nu)
+    if not (-1.0 < nu < 0.5):
+        raise ValueError(f"nu must lie in (-1, 0.5); got {nu!r}")
+    a0 = a * D
+    h_lig = D - a0
+    h = float(mesh_size) if mesh_size is not None else h_lig / 60.0
+    _positive("mesh_size", h)
+    if h > h_lig / 4:
+        raise ValueError(f"mesh_size must be <= (D - a0)/4 = {h_lig / 4:g} mm (at least 4 elements on the "
+                         f"ligament); got {h!r}")
+    load_pad, support_pad, overhang = (_positive("load_pad", load_pad, True),
+                                       _positive("support_pad", support_pad, True),
+                                       _positive("overhang", overhang, True))
+    if overhang < support_pad / 2:
+        overhang = support_pad / 2  # the support pad must fit on the beam
+    if load_pad / 2 >= S / 2 - support_pad / 2:
+        raise ValueError(f"load_pad = {load_pad!r} mm overlaps the support pad on span {S!r} mm")
+    if not (1.0 <= float(grading) <= 2.0):
+        raise ValueError(f"grading must lie in [1, 2]; got {grading!r}")
+    if degree not in (1, 2):
+        raise ValueError(f"degree must be 1 or 2; got {degree!r}")
+    hmax = max(h, D / 6.0)
+    Lx = S / 2 + overhang
+
+    # ---- grid lines: x graded from the symmetry plane, with lines at the pad edges and at S/2
+    xs = _graded(Lx, h, float(grading), hmax)
+    must = [S / 2] + ([load_pad / 2] if load_pad > 0 else []) + \
+        ([S / 2 - support_pad / 2, min(S / 2 + support_pad / 2, Lx)] if support_pad > 0 else [])
+    for xm in must:
+        j = int(np.argmin(np.abs(xs - xm)))
+        if j == 0 or j == len(xs) - 1:
+            if not np.any(np.isclose(xs, xm, rtol=0, atol=1e-9 * D)):
+                xs = np.sort(np.append(xs, xm))
+        else:
+            xs[j] = xm
+    xs = np.unique(np.round(xs, 12))
+    ys_lig = a0 + np.linspace(0.0, h_lig, int(math.ceil(h_lig / h - 1e-9)) + 1)
+    ys_notch = a0 - _graded(a0, ys_lig[1] - ys_lig[0], float(grading), hmax)[::-1]
+    ys = np.unique(np.concatenate([ys_notch, ys_lig]))
+    ys[0], ys[-1] = 0.0, D
+    nx, ny = len(xs) - 1, len(ys) - 1
+
+    mesh = dolfinx.mesh.create_rectangle(MPI.COMM_SELF, [np.array([0.0, 0.0]), np.array([1.0, 1.0])], [nx, ny],
+                                         cell_type=dolfinx.mesh.CellType.quadrilateral)
+    gx = mesh.geometry.x
+    gx[:, 0] = np.interp(gx[:, 0], np.linspace(0.0, 1.0, nx + 1), xs)
+    gx[:, 1] = np.interp(gx[:, 1], np.linspace(0.0, 1.0, ny + 1), ys)
+
+    V = _vector_space(mesh, degree)
+    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+    lam = E * nu / (1.0 - nu * nu)  # plane stress
+    mu = E / (2.0 * (1.0 + nu))
+
+    def eps(w):
+        return ufl.sym(ufl.grad(w))
+
+    def sig(w):
+        return lam * ufl.tr(eps(w)) * ufl.Identity(2) + 2.0 * mu * eps(w)
+
+    bconst = compat.constant(mesh, b)
+    A = compat.assemble_matrix(compat.form(bconst * ufl.inner(sig(u), eps(v)) * ufl.dx))
+    indptr, indices, data = A.getValuesCSR()
+    K = scipy.sparse.csr_matrix((data, indices, indptr), shape=A.getSize())
+    A.destroy()
+    ndof = K.shape[0]
+    X = V.tabulate_dof_coordinates()[:, :2]
+    nn = X.shape[0]
+    if ndof != 2 * nn:
+        raise RuntimeError(f"unexpected dof layout: {ndof} dofs for {nn} nodes")
+    tol = 1e-9 * D
+
+    # ---- load vector of a total load F = 1 (F/2 = 0.5 on the half beam), pointing −y
+    f = np.zeros(ndof)
+    top = np.nonzero(np.abs(X[:, 1] - D) < tol)[0]
+    if load_pad > 0:
+        xq = ufl.SpatialCoordinate(mesh)
+        q = 0.5 / (load_pad / 2)
+        ind = ufl.conditional(ufl.And(ufl.gt(xq[1], D - tol), ufl.lt(xq[0], load_pad / 2 + tol)), 1.0, 0.0)
+        vec = compat.assemble_vector(compat.form(-compat.constant(mesh, q) * ind * v[1] * ufl.ds))
+        f[:] = vec.array
+        vec.destroy()
+    else:
+        i_load = top[np.argmin(X[top, 0])]
+        f[2 * i_load + 1] = -0.5
+    if abs(f.sum() + 0.5) > 1e-8:
+        raise RuntimeError(f"load vector sums to {f.sum():.6g}, expected -0.5 (half of a unit load)")
+
+    # ---- supports, ligament, mouth
+    bot = np.nonzero(np.abs(X[:, 1]) < tol)[0]
+    if support_pad > 0:
+        sup = bot[np.abs(X[bot, 0] - S / 2) <= support_pad / 2 + tol]
+    else:
+        sup = bot[[np.argmin(np.abs(X[bot, 0] - S / 2))]]
+    sym = np.nonzero(np.abs(X[:, 0]) < tol)[0]
+    lig = sym[X[sym, 1] >= a0 - tol]
+    lig = lig[np.argsort(X[lig, 1])]
+    mouth = sym[np.argmin(X[sym, 1])]
+    yl = X[lig, 1]
+    # consistent tributary lengths of the ligament nodes: ∫ N_i dy along the edge
+    T = np.zeros(len(lig))
+    if degree == 2:
+        for k in range(0, len(lig) - 1, 2):
+            L = yl[k + 2] - yl[k]
+            T[k] += L / 6.0
+            T[k + 1] += 4.0 * L / 6.0
+            T[k + 2] += L / 6.0
+    else:
+        dy = np.diff(yl)
+        T[:-1] += dy / 2
+        T[1:] += dy / 2
+    if abs(T.sum() - h_lig) > 1e-9 * D:
+        raise RuntimeError("tributary lengths of the ligament do not add up to the ligament")
+
+    L_dofs = 2 * lig
+    fixed = np.zeros(ndof, bool)
+    fixed[L_dofs] = True
+    fixed[2 * sup + 1] = True
+    I_dofs = np.nonzero(~fixed)[0]
+    K = K.tocsr()
+    K_II = K[I_dofs][:, I_dofs].tocsc()
+    K_IL = K[I_dofs][:, L_dofs].toarray()
+    K_LL = K[L_dofs][:, L_dofs].toarray()
+    lu = scipy.sparse.linalg.splu(K_II)
+    nL = len(L_dofs)
+    # condensation: X_L = K_II^-1 K_IL (in blocks of columns), y_f = K_II^-1 f_I
+    K_c = K_LL.copy()
+    for j0 in range(0, nL, 64):
+        Xb = lu.solve(np.ascontiguousarray(K_IL[:, j0:j0 + 64]))
+        K_c[:, j0:j0 + 64] -= K_IL.T @ Xb
+    K_c = 0.5 * (K_c + K_c.T)
+    f_I = f[I_dofs]
+    y_f = lu.solve(f_I)
+    r_F = K_IL.T @ y_f - f[L_dofs]
+    pos = np.full(ndof, -1)
+    pos[I_dofs] = np.arange(len(I_dofs))
+    # CMOD = 2 u_x(mouth): functional q·u_I with q = 2 e_mouth,x
+    q = np.zeros(len(I_dofs))
+    q[pos[2 * mouth]] = 2.0
+    z = lu.solve(q)
+    c_F = float(z @ f_I)
+    c_u = -(K_IL.T @ z)
+    # deflection = −(f·u)/(f·1) over the load DOFs (f sums to −0.5): δ = 2 Σ (−f_i) u_i ... sign: f_i < 0
+    qd = np.zeros(len(I_dofs))
+    qd[:] = f_I / (-0.5)  # weights (≥ 0, sum 1) times the displacement component: δ = −Σ w_i u_i
+    zd = lu.solve(-qd)
+    d_F = float(zd @ f_I)
+    d_u = -(K_IL.T @ zd)
+    info = {"D_mm": D, "a0_mm": a0, "span_mm": S, "thickness_mm": b, "E_MPa": E, "nu": nu,
+            "mesh_size_mm": h, "degree": degree, "n_cells": nx * ny, "n_dofs": ndof, "n_ligament_nodes": nL,
+            "load_pad_mm": load_pad, "support_pad_mm": support_pad, "overhang_mm": overhang,
+            "grading": float(grading)}
+    return ElasticBeam(K_c=K_c, r_F=r_F, c_u=c_u, c_F=c_F, d_u=d_u, d_F=d_F, y=yl, T=T, n_dofs=ndof, info=info)
+
+
+def _solve_state(beam: ElasticBeam, law: SofteningLaw, b: float, cmod: float, u: np.ndarray, F: float,
+                 open_: np.ndarray, wmax: np.ndarray, k_contact: float, tol: float, max_iter: int = 80):
+    """Newton on (u_open, F) at prescribed CMOD; returns (u, F, converged, iterations)."""
+    O = np.nonzero(open_)[0]
+    n = len(O)
+    K_OO = beam.K_c[np.ix_(O, O)]
+    rF = beam.r_F[O]
+    cu = beam.c_u[O]
+    TO = beam.T[O]
+    wm = wmax[O]
+    z = np.concatenate([u[O], [F]])
+
+    def resid(z):
+        uo = z[:n]
+        w = 2.0 * uo
+        wp = np.maximum(w, 0.0)
+        env, tan_env = law._stress_tangent(np.maximum(wp, wm))
+        # secant unloading below the largest opening reached, contact for w < 0
+        unl = (wp < wm) & (wm > 0)
+        sig = np.where(unl, env * wp / np.where(wm > 0, wm, 1.0), env)
+        tan = np.where(unl, env / np.where(wm > 0, wm, 1.0), tan_env)
+        neg = w < 0
+        sig = np.where(neg, k_contact * w, sig)
+        tan = np.where(neg, k_contact, tan)
+        Pn = b * TO * sig
+        g = np.empty(n + 1)
+        g[:n] = K_OO @ uo + rF * z[n] + Pn
+        g[n] = (beam.c_F * z[n] + cu @ uo - cmod) * scale_c
+        return g, tan
+
+    scale_c = float(np.abs(np.diag(beam.K_c)).mean()) if n else 1.0
+    if n == 0:
+        return u, cmod / beam.c_F, True, 0
+    g, tan = resid(z)
+    for it in range(1, max_iter + 1):
+        J = np.zeros((n + 1, n + 1))
+        J[:n, :n] = K_OO
+        J[np.arange(n), np.arange(n)] += b * TO * tan * 2.0
+        J[:n, n] = rF
+        J[n, :n] = cu * scale_c
+        J[n, n] = beam.c_F * scale_c
+        try:
+            dz = scipy.linalg.solve(J, -g, check_finite=False)
+        except scipy.linalg.LinAlgError:
+            dz = np.linalg.lstsq(J, -g, rcond=None)[0]
+        nrm0 = np.linalg.norm(g)
+        step = 1.0
+        for _ in range(30):
+            zn = z + step * dz
+            gn, tn = resid(zn)
+            if np.linalg.norm(gn) < nrm0 or np.linalg.norm(gn) < tol:
+                break
+            step *= 0.5
+        z, g, tan = zn, gn, tn
+        if np.linalg.norm(g) < tol:
+            uu = u.copy()
+            uu[O] = z[:n]
+            return uu, float(z[n]), True, it
+    uu = u.copy()
+    uu[O] = z[:n]
+    return uu, float(z[n]), False, max_iter
+
+
+def notched_beam_curve(D: float, a0_over_D: float, span: float, thickness: float, E: float, nu: float,
+                       law: SofteningLaw, *, mesh_size: typing.Optional[float] = None, n_steps: int = 200,
+                       max_cmod: typing.Optional[float] = None, load_pad: float = 0.0, support_pad: float = 0.0,
+                       overhang: float = 0.0, beam: typing.Optional[ElasticBeam] = None) -> CohesiveCurve:
+    """Load–CMOD–deflection curve of a notched three-point-bending beam with a Hillerborg cohesive crack.
+
+    Args (N, mm, MPa): D depth, a0_over_D relative notch depth, span S, thickness b, E, nu (plane stress),
+    law the cohesive σ(w); mesh_size the element size along the ligament (default (D − a0)/60);
+    n_steps CMOD increments, spaced quadratically (fine early) up to max_cmod (default 1.5 w_c + the elastic
+    CMOD at the plastic-limit load); load_pad/support_pad/overhang see :func:`notched_beam_elastic`;
+    ``beam`` a precomputed :func:`notched_beam_elastic` of the same geometry (reused, e.g. for several laws).
+
+    Returns a :class:`CohesiveCurve` (``peak()`` → (F_max, CMOD at F_max)); the first point is the origin.
+    Raises RuntimeError (naming the CMOD) if Newton does not converge.
+    """
+    if not isinstance(law, SofteningLaw):
+        raise TypeError(f"law must be a SofteningLaw; got {type(law).__name__}")
+    b = _positive("thickness", thickness)
+    n_steps = int(n_steps)
+    if n_steps < 5:
+        raise ValueError(f"n_steps must be >= 5; got {n_steps!r}")
+    if beam is None:
+        beam = notched_beam_elastic(D, a0_over_D, span, thickness, E, nu, mesh_size=mesh_size,
+                                    load_pad=load_pad, support_pad=support_pad, overhang=overhang)
+    else:
+        same = (abs(beam.info["D_mm"] - float(D)) < 1e-12 * D and abs(beam.info["span_mm"] - float(span)) < 1e-9
+                and abs(beam.info["a0_mm"] - float(a0_over_D) * float(D)) < 1e-9 * D
+                and beam.info["thickness_mm"] == b and beam.info["E_MPa"] == float(E))
+        if not same:
+            raise ValueError("beam: the precomputed ElasticBeam was built for another geometry or E: "
+                             f"{beam.info}")
+    F_pl = plastic_limit_load(D, a0_over_D, span, b, law.f_t)
+    if max_cmod is None:
+        max_cmod = 1.5 * law.w_c + beam.c_F * F_pl
+    max_cmod = _positive("max_cmod", max_cmod)
+    cmods = max_cmod * (np.arange(1, n_steps + 1) / n_steps) ** 2
+    n = len(beam.y)
+    u = np.zeros(n)
+    F = 0.0
+    open_ = np.zeros(n, bool)
+    wmax = np.zeros(n)
+    h_e = float(beam.info["mesh_size_mm"])
+    k_contact = 1e3 * float(E) / h_e
+    Fs = law.f_t * b * h_e
+    tol = 1e-10 * Fs * math.sqrt(n + 1)
+    out_c, out_F, out_d, out_a, out_wc, out_ue = [0.0], [0.0], [0.0], [0.0], [0.0], [0.0]
+    wk, sk = np.asarray(law.w), np.asarray(law.sigma)
+    Phi_k = np.concatenate([[0.0], np.cumsum(0.5 * (sk[1:] + sk[:-1]) * np.diff(wk))])
+
+    def Phi(w):  # ∫_0^w σ dw of the piecewise-linear envelope
+        sig = np.interp(w, wk, sk, right=0.0)
+        j = np.clip(np.searchsorted(wk, w, side="right") - 1, 0, len(wk) - 1)
+        return np.where(w >= wk[-1], Phi_k[-1], Phi_k[j] + 0.5 * (sk[j] + sig) * (w - wk[j]))
+
+    a0 = beam.info["a0_mm"]
+    total_iter = 0
+    for c in cmods:
+        for _ in range(n + 1):
+            u, F, ok, it = _solve_state(beam, law, b, c, u, F, open_, wmax, k_contact, tol)
+            total_iter += it
+            if not ok:
+                raise RuntimeError(f"cohesive Newton did not converge at CMOD = {c:.6g} mm "
+                                   f"({int(open_.sum())} open nodes); try a smaller mesh_size or more n_steps")
+            R = beam.K_c @ u + beam.r_F * F
+            t = -R / (b * beam.T)  # tensile traction the bond carries [MPa]
+            ratio = np.where(open_, -np.inf, t / law.f_t)
+            j = int(np.argmax(ratio))
+            if ratio[j] <= 1.0 + 1e-9:
+                break
+            open_[j] = True
+        else:  # pragma: no cover - cannot open more nodes than exist
+            raise RuntimeError(f"active set did not settle at CMOD = {c:.6g} mm")
+        wmax = np.maximum(wmax, 2.0 * np.maximum(u, 0.0))
+        w = 2.0 * u
+        env = law.stress(wmax)
+        sig = np.where(w < 0, k_contact * w, np.where(wmax > 0, env * np.maximum(w, 0) / np.where(wmax > 0, wmax, 1), 0))
+        sig = np.where(open_ & (w >= wmax) & (w >= 0), law.stress(np.maximum(w, 0)), sig)
+        sig = np.where(open_, sig, 0.0)
+        crack_e = np.where(w < 0, 0.5 * k_contact * w * w, 0.5 * sig * np.maximum(w, 0))
+        work_c = float(np.sum(b * beam.T * (Phi(wmax) - 0.5 * env * wmax + crack_e)))
+        defl = beam.d_F * F + beam.d_u @ u
+        out_c.append(c)
+        out_F.append(F)
+        out_d.append(defl)
+        out_wc.append(work_c)
+        out_ue.append(0.5 * (F * defl - float(np.sum(b * beam.T * sig * w))))
+        out_a.append(float(beam.y[open_].max() - a0) if open_.any() else 0.0)
+    info = dict(beam.info)
+    info.update({"law": law.name, "f_t_MPa": law.f_t, "G_F_N_per_mm": law.G_F, "w_c_mm": law.w_c,
+                 "l_ch_mm": law.characteristic_length(E), "n_steps": n_steps, "max_cmod_mm": max_cmod,
+                 "newton_iterations": total_iter})
+    return CohesiveCurve(cmod=np.asarray(out_c), F=np.asarray(out_F), deflection=np.asarray(out_d),
+                         crack_length=np.asarray(out_a), model="fe", info=info,
+                         cohesive_work=np.asarray(out_wc), elastic_energy=np.asarray(out_ue))
+
+
+# ================================================================================================ hinge
+def cracked_hinge_curve(D: float, a0_over_D: float, span: float, thickness: float, E: float, law: SofteningLaw,
+                        *, hinge_width: typing.Optional[float] = None, phi_ratio: float = 1.01,
+                        max_cmod: typing.Optional[float] = None, n_layers: int = 2000,
+                        elastic: typing.Optional[typing.Tuple[float, float]] = None,
+                        nu: float = 0.2) -> CohesiveCurve:
+    """Cracked-hinge model (Ulfkjaer et al. 1995; Olesen 2001) of the notched beam (N, mm, MPa).
+
+    Hinge of width s (default (D − a0)/2) over the ligament h = D − a0; its faces rotate by ±φ about the
+    neutral axis y₀ (height above the notch tip). Layer strain ε = 2φ (y₀ − y)/s; uncracked layers σ = E ε
+    (compression unlimited), cracked ones (ε > f_t/E) w + s σ(w)/E = s ε, closed-form for the piecewise-linear
+    σ(w) (the left side is piecewise linear in w with the law's knots). N(y₀) = 0 by Brent's method, the moment
+    M by the midpoint rule over ``n_layers`` layers, F = 4 M / S.
+    CMOD = C_el F + 2φ(y₀ + a0) − 2φ_el(h/2 + a0), deflection = δ_el F + (φ − φ_el) S/2, with φ_el = M s/(2 E I),
+    I = b h³/12: the hinge's crack contribution added to the elastic notched beam (C_el, δ_el) =
+    ``elastic`` (mm/N) or, if None, :func:`notched_beam_elastic` (FE, elastic only — the peak load does not
+    depend on it).
+    """
+    if not isinstance(law, SofteningLaw):
+        raise TypeError(f"law must be a SofteningLaw; got {type(law).__name__}")
+    D = _positive("D", D)
+    a = _alpha(a0_over_D)
+    S = _positive("span", span)
+    b = _positive("thickness", thickness)
+    E = _positive("E", E)
+    a0 = a * D
+    h = D - a0
+    s = float(hinge_width) if hinge_width is not None else 0.5 * h
+    _positive("hinge_width", s)
+    phi_ratio = float(phi_ratio)
+    if not (1.0 < phi_ratio <= 1.5):
+        raise ValueError(f"phi_ratio must lie in (1, 1.5]; got {phi_ratio!r}")
+    wk, sk = np.asarray(law.w), np.asarray(law.sigma)
+    slopes = np.diff(sk) / np.diff(wk)
+    if np.any(1.0 + s * slopes / E <= 0.0):
+        raise ValueError(f"hinge_width s = {s:g} mm: a layer snaps back (s |dσ/dw| / E >= 1 on the law's "
+                         f"steepest segment {slopes.min():g} MPa/mm); use a smaller hinge_width")
+    gk = wk + s * sk / E  # s ε at the knots
+    if elastic is None:
+        eb = notched_beam_elastic(D, a, S, b, E, nu)
+        C_el, d_el = eb.c_F, eb.d_F
+    else:
+        C_el, d_el = (float(elastic[0]), float(elastic[1]))
+    I = b * h ** 3 / 12.0
+    yl = (np.arange(n_layers) + 0.5) * h / n_layers
+    dy = h / n_layers
+    eps_t = law.f_t / E
+
+    def stresses(phi, y0):
+        eps = 2.0 * phi * (y0 - yl) / s
+        se = s * eps
+        w = np.where(se >= gk[-1], se, np.interp(se, gk, wk))
+        sig_c = np.interp(w, wk, sk, right=0.0)
+        return np.where(eps <= eps_t, E * eps, sig_c), np.where(eps <= eps_t, 0.0, w)
+
+    def N(y0, phi):
+        return float(np.sum(stresses(phi, y0)[0]) * dy * b)
+
+    phi_el = law.f_t * s / (E * h)  # first cracking: 2φ (h/2)/s = f_t/E
+    if max_cmod is None:
+        max_cmod = 1.5 * law.w_c + C_el * plastic_limit_load(D, a, S, b, law.f_t)
+    max_cmod = _positive("max_cmod", max_cmod)
+    out = [(0.0, 0.0, 0.0, 0.0)]
+    phi = 0.1 * phi_el
+    while True:
+        y0 = scipy.optimize.brentq(N, 0.0, h, args=(phi,), xtol=1e-12 * h, maxiter=200)
+        sig, w = stresses(phi, y0)
+        M = float(np.sum(sig * (y0 - yl)) * dy * b)
+        F = 4.0 * M / S
+        ph_el = M * s / (2.0 * E * I)
+        cmod = C_el * F + 2.0 * phi * (y0 + a0) - 2.0 * ph_el * (h / 2 + a0)
+        defl = d_el * F + (phi - ph_el) * S / 2.0
+        crack = float(yl[w > 0].max()) if np.any(w > 0) else 0.0
+        out.append((cmod, F, defl, crack))
+        if cmod > max_cmod:
+            break
+        if phi > 1e9 * phi_el:  # pragma: no cover - cannot happen for a law with finite w_c
+            raise RuntimeError(f"cracked hinge: max_cmod = {max_cmod!r} mm not reached")
+        phi = phi + 0.1 * phi_el if phi < phi_el - 1e-12 * phi_el else phi * phi_ratio
+    arr = np.asarray(out)
+    info = {"D_mm": D, "a0_mm": a0, "span_mm": S, "thickness_mm": b, "E_MPa": E, "hinge_width_mm": s,
+            "law": law.name, "f_t_MPa": law.f_t, "G_F_N_per_mm": law.G_F, "w_c_mm": law.w_c,
+            "l_ch_mm": law.characteristic_length(E), "n_layers": n_layers, "elastic_cmod_per_N": C_el,
+            "elastic_deflection_per_N": d_el, "max_cmod_mm": max_cmod}
+    return CohesiveCurve(cmod=arr[:, 0], F=arr[:, 1], deflection=arr[:, 2], crack_length=arr[:, 3],
+                         model="hinge", info=info)
