@@ -1,0 +1,304 @@
+"""From a scene to a ready-to-run lattice (+ FE) model: meso-structure, model, fixtures, providers, channels.
+
+Units: N, mm, s, tonne (MPa).
+
+:func:`build` generates the lattice of the scene's zone (geometry pipeline, paper Section 2), builds the CSL model
+(Sections 3–4), meshes and condenses the elastic FE part (body − zone) and ties it to the lattice's ``interface``
+face (master–slave ties + static condensation, eqs. (18)–(27)), and turns every fixture into lattice boundary
+conditions (rigid platens, eqs. (15)–(17); held DOFs) and/or FE kinematic groups. Only what the solver needs comes
+out; loading histories are attached by :mod:`csl_fem.scene.run`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import time
+
+import numpy as np
+
+from ..geometry.mesostructure import GenerationOptions, generate
+from ..geometry.sieve import MixDesign, mix_for_d0
+from ..lattice.material import CSLMaterial
+from ..lattice.model import build_model
+from ..validate import InputError
+from .body import BBOX_FACES, BodyShape
+from .csg import AXES, axis_index
+from .fe_part import face_plane
+from .spec import Fixture, Scene
+
+__all__ = ["Built", "FixtureDofs", "build", "mix_of", "material_of"]
+
+
+def mix_of(mix: dict) -> MixDesign:
+    """The :class:`MixDesign` of a scene's [mix] table (docs/scenes.md): the Section 6 mix by default; ``d_0`` picks
+    the smallest lattice size of that mix (:func:`mix_for_d0`); otherwise the MixDesign fields; ``d_a`` with
+    ``d_0`` and no sizes: the Fuller grading between them."""
+    m = dict(mix)
+    d0, da = m.pop("d_0", None), m.pop("d_a", None)
+    if "sizes" in m:
+        if d0 is not None or da is not None:
+            raise InputError("[mix]: give sizes or d_0/d_a, not both")
+        m["sizes"] = tuple(m["sizes"])
+        if "fractions" in m:
+            m["fractions"] = tuple(m["fractions"])
+        return MixDesign(**m)
+    if da is not None:
+        if d0 is None:
+            raise InputError("[mix] d_a needs d_0 (the smallest lattice aggregate size) or sizes")
+        return MixDesign(**dict(m, sizes=(float(d0), float(da)), fractions=None))
+    if d0 is not None:
+        base = mix_for_d0(float(d0))
+        from dataclasses import replace
+        return replace(base, **m) if m else base
+    return MixDesign(**m) if m else MixDesign()
+
+
+def material_of(material: dict) -> CSLMaterial:
+    """The :class:`CSLMaterial` of a scene's [material] table: Section 6 plus the given fields; ``file`` reads the
+    ``[parameters]`` table of a material file (csl-fem calibrate) first."""
+    m = dict(material)
+    path = m.pop("file", None)
+    base = {}
+    if path is not None:
+        import tomllib
+        try:
+            with open(path, "rb") as f:
+                doc = tomllib.load(f)
+        except OSError as e:
+            raise InputError(f"[material] file = {path!r} cannot be read: {e}") from None
+        base = dict(doc.get("parameters", {}))
+        if not base:
+            raise InputError(f"[material] file = {path!r} has no [parameters] table")
+    base.update(m)
+    try:
+        return CSLMaterial(**base)
+    except TypeError as e:
+        raise InputError(f"[material]: {e}") from None
+
+
+@dataclass
+class FixtureDofs:
+    """Where a fixture acts: its lattice nodes, its FE group (if it touches the FE part), its axis and sign.
+
+    ``axis``: the face normal axis; ``inward``: the sign of the inward normal along it; ``sign``: the sign the
+    fixture's channels are reported in (the driven direction, or the inward normal for a fixed fixture).
+    """
+    fixture: Fixture
+    axis: int
+    inward: float
+    sign: float
+    nodes: np.ndarray
+    fe_group: str | None = None
+
+
+@dataclass
+class Built:
+    """A built scene: what :func:`csl_fem.scene.run.run` integrates (N, mm, s, tonne)."""
+    scene: Scene
+    seed: int
+    shape: BodyShape
+    meso: object
+    model: object
+    material: CSLMaterial
+    mix: MixDesign
+    fixtures: dict
+    fe: object = None                # the FE provider (CondensedFERegion / LatticeSlaveFERegion) or None
+    fe_spec: object = None
+    fe_info: dict = field(default_factory=dict)
+    gauges: dict = field(default_factory=dict)
+    timing: dict = field(default_factory=dict)
+
+    @property
+    def n_fe_nodes(self) -> int:
+        return int(self.fe_info.get("n_nodes", 0))
+
+    @property
+    def lattice_volume_fraction(self) -> float:
+        return float(self.fe_info.get("lattice_volume_fraction", 1.0))
+
+
+def _inward(face, body, faces, axis, c):
+    lo, hi = (np.asarray(v, float) for v in body.bounds())
+    if face in BBOX_FACES:
+        return 1.0 if BBOX_FACES.index(face) % 2 == 0 else -1.0
+    # named planar face: which side of the plane is solid (probe next to the face's points)
+    eps = 1e-3 * float(np.linalg.norm(hi - lo))
+    for f in faces:
+        if f.name == face and f.within is not None:
+            wlo, whi = (np.asarray(v) for v in f.within)
+            p = 0.5 * (wlo + whi)
+            break
+    else:
+        p = 0.5 * (lo + hi)
+    p = p.copy()
+    p[axis] = c + eps
+    return 1.0 if body.sdf(p[None])[0] > 0 else -1.0
+
+
+def _select_nodes(meso, fx: Fixture, axis, c, spacing, body):
+    if fx.face not in meso.face_names:
+        return np.zeros(0, np.int64)
+    nodes = meso.nodes_on(fx.face)
+    x = meso.x[nodes]
+    keep = np.ones(len(nodes), dtype=bool)
+    if fx.within is not None:
+        lo, hi = (np.asarray(v) for v in fx.within)
+        keep &= np.all((x >= lo - 1e-9) & (x <= hi + 1e-9), axis=1)
+    if fx.kind == "line":
+        a = axis_index(fx.along)
+        perp = 3 - a - axis
+        w = fx.width if fx.width is not None else spacing
+        keep &= np.abs(x[:, perp] - fx.at) <= 0.5 * w + 1e-9
+    return nodes[keep]
+
+
+def interface_skin(meso, depth):
+    """(ns,) bool: struts whose contact point lies within ``depth`` [mm] of the lattice's ``interface`` face (the
+    distance to the face's triangles, sampled at their vertices, centroids and edge midpoints)."""
+    from scipy.spatial import cKDTree
+    k = meso.face_names.index("interface")
+    T = meso.x[meso.boundary_tris[meso.boundary_tag == k]]          # (m, 3, 3)
+    if len(T) == 0:
+        return np.zeros(len(meso.struts), dtype=bool)
+    pts = np.concatenate([T.reshape(-1, 3), T.mean(axis=1), 0.5 * (T[:, 0] + T[:, 1]), 0.5 * (T[:, 1] + T[:, 2]),
+                          0.5 * (T[:, 0] + T[:, 2])])
+    d, _ = cKDTree(pts).query(meso.contact_point)
+    return d <= depth
+
+
+def build(scene: Scene, seed: int | None = None, progress=None, log=print) -> Built:
+    """Generate and assemble ``scene`` for ``seed`` (default: the scene's)."""
+    seed = scene.seed if seed is None else int(seed)
+    t0 = time.perf_counter()
+    mix = mix_of(scene.mix)
+    material = material_of(scene.material)
+    shape = BodyShape(scene.body, scene.faces, scene.zone.region, name=scene.name)
+    meso = generate(shape, mix, GenerationOptions(seed=seed))
+    t1 = time.perf_counter()
+    spacing = 2 * GenerationOptions().xi * mix.da
+    elastic = None
+    if scene.zone.region is not None and scene.zone.skin > 0:
+        elastic = interface_skin(meso, scene.zone.skin)
+    model = build_model(meso, material, elastic_struts=elastic)
+    t2 = time.perf_counter()
+    fixtures = {}
+    for fx in scene.fixtures:
+        axis, c = face_plane(fx.face, scene.body, scene.faces)
+        inward = _inward(fx.face, scene.body, scene.faces, axis, c)
+        sign = fx.direction if fx.control != "fixed" else inward
+        nodes = _select_nodes(meso, fx, axis, c, spacing, scene.body)
+        fixtures[fx.name] = FixtureDofs(fx, axis, inward, sign, nodes)
+    built = Built(scene, seed, shape, meso, model, material, mix, fixtures,
+                  timing={"generation_s": t1 - t0, "model_s": t2 - t1})
+    if scene.zone.region is not None:
+        _build_fe(built, log)
+    for nm, fd in fixtures.items():
+        if len(fd.nodes) == 0 and fd.fe_group is None:
+            raise InputError(f"fixture '{nm}': no lattice or FE node on face {fd.fixture.face!r}"
+                             f"{' at ' + str(fd.fixture.at) + ' mm' if fd.fixture.at is not None else ''}"
+                             f"{' within ' + str(fd.fixture.within) if fd.fixture.within else ''}: check face, at, "
+                             "within and width")
+    for g in scene.gauges:
+        built.gauges[g.name] = _gauge_nodes(meso, g)
+    built.timing["build_s"] = time.perf_counter() - t0
+    return built
+
+
+def _gauge_nodes(meso, g):
+    out = []
+    for end in (g.a, g.b):
+        d = np.linalg.norm(meso.x - np.asarray(end)[None], axis=1)
+        sel = np.flatnonzero(d <= g.radius)
+        if len(sel) == 0:
+            raise InputError(f"gauge '{g.name}': no lattice node within radius = {g.radius:g} mm of {list(end)} "
+                             f"(nearest at {d.min():.3g} mm): move the point onto the lattice or enlarge the radius")
+        out.append(sel)
+    return tuple(out)
+
+
+def _build_fe(built: Built, log):
+    """Mesh body − zone, condense it on COMM_WORLD, tie it to the lattice's interface, map fixtures to FE groups."""
+    from ..fe.coupling import couple
+    from ..fe.region import ElasticRegionSpec
+    from .fe_part import build_fe_part
+    sc = built.scene
+    z = sc.zone
+    E = z.E
+    if E is None:
+        if sc.material:
+            raise InputError("[zone] E (the elastic FE part's Young's modulus, MPa) is required when [material] is "
+                             "not the Section 6 default")
+        E = 35000.0    # Section 6 concrete: the lattice interior measures 38.2 GPa, the platens 32.3 GPa
+    t0 = time.perf_counter()
+    fx_all = list(sc.fixtures)
+    lc = z.mesh_size or max(2.0 * built.mix.da, 0.08 * float(np.min(np.ptp(built.meso.x, axis=0))))
+    lci = z.interface_mesh_size or max(built.mix.da, lc / 2)
+    kin_groups = []
+    comps = {}
+    # which fixtures reach the FE part is known after meshing; the builder names a group for each candidate
+    spec_kw = dict(body=sc.body, zone=z.region, faces=sc.faces, fixtures=tuple(fx_all), lc=lc, lc_interface=lci)
+    probe = _probe_groups(spec_kw)
+    for fx in fx_all:
+        g = f"fx:{fx.name}"
+        if g not in probe:
+            continue
+        fd = built.fixtures[fx.name]
+        if fx.control == "load":
+            raise InputError(f"fixture '{fx.name}' is under load control and touches the elastic FE part: load "
+                             "control is available on the lattice only (extend the zone over face "
+                             f"{fx.face!r}, or use displacement control)")
+        if fx.kind == "platen" and fx.rotation == "free":
+            raise InputError(f"fixture '{fx.name}': rotation = 'free' is available on the lattice only (face "
+                             f"{fx.face!r} is elastic FE there)")
+        if fx.lateral == "friction":
+            raise InputError(f"fixture '{fx.name}': lateral = 'friction' is available on the lattice only")
+        if fx.kind == "line":
+            cc = (0, 1, 2) if fx.hold == "pin" else tuple(sorted({fd.axis, axis_index(fx.along)}))
+        else:
+            cc = (0, 1, 2) if fx.lateral == "glued" else (fd.axis,)
+        kin_groups.append(g)
+        comps[g] = cc
+        fd.fe_group = g
+    drivers = [g for g in kin_groups if built.fixtures[g[3:]].fixture.control == "displacement"]
+    if len(drivers) > 1:
+        raise InputError(f"fixtures {[g[3:] for g in drivers]} are all displacement-controlled on the FE part: "
+                         "one moving FE fixture per scene is supported")
+    spec = ElasticRegionSpec(name="fe", mesh=_Builder(spec_kw), E=E, nu=z.nu, density=z.density,
+                             interface_groups=("interface",), kinematic_groups=tuple(kin_groups),
+                             kinematic_components=comps if kin_groups else (0, 1, 2),
+                             kinematic_overlap="interface")
+    built.fe_spec = spec
+    built.fe_info = {"E": E, "nu": z.nu, "mesh_size": lc, "interface_mesh_size": lci,
+                     "kinematic_groups": kin_groups, "n_nodes": probe["__n_nodes"],
+                     "volume": probe["__volume"]}
+    lat_vol = float(built.meso.cell_volume.sum())
+    built.fe_info["lattice_volume_fraction"] = lat_vol / (lat_vol + probe["__volume"])
+    built.fe_info["condense_s"] = time.perf_counter() - t0
+
+
+class _Builder:
+    """A picklable gmsh builder of the FE part (ElasticRegionSpec.mesh)."""
+
+    def __init__(self, kw):
+        self.kw = kw
+
+    def __call__(self):
+        from .fe_part import build_fe_part
+        return build_fe_part(**self.kw)
+
+    def __repr__(self):
+        return "scene FE part (body − zone)"
+
+
+def _probe_groups(kw):
+    """Build the FE part once on this rank to learn its groups, node count and volume."""
+    from .. import compat
+    from .fe_part import build_fe_part
+    with compat.gmsh_session() as g:
+        out = build_fe_part(**kw)
+        vol = float(sum(g.model.occ.getMass(3, t) for _, t in g.model.getEntities(3)))
+        g.model.remove()
+    res = dict(out["groups"])
+    res["__n_nodes"] = out["n_nodes"]
+    res["__volume"] = vol
+    return res

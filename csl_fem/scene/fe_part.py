@@ -1,0 +1,139 @@
+"""The elastic FE part of a partially latticed scene: body − zone, meshed with gmsh, its faces named. Units: mm, MPa.
+
+The same CSG tree as the lattice (csg.py) is built in gmsh's OpenCASCADE kernel, the lattice zone is cut out, and
+every boundary surface of what remains is named with the scene's face vocabulary (body.py): the zone boundary
+inside the body is ``"interface"`` (tied to the lattice's ``"interface"`` face), the others carry the name of the
+face they lie on, so a fixture on face ``"y0"`` finds its FE nodes by that name. Line fixtures on an FE face are
+embedded as mesh lines, so the FE mesh has nodes exactly on the knife edge.
+
+The builder (:func:`build_fe_part`) is a gmsh builder in the sense of :class:`csl_fem.fe.region.ElasticRegionSpec`:
+it creates the model on the current gmsh session and generates its 3-D mesh; physical groups: ``"interface"``
+(surfaces), ``"fx:<fixture>"`` (the surfaces or lines of each fixture that touches the FE part), ``"domain"``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..fe import gmsh_builders as gb
+from .body import classify_points, face_names_of
+
+__all__ = ["build_fe_part", "fixture_line"]
+
+
+def fixture_line(fx, body):
+    """The two end points [mm] of a line fixture across the body's bounding box, on its face plane."""
+    from .body import BBOX_FACES
+    from .csg import axis_index
+    lo, hi = (np.asarray(v, float) for v in body.bounds())
+    a_line = axis_index(fx.along)
+    normal, c = face_plane(fx.face, body, None)
+    perp = 3 - a_line - normal
+    p0 = np.zeros(3)
+    p0[normal], p0[perp] = c, fx.at
+    p0[a_line] = lo[a_line]
+    p1 = p0.copy()
+    p1[a_line] = hi[a_line]
+    return p0, p1
+
+
+def face_plane(face, body, faces):
+    """(axis, coordinate) of a planar face: a bounding-box face or a named :class:`FaceSelector`."""
+    from .body import BBOX_FACES
+    lo, hi = (np.asarray(v, float) for v in body.bounds())
+    if face in BBOX_FACES:
+        k = BBOX_FACES.index(face)
+        a, side = divmod(k, 2)
+        return a, float(hi[a] if side else lo[a])
+    for f in faces or ():
+        if f.name == face:
+            from .csg import axis_index
+            return axis_index(f.axis), float(f.value)
+    raise ValueError(f"face {face!r} is not planar (a bounding-box face x0 … z1 or a [faces] entry): fixtures on "
+                     "it need a plane")
+
+
+def build_fe_part(body, zone, faces=(), fixtures=(), lc=None, lc_interface=None, name="fe_part"):
+    """Build and mesh body − zone on the current gmsh session; returns the builder's dict (gmsh_builders)."""
+    import gmsh as g
+    occ = g.model.occ
+    g.model.add(name)
+    lo, hi = (np.asarray(v, float) for v in body.bounds())
+    diag = float(np.linalg.norm(hi - lo))
+    lc = float(lc) if lc else diag / 12.0
+    lci = float(lc_interface) if lc_interface else lc / 2.0
+    gb.set_common_options(lc, min(lci, lc) / 4.0)
+    a = body.occ(occ)
+    b = zone.occ(occ)
+    vols, _ = occ.cut(a, b)
+    vols = [t for t in vols if t[0] == 3]
+    occ.synchronize()
+    if not vols:
+        raise ValueError("the lattice zone covers the whole body: use lattice = 'all'")
+    # line fixtures on the FE part become embedded mesh lines
+    lines = {}
+    for fx in fixtures:
+        if fx.kind != "line":
+            continue
+        p0, p1 = fixture_line(fx, body)
+        pts = np.linspace(p0, p1, 3)
+        if np.all(zone.sdf(pts) > 1e-9 * diag):
+            continue                          # entirely inside the lattice zone
+        lines[fx.name] = (p0, p1)
+    tol = 1e-6 * diag + 1e-9
+    # fragment the volumes with the lines, so the lines become edges of the faces they lie on (mesh nodes on them)
+    embedded = {}
+    if lines:
+        names = list(lines)
+        ltags = []
+        for nm in names:
+            p0, p1 = lines[nm]
+            ltags.append((1, occ.addLine(occ.addPoint(*p0), occ.addPoint(*p1))))
+        out, omap = occ.fragment(vols, ltags)
+        vols = [t for t in out if t[0] == 3]
+        for k, nm in enumerate(names):
+            pieces = [t for d, t in omap[len(omap) - len(names) + k] if d == 1]
+            if not pieces:
+                raise ValueError(f"fixture '{nm}': its line does not lie on a face of the FE part")
+            embedded[nm] = pieces
+        occ.synchronize()
+    face_names = face_names_of(body, faces, zone)
+    surf_name = {}
+    for _, s in g.model.getBoundary(vols, combined=False, oriented=False):
+        # a point on the surface: the centre of its bounding box projected onto it
+        bb = np.asarray(g.model.getBoundingBox(2, s), float)
+        c = np.asarray(g.model.getClosestPoint(2, s, 0.5 * (bb[:3] + bb[3:]))[0], float)
+        k = int(classify_points(c[None], body, face_names, faces, zone, tol=tol, tol_interface=tol,
+                                tol_curved=1e-3 * diag)[0])
+        surf_name[s] = face_names[k]
+    groups = {}
+    iface = [s for s, n in surf_name.items() if n == "interface"]
+    if not iface:
+        raise ValueError("the lattice zone does not touch the FE part: no interface")
+    groups["interface"] = (2, g.model.addPhysicalGroup(2, iface))
+    g.model.setPhysicalName(2, groups["interface"][1], "interface")
+    gb.set_size_on([(2, s) for s in iface], lci)
+    for fx in fixtures:
+        if fx.kind == "line" and fx.name in embedded:
+            tag = g.model.addPhysicalGroup(1, embedded[fx.name])
+            g.model.setPhysicalName(1, tag, f"fx:{fx.name}")
+            groups[f"fx:{fx.name}"] = (1, tag)
+        elif fx.kind == "platen":
+            ss = [s for s, n in surf_name.items() if n == fx.face]
+            if fx.within is not None:
+                wlo, whi = (np.asarray(v) for v in fx.within)
+                keep = []
+                for s in ss:
+                    bb = np.asarray(g.model.getBoundingBox(2, s), float)
+                    if np.all(bb[:3] >= wlo - tol) and np.all(bb[3:] <= whi + tol):
+                        keep.append(s)
+                ss = keep
+            if ss:
+                tag = g.model.addPhysicalGroup(2, ss)
+                g.model.setPhysicalName(2, tag, f"fx:{fx.name}")
+                groups[f"fx:{fx.name}"] = (2, tag)
+    dom = g.model.addPhysicalGroup(3, [t for _, t in vols])
+    g.model.setPhysicalName(3, dom, "domain")
+    groups["domain"] = (3, dom)
+    out = gb.finish(groups)
+    out["surface_names"] = {int(s): n for s, n in surf_name.items()}
+    return out

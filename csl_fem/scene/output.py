@@ -1,0 +1,57 @@
+"""Files of a scene run (rank 0 only; every file written atomically). Units: N, mm, s.
+
+``curves.csv`` (time and every channel, with a units row), ``summary.json`` (SceneResult.summary()),
+``load_displacement.png`` (the driver's force against its displacement, and against each gauge),
+``energies.png``, ``crack_map.png`` (contact points of the struts that dissipated energy, in the plane of the
+two largest extents of the body), ``mesostructure/`` (ParaView: particles, facets, struts with damage, crack
+opening and dissipated energy at the end of the run), beside the solver's ``history.csv``/``history.npz``.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..io import atomic, plots
+from ..io.paraview import write_mesostructure
+from ..io.results import strut_fields
+
+__all__ = ["write_outputs", "write_curves"]
+
+
+def write_curves(sr, path):
+    names = list(sr.values)
+    lines = [",".join(["time"] + names), ",".join(["s"] + [sr.channels[n].unit for n in names])]
+    t = sr.history["time"]
+    for i in range(len(t)):
+        lines.append(",".join([f"{t[i]:.10g}"] + [f"{sr.values[n][i]:.10g}" for n in names]))
+    atomic.write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+def write_outputs(sr, out_dir):
+    os.makedirs(out_dir, exist_ok=True)
+    files = {}
+    files["curves"] = write_curves(sr, os.path.join(out_dir, "curves.csv"))
+    drv = sr.scene.driver.name
+    F, u = sr.values[f"{drv}.F"], sr.values[f"{drv}.u"]
+    series = [(u[1:], F[1:], f"{drv}: F against its displacement")]
+    files["load_displacement"] = plots.curves(os.path.join(out_dir, "load_displacement.png"), series,
+                                              f"{drv}.u [mm]", f"{drv}.F [N]", f"{sr.scene.name} (seed {sr.seed})")
+    for g in sr.scene.gauges:
+        files[f"load_{g.name}"] = plots.curves(os.path.join(out_dir, f"load_{g.name}.png"),
+                                               [(sr.values[g.name][1:], F[1:], "")], f"{g.name} [mm]", f"{drv}.F [N]",
+                                               f"{sr.scene.name}: load against {g.name}")
+    files["energies"] = plots.energies(os.path.join(out_dir, "energies.png"), sr.history, u, f"{drv}.u [mm]",
+                                       sr.scene.name)
+    built = sr.built
+    if built is not None and sr.S is not None:
+        sf = strut_fields(built.model, sr.S)
+        ext = np.ptp(built.meso.x, axis=0)
+        plane = tuple(sorted(np.argsort(ext)[::-1][:2]))
+        files["crack_map"] = plots.crack_map(os.path.join(out_dir, "crack_map.png"), built.meso, sf["dissipated"],
+                                             plane=plane, title=f"{sr.scene.name}: dissipated energy (end of run)")
+        files.update({f"vtu_{k}": v for k, v in write_mesostructure(built.meso, os.path.join(out_dir, "mesostructure"),
+                                                                     strut_fields=sf).items()})
+    files["summary"] = atomic.write_json(os.path.join(out_dir, "summary.json"), sr.summary())
+    return files

@@ -1,0 +1,407 @@
+"""Run a scene: elastic analysis → loading time scale → explicit integration with stop criteria → typed result.
+
+Units: N, mm, s, tonne (MPa, N·mm).
+
+1. **Elastic analysis** (:func:`elastic_analysis`): the static elastic solution U of the lattice (+ condensed FE
+   part) under a unit displacement of the driving fixture (every other fixture held), from which
+   K = 2 E_el (the driver's stiffness, N/mm), the Rayleigh frequency of the loading shape
+   ω_1 = √(Uᵀ K U / Uᵀ M U) (the 4PS scripts' criterion, now for any scene), T_1 = 2π/ω_1, and the driver
+   displacement δ_c at which the first strut reaches its tensile strength σ_t/E (eq. (10) elastic branch).
+2. **Quasi-static rate**: the estimated peak δ_p = ``peak_factor`` δ_c is reached after ``periods_to_peak`` T_1
+   (plus a soft start of 2 T_1, so no impact wave): v = δ_p / (periods_to_peak T_1). A fixture ``rate`` overrides it.
+3. **Explicit run** (csl_fem.solver.explicit, eqs. (14)–(17)): Δt = ``dt_factor`` × the critical step of the
+   lattice + FE (Gershgorin bound), mass-proportional damping C = 2 ζ ω_1, records every n_steps/``records``
+   steps, stop criteria evaluated on the driver's force (post-peak drop), its displacement or a gauge.
+4. **Result** (:class:`SceneResult`): typed channels (name, unit, sign) — ``<fixture>.F`` (N, the force the
+   fixture applies on the specimen, positive in its driven direction or, for a fixed fixture, along the inward
+   normal), ``<fixture>.u`` (mm), ``<gauge>`` (mm), energies (N·mm) — ``series``, ``peak`` (the t = 0 start-up
+   impulse is never a peak), ``summary()``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import os
+import time
+
+import numpy as np
+
+from ..lattice.material import P_E, P_SCALE
+from ..solver.bcs import Fixed, Platen
+from ..solver.loading import PiecewiseLinear
+from ..validate import InputError
+from .build import Built, build
+from .csg import axis_index
+from .spec import Scene
+
+__all__ = ["Channel", "SceneResult", "run", "elastic_analysis", "ElasticAnalysis"]
+
+_LATERAL = {"glued": "fixed", "free": "free", "friction": "friction"}
+
+
+@dataclass(frozen=True)
+class Channel:
+    """An output channel: ``name`` (e.g. "load.F"), ``unit``, what it is (``description``)."""
+    name: str
+    unit: str
+    description: str
+
+
+@dataclass(frozen=True)
+class ElasticAnalysis:
+    """The elastic reference of a scene (unit driver displacement): stiffness K [N/mm], ω_1 [rad/s], T_1 [s],
+    first-crack driver displacement δ_c [mm], and the estimated peak δ_p, F_p."""
+    stiffness: float
+    omega_1: float
+    period_1: float
+    delta_crack: float
+    delta_peak_est: float
+    force_peak_est: float
+
+
+def _strut_eN(model, U):
+    """Normal strain ε_N = n·[u]_C/ℓ of every strut for the displacement field U (n, 6) (eqs. (3)–(4))."""
+    s = model.struts
+    rel = model.rel
+    nl = model.frame_nl
+    n = nl[:, :3]
+    ui = U[s[:, 0], :3] + np.cross(U[s[:, 0], 3:], rel[:, :3])
+    uj = U[s[:, 1], :3] + np.cross(U[s[:, 1], 3:], rel[:, 3:])
+    return np.einsum("ij,ij->i", uj - ui, n) * model.inv_len
+
+
+def _lattice_dofs(built: Built, drive: str):
+    """(fixed DOF indices, values) of the static analysis: every fixture's held DOFs; the driver's axis DOFs = 1·sign."""
+    idx, val = [], []
+    for nm, fd in built.fixtures.items():
+        if len(fd.nodes) == 0:
+            continue
+        fx = fd.fixture
+        ax = fd.axis
+        if fx.kind == "line":
+            dofs = (0, 1, 2) if fx.hold == "pin" else tuple(sorted({ax, axis_index(fx.along)}))
+        else:
+            dofs = (0, 1, 2) if fx.lateral == "glued" else (ax,)
+        for d in dofs:
+            idx.append(6 * fd.nodes + d)
+            v = fd.sign if (nm == drive and d == ax) else 0.0
+            val.append(np.full(len(fd.nodes), v))
+    if not idx:
+        return np.zeros(0, np.int64), np.zeros(0)
+    idx = np.concatenate(idx)
+    val = np.concatenate(val)
+    u, first = np.unique(idx, return_index=True)
+    return u, val[first]
+
+
+def _fe_direction(pv, built: Built, drive: str):
+    fd = built.fixtures[drive]
+    if fd.fe_group is None:
+        return None
+    return fd.sign * _set1_mask(pv.op, fd.axis, fd.fe_group)
+
+
+def _set1_mask(op, axis, group):
+    """(n1,) 0/1 weights of the set-1 DOFs of component ``axis`` in kinematic group ``group``."""
+    m = np.zeros(op.n1)
+    m[op.set1_select(component=axis, group=group)] = 1.0
+    return m
+
+
+def _couple(built: Built, op_or_spec, history, direction, tie="auto"):
+    from ..fe.coupling import couple
+    kw = dict(kinematic_history=history, direction=direction, name="fe", match="exact", tie=tie)
+    if history is None:
+        kw.pop("direction")
+    return couple(built.model, op_or_spec, {"interface": "interface"}, **kw)
+
+
+def elastic_analysis(built: Built, providers=(), peak_factor=2.5) -> ElasticAnalysis:
+    """The elastic reference of the built scene (module docstring, step 1)."""
+    from ..fe.coupling import coupled_static_solution, lattice_stiffness
+    model = built.model
+    drive = built.scene.driver.name
+    fixed, values = _lattice_dofs(built, drive)
+    try:
+        with np.errstate(all="raise"):
+            U = coupled_static_solution(model, list(providers), fixed=fixed, values=values)
+    except Exception as e:  # noqa: BLE001 - singular system: report it as a scene problem
+        raise InputError(f"scene '{built.scene.name}': the elastic analysis failed ({type(e).__name__}: {e}); the "
+                         "fixtures probably leave a rigid-body motion free: hold the specimen with a glued platen, a "
+                         "'pin' line, or add a line support") from None
+    if not np.all(np.isfinite(U)) or np.abs(U[:, :3]).max() > 1e6:
+        raise InputError(f"scene '{built.scene.name}': the elastic analysis gives a singular or unbounded solution "
+                         f"(max |u| = {np.abs(U).max():.3g} mm for a unit driver displacement): the fixtures leave a "
+                         "rigid-body motion free (a translation or rotation no fixture resists); add a 'pin' line or "
+                         "a glued platen")
+    K = lattice_stiffness(model)
+    u = U.ravel()
+    E = 0.5 * float(u @ (K @ u))
+    for pv in providers:
+        pv.forces(U, 0.0)
+        E += float(pv.energy())
+    kin = float(np.sum(model.mass * np.einsum("ij,ij->i", U[:, :3], U[:, :3]))
+                + np.einsum("ni,nij,nj->", U[:, 3:], model.inertia, U[:, 3:]))
+    k_eff = 2.0 * E
+    if not k_eff > 0:
+        raise InputError(f"scene '{built.scene.name}': the driving fixture '{drive}' meets no stiffness (elastic energy "
+                         f"{E:.3g} N·mm for a unit displacement): is it on the specimen?")
+    w1 = math.sqrt(k_eff / kin)
+    eN = _strut_eN(model, U)
+    et = model.P[:, P_SCALE] * model.material.sigma_t / model.P[:, P_E]
+    ok = (eN > 1e-12 * np.abs(eN).max()) & np.isfinite(model.P[:, P_SCALE])
+    dc = float(np.min(et[ok] / eN[ok])) if ok.any() else 1.0
+    dp = peak_factor * dc
+    return ElasticAnalysis(k_eff, w1, 2 * math.pi / w1, dc, dp, k_eff * dp)
+
+
+@dataclass
+class SceneResult:
+    """What a scene run returns (N, mm, s): the history, typed channels and the run's statistics."""
+    scene: Scene
+    seed: int
+    history: dict
+    channels: dict
+    values: dict
+    elastic: ElasticAnalysis
+    info: dict
+    stopped_by: str
+    energy_balance_error: float
+    n_steps: int
+    wall_s: float
+    out_dir: str | None = None
+    U: np.ndarray | None = None
+    S: np.ndarray | None = None
+    built: Built | None = None
+
+    def series(self, name) -> np.ndarray:
+        """The values of channel ``name`` at every record (e.g. ``res.series("load.F")``)."""
+        if name not in self.values:
+            from ..validate import suggest
+            s = suggest(name, self.values)
+            raise KeyError(f"channel {name!r} is unknown{f' (did you mean {s!r}?)' if s else ''}; channels: "
+                           f"{sorted(self.values)}")
+        return self.values[name]
+
+    def peak(self, name, drop: float = 0.10) -> dict:
+        """Peak of a channel: {value, at (time s), index, unit, peak_reached} — the t = 0 record (the start-up impulse
+        of the mid-point scheme, not a static force) is skipped; ``peak_reached``: the channel fell by ``drop`` after."""
+        from ..io.results import peak_status
+        v = self.series(name)
+        st = peak_status(v, drop=drop)
+        k = st["peak_index"]
+        return {"value": st["peak"], "at": float(self.history["time"][k]) if k is not None else None, "index": k,
+                "unit": self.channels[name].unit, "peak_reached": st["peak_reached"]}
+
+    def summary(self) -> dict:
+        sc = self.scene
+        peaks = {}
+        for nm, ch in self.channels.items():
+            if ch.unit == "N":
+                p = self.peak(nm)
+                k = p["index"]
+                drv = sc.driver.name
+                peaks[nm] = dict(p, **({"u_at_peak_mm": float(self.values[f"{drv}.u"][k])} if k is not None else {}))
+        return {"scene": sc.name, "source": sc.source, "seed": self.seed, **self.info,
+                "n_steps": self.n_steps, "wall_s": self.wall_s, "energy_balance_error": self.energy_balance_error,
+                "peaks": peaks, "stopped_by": self.stopped_by,
+                "elastic": {"stiffness_N_per_mm": self.elastic.stiffness, "omega_1_rad_s": self.elastic.omega_1,
+                            "T_1_s": self.elastic.period_1, "delta_first_crack_mm": self.elastic.delta_crack,
+                            "delta_peak_estimate_mm": self.elastic.delta_peak_est},
+                "channels": {nm: {"unit": ch.unit, "description": ch.description} for nm, ch in self.channels.items()}}
+
+
+def _history_of(rate, t_soft, t_end, value=None):
+    """Soft-started ramp at ``rate`` to ``value`` (then held), or unbounded until t_end."""
+    if value is None:
+        return PiecewiseLinear.soft_ramp(rate, t_end, t_soft)
+    t_v = t_soft / 2 + value / rate
+    if t_v <= t_soft:
+        return PiecewiseLinear((0.0, t_soft), (0.0, value))
+    h = PiecewiseLinear.soft_ramp(rate, t_v, t_soft)
+    return PiecewiseLinear(h.times + (max(t_end, t_v * 1.0001),), h.values + (value,))
+
+
+class _StopCriterion:
+    """Post-peak drop / maximum displacement / maximum gauge, evaluated on each history record."""
+
+    def __init__(self, stop, F, u, gauge_fn=None, u_min=0.0):
+        self.stop = stop
+        self.u_min = u_min      # the drop criterion is armed once |u| exceeds this (the elastic first-crack δ_c)
+        self.F, self.u, self.g = F, u, gauge_fn
+        self.Fmax = -np.inf
+        self.u_peak = None
+        self.first = True
+
+    def __call__(self, row):
+        if self.first:          # t = 0: the start-up impulse is no force
+            self.first = False
+            return None
+        F, u = self.F(row), self.u(row)
+        s = self.stop
+        if F > self.Fmax:
+            self.Fmax, self.u_peak = F, u
+        elif (s.drop is not None and self.Fmax > 0 and F < s.drop * self.Fmax and abs(u) > self.u_min
+              and abs(u) > s.after * abs(self.u_peak or 0.0)):
+            return f"post-peak drop: F = {F:.4g} N < {s.drop:g} × peak {self.Fmax:.4g} N"
+        if s.max_displacement is not None and abs(u) >= s.max_displacement:
+            return f"max_displacement: |u| = {abs(u):.4g} mm ≥ {s.max_displacement:g} mm"
+        if s.max_gauge is not None and self.g is not None:
+            v = self.g(row)
+            if v >= s.max_gauge[1]:
+                return f"max_gauge: {s.max_gauge[0]} = {v:.4g} mm ≥ {s.max_gauge[1]:g} mm"
+        return None
+
+
+def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, field_every=None,
+        checkpoint_every=None, resume=False) -> SceneResult:
+    """Build (if needed) and run a scene; write its outputs to ``out`` (rank 0) when given. Returns a SceneResult."""
+    from .. import parallel
+    from ..solver.explicit import ExplicitSolver
+    t_wall = time.perf_counter()
+    if isinstance(scene, Built):
+        built = scene
+        scene = built.scene
+    else:
+        if smoke:
+            scene = scene.for_smoke()
+        built = build(scene, seed, log=log)
+    seed = built.seed
+    model = built.model
+    ctl = scene.control
+    drv = scene.driver
+    fd_drv = built.fixtures[drv.name]
+    # ---- FE part: condense once, re-tie with each history
+    pv_static = None
+    op = None
+    if built.fe_spec is not None:
+        t0 = time.perf_counter()
+        d = None
+        pv0 = _couple(built, built.fe_spec, None, None)
+        op = pv0.op
+        tie = pv0.tie
+        d = _fe_direction(pv0, built, drv.name)
+        pv_static = _couple(built, op, 1.0, d, tie) if d is not None else pv0
+        built.fe_info["condense_s"] = time.perf_counter() - t0
+        built.fe_info["tie"] = tie
+    el = elastic_analysis(built, [pv_static] if pv_static is not None else [], ctl.peak_factor)
+    T1 = el.period_1
+    t_soft = 2.0 * T1
+    if drv.control == "displacement":
+        rate = drv.rate or el.delta_peak_est / (ctl.periods_to_peak * T1)
+        span = el.delta_peak_est
+    else:
+        rate = drv.rate or el.force_peak_est / (ctl.periods_to_peak * T1)
+        span = el.force_peak_est
+    if ctl.t_end is not None:
+        t_end = ctl.t_end
+    elif ctl.stop.max_displacement is not None and drv.control == "displacement":
+        t_end = t_soft + 1.05 * ctl.stop.max_displacement / rate
+    elif drv.value is not None:
+        t_end = t_soft / 2 + drv.value / rate + 4 * T1
+    else:
+        t_end = t_soft + 15.0 * span / rate
+    hist = _history_of(rate, t_soft, t_end, drv.value)
+    # ---- boundary conditions
+    bcs = []
+    for nm, fd in built.fixtures.items():
+        fx = fd.fixture
+        if len(fd.nodes) == 0:
+            continue
+        h = PiecewiseLinear(hist.times, tuple(fd.sign * v for v in hist.values)) if nm == drv.name else 0.0
+        if fx.kind == "platen":
+            kw = dict(lateral=_LATERAL[fx.lateral], rotation=fx.rotation, name=nm, mu=fx.mu)
+            if fx.control == "load":
+                bcs.append(Platen.load(fd.nodes, fd.axis, h, **kw))
+            else:
+                bcs.append(Platen.displacement(fd.nodes, fd.axis, h, **kw))
+        else:
+            along = axis_index(fx.along)
+            if fx.control == "fixed":
+                dofs = (0, 1, 2) if fx.hold == "pin" else tuple(sorted({fd.axis, along}))
+                bcs.append(Fixed(fd.nodes, dofs, name=nm))
+            else:
+                mk = Platen.load if fx.control == "load" else Platen.displacement
+                bcs.append(mk(fd.nodes, fd.axis, h, lateral="fixed" if fx.hold == "pin" else "free", name=nm))
+                if fx.hold == "roller":
+                    bcs.append(Fixed(fd.nodes, (along,), name=f"{nm}_line"))
+    providers = []
+    pv = None
+    if op is not None:
+        d = _fe_direction(pv_static, built, drv.name)
+        pv = _couple(built, op, hist if d is not None else None, d, built.fe_info["tie"])
+        providers.append(pv)
+    # ---- channels (functions of a history record)
+    channels, fns = {}, {}
+    monitors = {}
+    for nm, fd in built.fixtures.items():
+        fx = fd.fixture
+        parts_F, parts_u = [], []
+        if len(fd.nodes):
+            if fx.kind == "platen" or fx.control != "fixed":
+                parts_F.append(lambda r, nm=nm, s=fd.sign: s * r[f"{nm}_force"])
+                parts_u.append(lambda r, nm=nm, s=fd.sign: s * r[f"{nm}_disp"])
+            else:
+                parts_F.append(lambda r, nm=nm, s=fd.sign, a=fd.axis: s * r[f"{nm}_reaction_{a}"])
+        if fd.fe_group is not None and pv is not None:
+            sel = _set1_mask(op, fd.axis, fd.fe_group)
+            monitors[f"{nm}.F_fe"] = (lambda U, sel=sel, s=fd.sign: s * float(sel @ pv.P1()))
+            monitors[f"{nm}.u_fe"] = (lambda U, sel=sel, s=fd.sign: s * float(sel @ pv.U1) / max(sel.sum(), 1.0))
+            parts_F.append(lambda r, nm=nm: r[f"{nm}.F_fe"])
+            if not parts_u:
+                parts_u.append(lambda r, nm=nm: r[f"{nm}.u_fe"])
+        fns[f"{nm}.F"] = (lambda r, ps=tuple(parts_F): float(sum(p(r) for p in ps)))
+        fns[f"{nm}.u"] = ((lambda r, p=parts_u[0]: float(p(r))) if parts_u else (lambda r: 0.0))
+        what = "driven" if fx.control != "fixed" else "held"
+        channels[f"{nm}.F"] = Channel(f"{nm}.F", "N", f"force of fixture '{nm}' ({what}) on the specimen along "
+                                      f"{'+' if fd.sign > 0 else '−'}{'xyz'[fd.axis]}")
+        channels[f"{nm}.u"] = Channel(f"{nm}.u", "mm", f"displacement of fixture '{nm}' along "
+                                      f"{'+' if fd.sign > 0 else '−'}{'xyz'[fd.axis]}")
+    for g in scene.gauges:
+        na, nb = built.gauges[g.name]
+        ax = axis_index(g.axis)
+        monitors[g.name] = (lambda U, na=na, nb=nb, ax=ax: float(U[nb, ax].mean() - U[na, ax].mean()))
+        fns[g.name] = (lambda r, nm=g.name: float(r[nm]))
+        channels[g.name] = Channel(g.name, "mm", f"gauge: relative displacement along {g.axis} of {list(g.b)} "
+                                   f"with respect to {list(g.a)}")
+    for k, desc in (("W_ext", "external work"), ("W_int", "internal work (elastic + dissipated)"),
+                    ("W_diss_N", "dissipated, normal"), ("W_diss_T", "dissipated, tangential"),
+                    ("E_kin", "kinetic energy")):
+        fns[k] = (lambda r, k=k: float(r[k]))
+        channels[k] = Channel(k, "N·mm", desc)
+    gauge_fn = fns[ctl.stop.max_gauge[0]] if ctl.stop.max_gauge else None
+    crit = _StopCriterion(ctl.stop, fns[f"{drv.name}.F"], fns[f"{drv.name}.u"], gauge_fn,
+                          u_min=el.delta_crack if drv.control == "displacement" else 0.0)
+    out_dir = parallel.root_only(out)
+    probe = ExplicitSolver(model, bcs, t_end, dt_factor=ctl.dt_factor, providers=providers, monitors=monitors)
+    n_steps = probe.n_steps
+    oe = max(1, n_steps // ctl.records)
+    fe_every = None
+    if field_every and out_dir:
+        fe_every = max(oe, int(round(field_every / oe)) * oe)
+    ck = os.path.join(out, "checkpoint.h5") if (checkpoint_every and out) else None
+    solver = ExplicitSolver(model, bcs, t_end, dt_factor=ctl.dt_factor, damping=2.0 * ctl.damping_ratio * el.omega_1,
+                            providers=providers, monitors=monitors, output_every=oe, field_every=fe_every,
+                            out_dir=out_dir, progress=progress and parallel.is_root(), stop_when=crit,
+                            checkpoint_every=checkpoint_every if ck else None, checkpoint_path=ck)
+    res = solver.run(resume_from=ck if (resume and ck and os.path.exists(ck)) else None)
+    h = res.history
+    n = len(h["time"])
+    rows = [{k: h[k][i] for k in h} for i in range(n)]
+    values = {nm: np.array([f(r) for r in rows]) for nm, f in fns.items()}
+    ns = int(model.struts.shape[0])
+    info = {"n_struts": ns, "n_particles": int(built.meso.n_particles), "n_nodes": int(model.n_nodes),
+            "n_fe_nodes": built.n_fe_nodes, "lattice_volume_fraction": built.lattice_volume_fraction,
+            "dt_s": res.dt, "dt_critical_s": res.dt_critical, "t_end_s": t_end, "rate": rate,
+            "rate_unit": "mm/s" if drv.control == "displacement" else "N/s", "damping_per_s":
+            2.0 * ctl.damping_ratio * el.omega_1, "strut_steps": ns * int(h["step"][-1]),
+            "fe": {k: v for k, v in built.fe_info.items() if k != "kinematic_groups"},
+            "timing_s": dict(built.timing, total=time.perf_counter() - t_wall)}
+    sr = SceneResult(scene=scene, seed=seed, history=h, channels=channels, values=values, elastic=el, info=info,
+                     stopped_by=res.stopped_by, energy_balance_error=res.energy_balance_error,
+                     n_steps=int(h["step"][-1]), wall_s=time.perf_counter() - t_wall, out_dir=out_dir,
+                     U=res.U, S=res.S, built=built)
+    if out_dir:
+        from .output import write_outputs
+        write_outputs(sr, out_dir)
+    return sr

@@ -1,0 +1,410 @@
+"""What an experiment is: the frozen description of a scene, and its TOML form. Units: N, mm, s, tonne (MPa).
+
+A :class:`Scene` holds the body (CSG, csg.py), its named faces, the lattice zone (the whole body, or a region with
+elastic FE elsewhere), the mix and material, the fixtures (platens and line supports, each fixed or under
+displacement / load control), the probes (clip gauges) and the control (loading rate criterion, Δt, damping, stop
+criteria). :func:`scene_from_dict` / :func:`load_scene` read the TOML schema of docs/scenes.md; every key is
+checked before any computation (unknown keys refused with the closest valid name, every number for type,
+finiteness and range) — :class:`csl_fem.validate.InputError` names the key, the value and what is valid.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+import math
+import os
+
+from ..validate import InputError, check_keys, choice, number, positive, non_negative
+from .body import BBOX_FACES, FaceSelector
+from .csg import AXES, Box, Cylinder, Difference, Prism, Solid, Union, axis_index
+
+__all__ = ["Scene", "Fixture", "Gauge", "Zone", "Control", "Stop", "scene_from_dict", "load_scene", "TOP_KEYS"]
+
+
+@dataclass(frozen=True)
+class Zone:
+    """Where the lattice is. ``region`` None: the whole body; else a Solid — the body outside it is elastic FE
+    (E [MPa], ν, density [t/mm³], mesh sizes [mm]); ``skin`` [mm]: struts within this distance of the lattice–FE
+    interface stay elastic (docs/fe_coupling.md)."""
+    region: Solid | None = None
+    E: float | None = None
+    nu: float = 0.19
+    density: float = 2.4e-9
+    mesh_size: float | None = None
+    interface_mesh_size: float | None = None
+    skin: float = 0.0
+
+
+@dataclass(frozen=True)
+class Fixture:
+    """A rigid fixture acting on a face of the body (lattice nodes, or FE nodes where the face is elastic).
+
+    kind: ``"platen"`` — a rigid plate glued to the face (or to the part of it inside ``within``);
+        ``"line"`` — a knife-edge / roller / pin line across the face along ``along`` at ``at`` (the coordinate
+        along the face's third axis), ``width`` [mm] wide.
+    face: a face name (docs/scenes.md: x0 … z1, named faces, named primitives).
+    control: ``"fixed"``, ``"displacement"`` or ``"load"`` (along the face normal axis); ``direction`` ±1 is the
+        sign of the motion / force along that axis; ``value`` the final displacement [mm] or force [N] if given
+        (else the run goes until a stop criterion); ``rate`` [mm/s or N/s] if given (else derived by the library).
+    lateral: ``"glued"`` (in-plane DOFs held), ``"free"`` (frictionless) or ``"friction"`` (Coulomb, ``mu``).
+    rotation: ``"locked"`` or ``"free"`` (platens on the lattice only).
+    hold (lines): ``"roller"`` (the normal DOF and the line direction held: free to slide across the line) or
+        ``"pin"`` (all three translations held).
+    """
+    name: str
+    kind: str
+    face: str
+    control: str = "fixed"
+    direction: float = -1.0
+    value: float | None = None
+    rate: float | None = None
+    lateral: str = "glued"
+    mu: float | None = None
+    rotation: str = "locked"
+    within: tuple | None = None
+    along: str | None = None
+    at: float | None = None
+    width: float | None = None
+    hold: str = "roller"
+
+
+@dataclass(frozen=True)
+class Gauge:
+    """A clip gauge / extensometer: the relative displacement of the lattice nodes near ``b`` and near ``a``
+    (within ``radius`` [mm] on the body's surface) along ``axis`` [mm], positive when they move apart."""
+    name: str
+    a: tuple
+    b: tuple
+    axis: str
+    radius: float = 3.0
+
+
+@dataclass(frozen=True)
+class Stop:
+    """Stop criteria: ``drop`` — the driving fixture's force has fallen below drop × its peak after the peak
+    (and the displacement exceeds ``after`` × the displacement at the peak); ``max_displacement`` [mm] of the driving
+    fixture; ``max_gauge`` = (gauge name, value [mm])."""
+    drop: float | None = 0.3
+    after: float = 1.5
+    max_displacement: float | None = None
+    max_gauge: tuple | None = None
+
+
+@dataclass(frozen=True)
+class Control:
+    """Loading time scale and integration. The driving fixture's rate puts the estimated peak at
+    ``periods_to_peak`` periods of the fundamental mode of the loaded structure (a quasi-static criterion; the
+    library computes the mode from an elastic static solution, eq. of docs/scenes.md); ``dt_factor`` × the
+    critical step; damping C = 2 ``damping_ratio`` ω_1 (eq. (14)); ``t_end`` [s] an upper bound (default: 20 × the
+    time to the estimated peak); ``records`` history records over the run."""
+    periods_to_peak: float = 5.0
+    peak_factor: float = 2.5
+    dt_factor: float = 0.9
+    damping_ratio: float = 0.05
+    t_end: float | None = None
+    records: int = 400
+    stop: Stop = field(default_factory=Stop)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """An experiment (N, mm, s, tonne). See the module docstring and docs/scenes.md."""
+    name: str
+    body: Solid
+    fixtures: tuple
+    faces: tuple = ()
+    zone: Zone = field(default_factory=Zone)
+    mix: dict = field(default_factory=dict)
+    material: dict = field(default_factory=dict)
+    gauges: tuple = ()
+    control: Control = field(default_factory=Control)
+    seed: int = 1
+    smoke: dict = field(default_factory=dict)
+    source: str | None = None
+
+    def __post_init__(self):
+        names = [f.name for f in self.fixtures] + [g.name for g in self.gauges]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise InputError(f"scene '{self.name}': fixture/gauge names must be unique, repeated: {dup}")
+        if not self.fixtures:
+            raise InputError(f"scene '{self.name}': no fixture: a scene needs at least one [[fixture]]")
+        valid = set(self.face_names())
+        for f in self.fixtures:
+            if f.face not in valid:
+                from ..validate import suggest
+                s = suggest(f.face, valid)
+                raise InputError(f"fixture '{f.name}': face = {f.face!r} is unknown"
+                                 f"{f' (did you mean {s!r}?)' if s else ''}; valid faces: {sorted(valid)}")
+        drivers = [f for f in self.fixtures if f.control != "fixed"]
+        if not drivers:
+            raise InputError(f"scene '{self.name}': every fixture is 'fixed': give one control = 'displacement' or "
+                             "'load'")
+
+    def face_names(self):
+        from .body import face_names_of
+        return face_names_of(self.body, self.faces, self.zone.region)
+
+    @property
+    def driver(self) -> Fixture:
+        """The fixture that loads the specimen (the first one that is not fixed)."""
+        return next(f for f in self.fixtures if f.control != "fixed")
+
+    def for_smoke(self) -> "Scene":
+        """The scene's ``[smoke]`` variant: a coarser mix, a faster loading, an earlier stop (seconds, for CI)."""
+        sm = dict(self.smoke)
+        mix = dict(sm["mix"]) if "mix" in sm else ({"d_0": 8.0} if not self.mix else dict(self.mix))
+        ctl = self.control
+        st = replace(ctl.stop, drop=sm.get("drop", 0.6 if ctl.stop.drop is not None else None))
+        ctl = replace(ctl, periods_to_peak=sm.get("periods_to_peak", min(ctl.periods_to_peak, 2.0)), stop=st,
+                      records=min(ctl.records, 200))
+        return replace(self, mix=mix, control=ctl)
+
+
+# ------------------------------------------------------------------------------------------ TOML schema
+TOP_KEYS = ("scene", "body", "faces", "zone", "mix", "material", "fixture", "gauge", "control", "stop", "smoke")
+PRIMITIVE_KEYS = {"box": ("lo", "hi", "size", "origin"), "cylinder": ("center", "axis", "radius", "length"),
+                  "prism": ("polygon", "axis", "lo", "hi")}
+FIXTURE_KEYS = ("name", "type", "face", "control", "direction", "value", "rate", "lateral", "mu", "rotation", "within",
+                "along", "at", "width", "hold")
+MIX_KEYS = ("d_a", "d_0", "sizes", "fractions", "fuller_exponent", "cement_content", "water_cement_ratio",
+            "aggregate_cement_ratio", "aggregate_density", "air_content")
+MATERIAL_KEYS = ("E_m", "E_a", "alpha", "sigma_t", "sigma_s", "G_t", "G_s", "lambda0", "sigma_c", "K_c", "beta", "mu",
+                 "n_c", "density", "strength_function", "slope_plane", "file")
+
+
+def _vec(where, v, n=3):
+    if not (isinstance(v, (list, tuple)) and len(v) == n):
+        raise InputError(f"{where} = {v!r} is invalid: it must be a list of {n} numbers [mm]")
+    return tuple(number(f"{where}[{i}]", x, unit="mm") for i, x in enumerate(v))
+
+
+def _primitive(where, d) -> Solid:
+    if not isinstance(d, dict):
+        raise InputError(f"{where} must be a table, e.g. {{ box = {{ lo = [0, 0, 0], hi = [100, 100, 100] }} }}")
+    check_keys(d, ("name", "box", "cylinder", "prism"), where)
+    kinds = [k for k in ("box", "cylinder", "prism") if k in d]
+    if len(kinds) != 1:
+        raise InputError(f"{where}: give exactly one of box, cylinder, prism (got {kinds or 'none'})")
+    k = kinds[0]
+    p = d[k]
+    w = f"{where}.{k}"
+    if not isinstance(p, dict):
+        raise InputError(f"{w} must be a table")
+    check_keys(p, PRIMITIVE_KEYS[k], w)
+    name = d.get("name")
+    if name is not None and not isinstance(name, str):
+        raise InputError(f"{where}.name = {name!r} is invalid: a string")
+    try:
+        if k == "box":
+            if "lo" in p or "hi" in p:
+                if "size" in p or "origin" in p:
+                    raise InputError(f"{w}: give lo/hi or size/origin, not both")
+                return Box(_vec(f"{w}.lo", p.get("lo")), _vec(f"{w}.hi", p.get("hi")), name)
+            return Box.from_size(_vec(f"{w}.size", p.get("size")), _vec(f"{w}.origin", p.get("origin", [0, 0, 0])),
+                                 name)
+        if k == "cylinder":
+            for key in ("center", "axis", "radius", "length"):
+                if key not in p:
+                    raise InputError(f"{w}: missing key '{key}'")
+            return Cylinder(_vec(f"{w}.center", p["center"]), choice(f"{w}.axis", p["axis"], list(AXES)),
+                            positive(f"{w}.radius", p["radius"], "mm"), positive(f"{w}.length", p["length"], "mm"),
+                            name)
+        for key in ("polygon", "axis", "lo", "hi"):
+            if key not in p:
+                raise InputError(f"{w}: missing key '{key}'")
+        poly = p["polygon"]
+        if not (isinstance(poly, list) and len(poly) >= 3):
+            raise InputError(f"{w}.polygon = {poly!r} is invalid: a list of ≥ 3 [a, b] vertices [mm]")
+        verts = tuple(_vec(f"{w}.polygon[{i}]", q, 2) for i, q in enumerate(poly))
+        return Prism(verts, choice(f"{w}.axis", p["axis"], list(AXES)), number(f"{w}.lo", p["lo"], unit="mm"),
+                     number(f"{w}.hi", p["hi"], unit="mm"), name)
+    except InputError:
+        raise
+    except ValueError as e:
+        raise InputError(f"{w}: {e}") from None
+
+
+def _solid(where, d) -> Solid:
+    """[body] / [zone]: ``add`` (list of primitives, united) minus ``cut`` (list of primitives)."""
+    check_keys(d, ("add", "cut"), where)
+    add = d.get("add")
+    if not (isinstance(add, list) and add):
+        raise InputError(f"{where}: 'add' must list at least one primitive ([[{where[1:-1]}.add]] box = …)")
+    parts = [_primitive(f"{where}.add[{i}]", a) for i, a in enumerate(add)]
+    s = parts[0] if len(parts) == 1 else Union(tuple(parts))
+    cut = d.get("cut", [])
+    if not isinstance(cut, list):
+        raise InputError(f"{where}.cut must be a list of primitives ([[{where[1:-1]}.cut]])")
+    for i, c in enumerate(cut):
+        s = Difference(s, _primitive(f"{where}.cut[{i}]", c))
+    return s
+
+
+def _fixture(i, d, where) -> Fixture:
+    w = f"{where} [[fixture]] #{i + 1}"
+    if not isinstance(d, dict):
+        raise InputError(f"{w} must be a table")
+    check_keys(d, FIXTURE_KEYS, w)
+    for key in ("name", "type", "face"):
+        if key not in d:
+            raise InputError(f"{w}: missing key '{key}'")
+    name = d["name"]
+    w = f"fixture '{name}'"
+    kind = choice(f"{w}: type", d["type"], ["platen", "line"])
+    control = choice(f"{w}: control", d.get("control", "fixed"), ["fixed", "displacement", "load"])
+    kw = dict(name=str(name), kind=kind, face=str(d["face"]), control=control)
+    if "direction" in d:
+        kw["direction"] = float(choice(f"{w}: direction", d["direction"], [-1, 1]))
+    if "value" in d:
+        kw["value"] = number(f"{w}: value", d["value"], lo=0, lo_open=True,
+                             unit="mm" if control == "displacement" else "N")
+    if "rate" in d:
+        kw["rate"] = positive(f"{w}: rate", d["rate"], "mm/s or N/s")
+    if control == "fixed":
+        for key in ("value", "rate", "direction"):
+            if key in d:
+                raise InputError(f"{w}: '{key}' does not apply to control = 'fixed'")
+    kw["lateral"] = choice(f"{w}: lateral", d.get("lateral", "glued"), ["glued", "free", "friction"])
+    if kw["lateral"] == "friction":
+        if "mu" not in d:
+            raise InputError(f"{w}: lateral = 'friction' needs mu (the Coulomb coefficient ≥ 0)")
+        kw["mu"] = non_negative(f"{w}: mu", d["mu"])
+    elif "mu" in d:
+        raise InputError(f"{w}: mu is given but lateral = {kw['lateral']!r}: use lateral = 'friction'")
+    kw["rotation"] = choice(f"{w}: rotation", d.get("rotation", "locked"), ["locked", "free"])
+    if "within" in d:
+        v = d["within"]
+        if not (isinstance(v, list) and len(v) == 2):
+            raise InputError(f"{w}: within = {v!r} is invalid: [[x0, y0, z0], [x1, y1, z1]]")
+        kw["within"] = (_vec(f"{w}: within[0]", v[0]), _vec(f"{w}: within[1]", v[1]))
+    if kind == "line":
+        for key in ("along", "at"):
+            if key not in d:
+                raise InputError(f"{w}: a line fixture needs '{key}' (along: the line's direction x/y/z; at: its "
+                                 "position [mm] along the face's other in-plane axis)")
+        kw["along"] = choice(f"{w}: along", d["along"], list(AXES))
+        kw["at"] = number(f"{w}: at", d["at"], unit="mm")
+        if "width" in d:
+            kw["width"] = positive(f"{w}: width", d["width"], "mm")
+        kw["hold"] = choice(f"{w}: hold", d.get("hold", "roller"), ["roller", "pin"])
+        if "rotation" in d:
+            raise InputError(f"{w}: rotation does not apply to a line (a knife edge turns freely)")
+    else:
+        for key in ("along", "at", "width", "hold"):
+            if key in d:
+                raise InputError(f"{w}: '{key}' applies to type = 'line' only")
+    return Fixture(**kw)
+
+
+def scene_from_dict(d: dict, source: str | None = None) -> Scene:
+    """A :class:`Scene` from the parsed TOML (docs/scenes.md), every key checked."""
+    where = source or "scene"
+    check_keys(d, TOP_KEYS, f"{where} (top-level tables)")
+    sc = d.get("scene", {})
+    check_keys(sc, ("name", "seed"), f"{where} [scene]")
+    name = str(sc.get("name", os.path.splitext(os.path.basename(source))[0] if source else "scene"))
+    seed = number(f"{where} [scene] seed", sc.get("seed", 1), lo=0, integer=True)
+    if "body" not in d:
+        raise InputError(f"{where}: missing [body] (the specimen: [[body.add]] box = {{ lo = […], hi = […] }})")
+    body = _solid("[body]", d["body"])
+    faces = []
+    for nm, f in d.get("faces", {}).items():
+        w = f"[faces.{nm}]"
+        check_keys(f, ("axis", "value", "within"), w)
+        if nm in BBOX_FACES or nm in ("interface", "surface"):
+            raise InputError(f"{w}: the name {nm!r} is reserved (bounding-box faces x0 … z1, interface, surface)")
+        for key in ("axis", "value"):
+            if key not in f:
+                raise InputError(f"{w}: missing key '{key}'")
+        within = None
+        if "within" in f:
+            v = f["within"]
+            if not (isinstance(v, list) and len(v) == 2):
+                raise InputError(f"{w}.within = {v!r} is invalid: [[x0, y0, z0], [x1, y1, z1]]")
+            within = (_vec(f"{w}.within[0]", v[0]), _vec(f"{w}.within[1]", v[1]))
+        faces.append(FaceSelector(nm, choice(f"{w}.axis", f["axis"], list(AXES)),
+                                  number(f"{w}.value", f["value"], unit="mm"), within))
+    z = d.get("zone", {})
+    check_keys(z, ("lattice", "add", "cut", "E", "nu", "density", "mesh_size", "interface_mesh_size", "skin"),
+               "[zone]")
+    lat = choice("[zone] lattice", z.get("lattice", "all"), ["all", "region"])
+    if lat == "all":
+        extra = [k for k in z if k not in ("lattice",)]
+        if extra:
+            raise InputError(f"[zone]: {extra} apply to lattice = 'region' only (the whole body is lattice)")
+        zone = Zone()
+    else:
+        region = _solid("[zone]", {k: z[k] for k in ("add", "cut") if k in z})
+        zone = Zone(region=region,
+                    E=positive("[zone] E", z["E"], "MPa") if "E" in z else None,
+                    nu=number("[zone] nu", z.get("nu", 0.19), lo=-1, hi=0.5, lo_open=True, hi_open=True),
+                    density=non_negative("[zone] density", z.get("density", 2.4e-9), "t/mm³"),
+                    mesh_size=positive("[zone] mesh_size", z["mesh_size"], "mm") if "mesh_size" in z else None,
+                    interface_mesh_size=(positive("[zone] interface_mesh_size", z["interface_mesh_size"], "mm")
+                                         if "interface_mesh_size" in z else None),
+                    skin=non_negative("[zone] skin", z.get("skin", 0.0), "mm"))
+    mix = dict(d.get("mix", {}))
+    check_keys(mix, MIX_KEYS, "[mix]")
+    material = dict(d.get("material", {}))
+    check_keys(material, MATERIAL_KEYS, "[material]")
+    fx = d.get("fixture", [])
+    if not isinstance(fx, list):
+        raise InputError(f"{where}: fixtures are an array of tables: [[fixture]]")
+    fixtures = tuple(_fixture(i, f, where) for i, f in enumerate(fx))
+    gauges = []
+    for i, g in enumerate(d.get("gauge", [])):
+        w = f"[[gauge]] #{i + 1}"
+        check_keys(g, ("name", "a", "b", "axis", "radius"), w)
+        for key in ("name", "a", "b", "axis"):
+            if key not in g:
+                raise InputError(f"{w}: missing key '{key}'")
+        gauges.append(Gauge(str(g["name"]), _vec(f"{w}.a", g["a"]), _vec(f"{w}.b", g["b"]),
+                            choice(f"{w}.axis", g["axis"], list(AXES)),
+                            positive(f"{w}.radius", g.get("radius", 3.0), "mm")))
+    c = d.get("control", {})
+    check_keys(c, ("periods_to_peak", "peak_factor", "dt_factor", "damping_ratio", "t_end", "records"), "[control]")
+    s = d.get("stop", {})
+    check_keys(s, ("drop", "after", "max_displacement", "max_gauge"), "[stop]")
+    mg = None
+    if "max_gauge" in s:
+        v = s["max_gauge"]
+        if not (isinstance(v, list) and len(v) == 2 and isinstance(v[0], str)):
+            raise InputError(f"[stop] max_gauge = {v!r} is invalid: [\"gauge name\", value in mm]")
+        if v[0] not in [g.name for g in gauges]:
+            raise InputError(f"[stop] max_gauge names {v[0]!r}, which is no [[gauge]] (gauges: "
+                             f"{[g.name for g in gauges]})")
+        mg = (v[0], positive("[stop] max_gauge[1]", v[1], "mm"))
+    drop = s.get("drop", 0.3)
+    stop = Stop(drop=None if drop is False else number("[stop] drop", drop, lo=0, hi=1, lo_open=True, hi_open=True),
+                after=number("[stop] after", s.get("after", 1.5), lo=1),
+                max_displacement=(positive("[stop] max_displacement", s["max_displacement"], "mm")
+                                  if "max_displacement" in s else None),
+                max_gauge=mg)
+    control = Control(
+        periods_to_peak=positive("[control] periods_to_peak", c.get("periods_to_peak", 5.0)),
+        peak_factor=number("[control] peak_factor", c.get("peak_factor", 2.5), lo=1),
+        dt_factor=number("[control] dt_factor", c.get("dt_factor", 0.9), lo=0, hi=1, lo_open=True),
+        damping_ratio=non_negative("[control] damping_ratio", c.get("damping_ratio", 0.05)),
+        t_end=positive("[control] t_end", c["t_end"], "s") if "t_end" in c else None,
+        records=number("[control] records", c.get("records", 400), lo=10, integer=True),
+        stop=stop)
+    smoke = dict(d.get("smoke", {}))
+    check_keys(smoke, ("mix", "periods_to_peak", "drop"), "[smoke]")
+    if "mix" in smoke:
+        check_keys(smoke["mix"], MIX_KEYS, "[smoke.mix]")
+    return Scene(name=name, body=body, fixtures=fixtures, faces=tuple(faces), zone=zone, mix=mix, material=material,
+                 gauges=tuple(gauges), control=control, seed=seed, smoke=smoke, source=source)
+
+
+def load_scene(path) -> Scene:
+    """Read and check a scene TOML file (docs/scenes.md)."""
+    import tomllib
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise InputError(f"scene file {path!r} not found")
+    try:
+        with open(path, "rb") as f:
+            d = tomllib.load(f)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"scene file {path!r} is not valid TOML: {e}") from None
+    return scene_from_dict(d, source=path)
