@@ -251,6 +251,9 @@ def add_demo_parser(sub):
 #: sets ``func``; another layer adds its command by appending here (or calling ``build_parser`` and extending it)
 SUBCOMMANDS = [add_generate_parser, add_demo_parser]
 
+from .scene.cli import add_run_parser  # noqa: E402  (the scene layer's command)
+SUBCOMMANDS.append(add_run_parser)
+
 
 def build_parser():
     p = argparse.ArgumentParser(prog="csl-fem", description="CSL lattice model of concrete coupled to elastic FE "

@@ -1,0 +1,77 @@
+"""``csl-fem run SCENE.toml [--seed N | --seeds N …] [--smoke] --out DIR --json FILE`` (docs/scenes.md).
+
+Units: N, mm, s. Everything is checked before any computation: the scene file (every key), the seeds, the output
+directory (created, test-written; a non-empty one is refused unless ``--overwrite``) and the JSON path. One seed
+writes its files to DIR; several seeds to DIR/seed<N>/. The JSON holds the run summary (one seed) or
+``{"scene", "seeds", "runs": [...], "stats": {channel: {"mean", "sd", "unit"}}}``.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+__all__ = ["add_run_parser", "cmd_run"]
+
+
+def cmd_run(a):
+    from .. import parallel
+    from ..io import atomic
+    from ..io.manifest import RunManifest
+    from ..validate import InputError, number, prepare_output_dir, prepare_output_file
+    from .run import run
+    from .spec import load_scene
+    scene = load_scene(a.scene)
+    if a.seed is not None and a.seeds:
+        raise InputError("give --seed N or --seeds N …, not both")
+    seeds = [number("--seeds", s, lo=0, integer=True) for s in a.seeds] if a.seeds else \
+        [number("--seed", a.seed if a.seed is not None else scene.seed, lo=0, integer=True)]
+    if len(set(seeds)) != len(seeds):
+        raise InputError(f"--seeds {seeds}: a seed is repeated")
+    fe = None
+    if a.field_every is not None:
+        fe = number("--field-every", a.field_every, lo=1, integer=True)
+    out = prepare_output_dir(a.out, overwrite=a.overwrite, name="--out") if parallel.is_root() else a.out
+    js = prepare_output_file(a.json, "--json") if (a.json and parallel.is_root()) else None
+    params = {"scene": os.path.abspath(a.scene), "seeds": seeds, "smoke": bool(a.smoke), "field_every": fe}
+    runs = []
+    with RunManifest(parallel.root_only(out), params, kind="scene") as man:
+        for s in seeds:
+            d = out if len(seeds) == 1 else os.path.join(out, f"seed{s}")
+            res = run(scene, seed=s, out=d, smoke=a.smoke, progress=a.progress, field_every=fe)
+            sm = res.summary()
+            runs.append(sm)
+            drv = f"{scene.driver.name}.F"
+            p = sm["peaks"].get(drv, {})
+            if parallel.is_root():
+                print(f"[csl-fem] {scene.name} seed {s}: {sm['n_struts']} struts, {sm['n_fe_nodes']} FE nodes, "
+                      f"peak {drv} = {p.get('value', float('nan')):.4g} N (reached: {p.get('peak_reached')}), "
+                      f"{sm['n_steps']} steps, stopped by {sm['stopped_by']}, energy balance error "
+                      f"{sm['energy_balance_error']:.2e}, {sm['wall_s']:.1f} s")
+        if len(seeds) == 1:
+            doc = runs[0]
+        else:
+            stats = {}
+            for ch in runs[0]["peaks"]:
+                v = np.array([r["peaks"][ch]["value"] for r in runs], float)
+                stats[ch] = {"mean": float(v.mean()), "sd": float(v.std(ddof=1)), "unit": "N"}
+            doc = {"scene": scene.name, "seeds": seeds, "runs": runs, "stats": stats}
+        if js:
+            atomic.write_json(js, doc)
+        man.update(peaks={k: v["value"] for k, v in runs[0]["peaks"].items()})
+    return 0
+
+
+def add_run_parser(sub):
+    r = sub.add_parser("run", help="run an experiment described by a scene file (docs/scenes.md)")
+    r.add_argument("scene", help="scene TOML file")
+    r.add_argument("--seed", type=int, help="meso-structure seed (default: the scene's)")
+    r.add_argument("--seeds", type=int, nargs="+", help="several seeds: DIR/seed<N>/ each, statistics in the JSON")
+    r.add_argument("--smoke", action="store_true", help="the scene's [smoke] variant (coarse mix, fast; seconds)")
+    r.add_argument("--out", required=True, help="output directory (new or empty; see --overwrite)")
+    r.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
+    r.add_argument("--json", help="write the summary JSON here")
+    r.add_argument("--field-every", dest="field_every", type=int, help="steps between strut-field VTU files")
+    r.add_argument("--progress", action="store_true", help="progress bar")
+    r.set_defaults(func=cmd_run)
+    return r
