@@ -20,13 +20,13 @@ from .body import classify_points, face_names_of
 __all__ = ["build_fe_part", "fixture_line"]
 
 
-def fixture_line(fx, body):
+def fixture_line(fx, body, faces=()):
     """The two end points [mm] of a line fixture across the body's bounding box, on its face plane."""
     from .body import BBOX_FACES
     from .csg import axis_index
     lo, hi = (np.asarray(v, float) for v in body.bounds())
     a_line = axis_index(fx.along)
-    normal, c = face_plane(fx.face, body, None)
+    normal, c = face_plane(fx.face, body, faces)
     perp = 3 - a_line - normal
     p0 = np.zeros(3)
     p0[normal], p0[perp] = c, fx.at
@@ -74,7 +74,7 @@ def build_fe_part(body, zone, faces=(), fixtures=(), lc=None, lc_interface=None,
     for fx in fixtures:
         if fx.kind != "line":
             continue
-        p0, p1 = fixture_line(fx, body)
+        p0, p1 = fixture_line(fx, body, faces)
         pts = np.linspace(p0, p1, 3)
         if np.all(zone.sdf(pts) > 1e-9 * diag):
             continue                          # entirely inside the lattice zone

@@ -1,0 +1,171 @@
+"""The scene layer (csl_fem.scene): CSG bodies as lattice specimens, the TOML schema's checks, and the shipped example
+scenes run with --smoke — asserting physics (volumes, voids, equilibrium of the fixtures, energy balance, a real
+post-peak), not only that the code ran. Units: N, mm, s."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from csl_fem.geometry.mesostructure import GenerationOptions, generate
+from csl_fem.scene import Box, BodyShape, Cylinder, FaceSelector, Prism, load_scene, run, scene_from_dict
+from csl_fem.validate import InputError
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+EXAMPLES = os.path.join(HERE, "..", "examples")
+L_POLY = ((0, 0), (50, 0), (50, 50), (100, 50), (100, 100), (0, 100))
+
+
+# ------------------------------------------------------------------------------------------------ geometry
+def test_l_panel_body_volume_and_no_strut_across_the_reentrant_void():
+    L = Prism(L_POLY, "z", 0, 30)
+    sh = BodyShape(L)
+    assert sh.volume == pytest.approx(7500 * 30, rel=1e-9)
+    m = generate(sh, options=GenerationOptions(seed=2))
+    mid = 0.5 * (m.x[m.struts[:, 0]] + m.x[m.struts[:, 1]])
+    assert np.all(L.sdf(mid) > -1e-6), "a strut crosses the re-entrant void of the L"
+    assert np.all(L.sdf(m.x) > -1e-6)
+    # the tessellation fills the body: cells add up to its volume
+    assert m.cell_volume.sum() == pytest.approx(sh.volume, rel=0.02)
+    # the re-entrant corner carries a surface node (a corner feature)
+    assert np.min(np.linalg.norm(m.x - np.array([50.0, 50.0, 15.0]), axis=1)) < 8.0
+
+
+def test_notched_beam_zone_faces_and_thin_notch():
+    beam = Box((0, 0, 0), (200, 50, 30)) - Box((98.5, -1, -1), (101.5, 25, 31), name="notch")
+    sh = BodyShape(beam, zone=Box((60, -10, -10), (140, 60, 40)))
+    assert sh.volume == pytest.approx(80 * 50 * 30 - 3 * 25 * 30, rel=1e-9)
+    m = generate(sh, options=GenerationOptions(seed=1))
+    x = m.x
+    notch = m.nodes_on("notch")
+    assert len(notch) > 20
+    on_plane = (np.isclose(x[notch, 0], 98.5, atol=1e-6) | np.isclose(x[notch, 0], 101.5, atol=1e-6)
+                | np.isclose(x[notch, 1], 25.0, atol=1e-6))
+    assert on_plane.all(), "a node named 'notch' is not on the notch faces"
+    iface = m.nodes_on("interface")
+    assert np.all(np.isclose(x[iface, 0], 60.0, atol=1e-6) | np.isclose(x[iface, 0], 140.0, atol=1e-6))
+    for f, a, c in (("y0", 1, 0.0), ("y1", 1, 50.0), ("z0", 2, 0.0), ("z1", 2, 30.0)):
+        assert np.allclose(x[m.nodes_on(f), a], c, atol=1e-6)
+    mid = 0.5 * (x[m.struts[:, 0]] + x[m.struts[:, 1]])
+    assert not np.any((mid[:, 0] > 98.5) & (mid[:, 0] < 101.5) & (mid[:, 1] < 25.0)), "a strut crosses the notch"
+
+
+def test_cylinder_surface_nodes_lie_on_the_cylinder():
+    c = Cylinder((0, 0, 0), "z", 40.0, 30.0)
+    sh = BodyShape(c)
+    m = generate(sh, options=GenerationOptions(seed=1))
+    lat = m.nodes_on("surface")
+    r = np.hypot(m.x[lat, 0], m.x[lat, 1])
+    assert np.allclose(r, 40.0, atol=1e-6)
+    assert m.cell_volume.sum() == pytest.approx(np.pi * 40 ** 2 * 30, rel=0.03)
+
+
+# ------------------------------------------------------------------------------------------------ schema
+BASE = {"body": {"add": [{"box": {"lo": [0, 0, 0], "hi": [100, 50, 40]}}]},
+        "fixture": [{"name": "bot", "type": "platen", "face": "y0"},
+                    {"name": "top", "type": "platen", "face": "y1", "control": "displacement", "direction": 1}]}
+
+
+def _with(**kw):
+    d = json.loads(json.dumps(BASE))
+    for k, v in kw.items():
+        d[k] = v
+    return d
+
+
+@pytest.mark.parametrize("doc, words", [
+    (_with(bdy={}), ["bdy", "did you mean 'body'"]),
+    (_with(control={"periods_to_peek": 3}), ["periods_to_peek", "periods_to_peak"]),
+    (_with(control={"dt_factor": 1.5}), ["dt_factor", "1.5", "(0, 1]"]),
+    (_with(control={"periods_to_peak": 0}), ["periods_to_peak", "> 0"]),
+    (_with(fixture=[{"name": "a", "type": "platen", "face": "y2"},
+                    {"name": "b", "type": "platen", "face": "y1", "control": "displacement"}]),
+     ["face = 'y2'", "valid faces"]),
+    (_with(fixture=[{"name": "a", "type": "platen", "face": "y0"}]), ["every fixture is 'fixed'"]),
+    (_with(fixture=[{"name": "a", "type": "line", "face": "y0", "along": "z"},
+                    {"name": "b", "type": "platen", "face": "y1", "control": "displacement"}]), ["needs 'at'"]),
+    (_with(fixture=[{"name": "a", "type": "platen", "face": "y0", "lateral": "friction"},
+                    {"name": "b", "type": "platen", "face": "y1", "control": "displacement"}]), ["mu"]),
+    (_with(body={"add": [{"box": {"lo": [0, 0, 0], "hi": [100, -5, 40]}}]}), ["every hi must exceed its lo"]),
+    (_with(body={"add": [{"cylinder": {"center": [0, 0, 0], "axis": "w", "radius": 5, "length": 3}}]}), ["axis"]),
+    (_with(mix={"d_0": 8, "sise": 3}), ["sise"]),
+    (_with(zone={"lattice": "all", "E": 3e4}), ["apply to lattice = 'region' only"]),
+    (_with(stop={"drop": 1.5}), ["[stop] drop", "(0, 1)"]),
+])
+def test_bad_scene_input_is_refused_with_a_message_naming_it(doc, words):
+    with pytest.raises(InputError) as e:
+        scene_from_dict(doc)
+    for w in words:
+        assert w in str(e.value), (w, str(e.value))
+
+
+def test_example_scenes_parse_and_have_at_most_60_lines():
+    for f in ("three_point_bending.toml", "l_panel.toml", "splitting_cylinder.toml"):
+        p = os.path.join(EXAMPLES, f)
+        sc = load_scene(p)
+        assert sc.driver.control == "displacement"
+        n = sum(1 for line in open(p))
+        assert n <= 60, (f, n)
+
+
+# ------------------------------------------------------------------------------------------------ runs
+@pytest.fixture(scope="module")
+def tpb(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tpb")
+    sc = load_scene(os.path.join(EXAMPLES, "three_point_bending.toml"))
+    return run(sc, smoke=True, out=str(out)), out
+
+
+def test_three_point_bending_smoke_physics(tpb):
+    res, out = tpb
+    s = res.summary()
+    assert s["n_fe_nodes"] > 0 and 0 < s["lattice_volume_fraction"] < 1
+    p = res.peak("load.F")
+    assert p["peak_reached"] and res.stopped_by.startswith("post-peak drop")
+    assert p["value"] > 50.0 and p["index"] > 0           # not the t = 0 start-up impulse
+    F, L, R = res.series("load.F"), res.series("left.F"), res.series("right.F")
+    k = p["index"]
+    # quasi-static equilibrium at the peak: the two supports carry the load; symmetric span → about half each
+    assert L[k] + R[k] == pytest.approx(F[k], rel=0.03)
+    assert L[k] / F[k] == pytest.approx(0.5, abs=0.1)
+    assert res.energy_balance_error < 1e-5
+    # a crack opens the notch: CMOD grows after the peak and the dissipated energy is positive
+    cmod = res.series("CMOD")
+    assert cmod[-1] > 2 * cmod[k] > 0
+    assert res.series("W_diss_N")[-1] > 0
+    for f in ("curves.csv", "summary.json", "load_displacement.png", "crack_map.png", "history.csv"):
+        assert os.path.isfile(os.path.join(out, f)), f
+    js = json.load(open(os.path.join(out, "summary.json")))
+    for key in ("scene", "seed", "n_struts", "n_fe_nodes", "lattice_volume_fraction", "n_steps", "wall_s",
+                "energy_balance_error", "peaks", "stopped_by"):
+        assert key in js
+    assert js["peaks"]["load.F"]["unit"] == "N"
+
+
+def test_three_point_bending_elastic_stiffness_matches_beam_theory(tpb):
+    """The elastic analysis of the coupled lattice + FE beam against Timoshenko beam theory plus the notch
+    compliance of Tada's handbook (S/D = 3 formula, used at S/D = 2.5): within 30 %."""
+    res, _ = tpb
+    E, b, D, S, a = 35000.0, 40.0, 50.0, 125.0, 25.0
+    I = b * D ** 3 / 12
+    nu = 0.19
+    G = E / (2 * (1 + nu))
+    bend = S ** 3 / (48 * E * I) + S / (4 * G * (5 / 6) * b * D)
+    al = a / D
+    V = (al / (1 - al)) ** 2 * (5.58 - 19.57 * al + 36.82 * al ** 2 - 34.94 * al ** 3 + 12.77 * al ** 4)
+    notch = 1.5 * S ** 2 / (E * b * D ** 2) * V   # load-point compliance of the crack (Tada: 3PB, S/D = 4 form)
+    k_ref = 1.0 / (bend + notch)
+    assert res.elastic.stiffness == pytest.approx(k_ref, rel=0.3)
+
+
+def test_cli_run_refuses_bad_output_before_computing(tmp_path):
+    f = tmp_path / "x.txt"
+    f.write_text("not a directory")
+    r = subprocess.run([sys.executable, "-m", "csl_fem.cli", "run", os.path.join(EXAMPLES, "l_panel.toml"),
+                        "--smoke", "--out", str(f)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--out" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "csl_fem.cli", "run", os.path.join(EXAMPLES, "nope.toml"),
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "not found" in r.stderr
