@@ -313,3 +313,127 @@ def test_interface_triangles_npz_and_fallback(scene, tmp_path):
         exact = model.x[pv.slave_nodes] @ G.T + np.array([1e-4, -2e-4, 3e-4])
         assert pv.slave_nodes.size == 116
         np.testing.assert_allclose(u_l, exact, rtol=0, atol=1e-12 * np.abs(exact).max())
+
+
+# ------------------------------------------------------------------------- static state of the provider
+def _static_prism(meso, model, op, delta=1e-4):
+    """The coarse prism in uniaxial stretch: lattice end x0 held along x (three rigid modes pinned), the FE end
+    pulled by δ [mm]; the reverse-tie provider and its held DOFs."""
+    pv = couple(model, op, "interface_x1", kinematic_history=delta, axis=0, name="fe")
+    assert pv.tie == "lattice_slaves"
+    n0 = meso.nodes_on("x0")
+    pa, pb = pp._pins(meso)
+    fixed = np.concatenate([6 * n0, [6 * pa + 1, 6 * pa + 2, 6 * pb + 2]])
+    return pv, n0, fixed
+
+
+def test_static_solution_sets_the_reverse_provider_state(scene):
+    """Issue 10 defect: the four-point-shear pattern coupled_static_solution → pv.forces(U) → pv.reaction() with the
+    reverse tie returned A_11 δ (the FE region's stiffness with its interface held at zero, 358 kN/mm in the 4PS
+    scene) because the provider kept its own FE DOFs at zero.  Now the static solution puts the provider in the
+    static state: the reaction and the history columns are those of the static solution (reaction = the force at
+    the lattice end, P_3 balances P_1), and a run that then starts from rest with the same provider is the same,
+    bit for bit, as one with a fresh provider."""
+    meso, model, _, op = scene
+    delta = 1e-4
+    pv, n0, fixed = _static_prism(meso, model, op, delta)
+    U, (ufe,) = coupled_static_solution(model, [pv], fixed, return_fe=True)
+    FL = (lattice_stiffness(model) @ U.ravel()).reshape(-1, 6)
+    N_lat = -FL[n0, 0].sum()                                       # the lattice end's support force (tension > 0)
+    pv.forces(U, 0.0)
+    R = pv.reaction()
+    assert N_lat > 0
+    assert R == pytest.approx(N_lat, rel=1e-9)                     # was A_11 δ: ≈ 3.7 × N_lat here
+    assert R == pytest.approx(op.reactions(np.full(op.n1, delta), ufe).sum(), rel=1e-12)
+    np.testing.assert_array_equal(pv.U3, ufe)
+    rec = pv.record()
+    assert rec["fe_P3_x"] == pytest.approx(-N_lat, rel=1e-9)
+    E_lat = 0.5 * float(U.ravel() @ (lattice_stiffness(model) @ U.ravel()))
+    assert rec["fe_energy"] == pytest.approx(op.stored_energy(np.full(op.n1, delta), ufe), rel=1e-12)
+    assert rec["fe_energy"] + E_lat == pytest.approx(0.5 * N_lat * delta, rel=1e-9)   # Clapeyron: ½ N δ
+    # the same provider in a run from rest (U = 0 at t = 0): its static state is dropped, the run is a fresh one
+    hist = PiecewiseLinear((0.0, 2e-5), (0.0, delta))
+
+    def run(p):
+        return ExplicitSolver(model, [Platen.displacement(n0, 0, 0.0, name="x0")], 4e-5, providers=[p],
+                              output_every=20).run()
+    pv2 = couple(model, op, "interface_x1", kinematic_history=hist, axis=0, name="fe")
+    coupled_static_solution(model, [pv2], fixed)
+    r_used = run(pv2)
+    r_fresh = run(couple(model, op, "interface_x1", kinematic_history=hist, axis=0, name="fe"))
+    assert np.array_equal(r_used.U, r_fresh.U)
+    for k in ("fe_reaction", "fe_u3_x", "E_fe", "energy_error"):
+        assert np.array_equal(r_used.history[k], r_fresh.history[k]), k
+
+
+def test_reverse_provider_refuses_a_stale_state(scene):
+    """A reverse-tie provider asked for forces at lattice displacements its FE DOFs do not follow (no static state,
+    no explicit step) refuses with a message naming the region and the way out, instead of returning the forces
+    of its own (zero) FE state."""
+    meso, model, _, op = scene
+    pv, n0, fixed = _static_prism(meso, model, op)
+    pv_other, _, _ = _static_prism(meso, model, op)
+    U = coupled_static_solution(model, [pv_other], fixed)
+    with pytest.raises(RuntimeError, match=r"FE region 'fe'.*coupled_static_solution"):
+        pv.forces(U, 0.0)
+    pv.forces(np.zeros_like(U), 0.0)                                # at rest: a fresh state is consistent
+    assert pv.reaction() == pytest.approx(1e-4 * float(op.A11.sum()), rel=1e-12)   # set 1: u_x only, U_3 = 0
+
+
+def test_reverse_tie_static_stiffness_against_dolfinx(scene):
+    """The static coupled solution with the reverse tie (the loop's reduced coordinates) against a pure dolfinx
+    solution of the whole prism with the lattice's macroscopic E, ν: axial stiffness and mid-plane displacement
+    within 2 % (measured: force +0.58 %, interface displacement −0.80 %, as the explicit loop's end state)."""
+    meso, model, mac, op = scene
+    L, W, H = PRISM["L"], PRISM["W"], PRISM["H"]
+    strain = 1e-6
+    delta = strain * L
+    pv, n0, fixed = _static_prism(meso, model, op, delta)
+    U, (ufe,) = coupled_static_solution(model, [pv], fixed, return_fe=True)
+    pv.forces(U, 0.0)
+    N = pv.reaction()
+    ref = pp.reference_solution(L, W, H, mac["E"], mac["nu"], strain, "free", COARSE["lc"])
+    from csl_fem.fe.coupling import planar_nodal_weights
+    w = planar_nodal_weights(op.interface_coords, 0)
+    u_mid = float(w @ ufe[:, 0] / w.sum())
+    assert abs(N / ref["force_N"] - 1.0) < 0.02
+    assert abs(u_mid / ref["u_mid"] - 1.0) < 0.02
+    assert ref["residual"] < 1e-8
+
+
+def test_omega_max_with_the_reverse_tie(scene):
+    """Issue 10 defect: coupled_omega_max refused the reverse tie (pointing to a private function).  It now works
+    in the loop's reduced coordinates with the lumped M_FE (the provider's dof_mass()) and agrees with
+    frequency_range on the same free system; the solver's Gershgorin step stays below the exact 2/ω_max."""
+    from csl_fem.fe.coupling import coupled_omega_max
+    meso, model, _, op = scene
+    pv = couple(model, op, "interface_x1", name="fe")
+    assert pv.tie == "lattice_slaves"
+    w = coupled_omega_max(model, [pv], seed=1)
+    w_ref = frequency_range(model, [pv])[1]
+    assert w == pytest.approx(w_ref, rel=1e-6)
+    assert w > frequency_range(model, [])[1] * 0.5
+    s = ExplicitSolver(model, [], 1e-9, providers=[pv])
+    assert s.dt_crit < 2.0 / w
+    np.testing.assert_array_equal(pv.dof_mass(), pv.M)
+    assert pv.dof_velocities().shape == (op.n3 // 3, 3)
+
+
+def test_fe_mass_on_fe_nodes_that_carry_no_lattice_node(scene):
+    """With fe_mass=True an FE interface node that carries no lattice node still has the FE mass, so the reverse
+    tie accepts it; its initial velocity (the mass-weighted mean of the slaves it carries, of which it has none) is
+    zero, not 0/0 = NaN (was: InstabilityError at step 0, "NaN in the velocities").  The run is stable and its
+    energy balance closes."""
+    meso, model, mac, _ = scene
+    fine = couple(model, pp.fe_half_spec(**PRISM, E=mac["E"], nu=mac["nu"], lc=10.0, lc_interface=2.5),
+                  "interface_x1", name="fine", tie="fe_slaves").op
+    pv = couple(model, fine, "interface_x1", name="fe", tie="lattice_slaves", fe_mass=True,
+                kinematic_history=PiecewiseLinear((0.0, 2e-5), (0.0, 1e-4)), axis=0)
+    carried = np.zeros(fine.n3 // 3)
+    np.add.at(carried, pv.ties.masters, pv.ties.coeffs)
+    assert np.any(carried == 0) and np.all(pv.dof_mass() > 0)
+    n0 = meso.nodes_on("x0")
+    res = ExplicitSolver(model, [Platen.displacement(n0, 0, 0.0, name="x0")], 3e-5, providers=[pv],
+                         output_every=20).run()
+    assert np.all(np.isfinite(res.U)) and np.all(np.isfinite(pv.dof_velocities()))
+    assert res.history["fe_reaction"][-1] > 0 and res.energy_balance_error < 1e-10

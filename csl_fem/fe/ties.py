@@ -26,6 +26,7 @@ from csl_fem.fe.master_slave import build_ties
 from csl_fem.fe.providers import CondensedFERegion, LatticeSlaveFERegion
 
 __all__ = ["couple", "InterfaceMismatchError", "AUTO_TIE_DENSITY", "reverse_ties", "planar_triangulation",
+           "group_surface_nodes",
            "face_mean", "planar_nodal_weights"]
 
 #: ``couple(tie="auto")`` ties the lattice face to the FE interface below this many FE interface nodes per lattice
@@ -159,9 +160,10 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
     # bounding boxes, per FE interface group
     for gi, g in enumerate(groups):
         f = fmap[g]
-        Yg = Y[op.interface_group == gi]
         Xf = X[np.unique(tri_list[faces.index(f)])]
         flo, fhi = _bbox(Xf)
+        # the group's nodes and those it shares with other groups (an edge node belongs to the first group only)
+        Yg = Y[group_surface_nodes(op, gi, flo, fhi, tol)]
         glo, ghi = _bbox(Yg)
         msg = (f"FE region '{label}': interface group '{g}' ({len(Yg)} nodes, bounding box {_fmt_box(glo, ghi)}) "
                f"and lattice face '{f}' ({int(np.sum(ttag == faces.index(f)))} triangles, bounding box "
@@ -224,6 +226,34 @@ def couple(meso, spec_or_region, interface_face, *, kinematic_history=None, axis
     return pv
 
 
+def group_surface_nodes(op, gi: int, face_lo, face_hi, tol: float) -> np.ndarray:
+    """Indices of the FE interface nodes on the surface of interface group ``gi``: its own nodes and the nodes it
+    shares with other groups (``condense`` gives a node on an edge shared by two groups to the first of them only).
+
+    With the operator's surface triangles (``op.interface_triangles``): the vertices of the group's triangles.
+    Without them (an assembled operator, an older npz): the other groups' nodes inside the lattice face's bounding
+    box [face_lo − tol, face_hi + tol] [mm] that lie within 1.5 × the group's largest nearest-neighbour spacing of
+    one of its nodes (the shared edge, not a distant part of another group on the same plane).
+    """
+    own = np.flatnonzero(op.interface_group == gi)
+    if op.interface_triangles is not None and op.interface_triangle_group is not None:
+        T = np.asarray(op.interface_triangles, dtype=np.int64)
+        tg = np.asarray(op.interface_triangle_group, dtype=np.int64)
+        return np.union1d(own, T[tg == gi].ravel())
+    Y = np.asarray(op.interface_coords, dtype=float)
+    other = np.flatnonzero(op.interface_group != gi)
+    lo = np.asarray(face_lo, dtype=float) - tol
+    hi = np.asarray(face_hi, dtype=float) + tol
+    cand = other[np.all((Y[other] >= lo) & (Y[other] <= hi), axis=1)]
+    if cand.size == 0 or own.size < 2:
+        return own
+    from scipy.spatial import cKDTree
+    tree = cKDTree(Y[own])
+    spacing = float(tree.query(Y[own], k=2)[0][:, 1].max())
+    d, _ = tree.query(Y[cand])
+    return np.union1d(own, cand[d <= 1.5 * spacing + tol])
+
+
 def planar_triangulation(P):
     """Delaunay triangles of points P (k, 3) lying in one plane, or None if they are not coplanar."""
     from scipy.spatial import Delaunay
@@ -247,7 +277,10 @@ def reverse_ties(op, X, tri_list, faces, fmap, groups, match, dist_tol, bary_tol
     else:   # an operator without its surface triangles (assembled, or an older npz): planar groups only
         T_list, g_list = [], []
         for gi in range(len(groups)):
-            idx = np.flatnonzero(op.interface_group == gi)
+            f = fmap[groups[gi]]
+            flo, fhi = _bbox(X[np.unique(tri_list[faces.index(f)])])
+            tol = 1e-6 * float(np.linalg.norm(fhi - flo)) + 1e-9
+            idx = group_surface_nodes(op, gi, flo, fhi, tol)      # with the edge nodes it shares with other groups
             tri = planar_triangulation(Y[idx])
             if tri is None:
                 return None, (f"FE region '{label}': the operator does not hold its interface triangles and group "

@@ -62,7 +62,10 @@ def coupled_stiffness(model, providers, t: float = 0.0):
     f = np.zeros(6 * model.n_nodes)
     for pv in providers:
         if is_reverse_tie(pv):
-            raise TypeError(f"provider '{pv.name}' ties lattice nodes to the FE interface: use _reduced_system")
+            raise TypeError(f"provider '{pv.name}' ties lattice nodes to its FE interface (tie='lattice_slaves'): "
+                            "its FE DOFs are unknowns of the system; use reduced_system(model, providers, t) "
+                            "(csl_fem.solver.analysis), or coupled_static_solution / coupled_omega_max / "
+                            "frequency_range, which handle both tie directions")
         Pm, A33, f3 = pv.static_terms(t)
         cols = np.unique(Pm.tocoo().col)             # master translation DOFs
         sub = Pm.tocsc()[:, cols].toarray()          # (n3, nc)
@@ -147,7 +150,10 @@ def coupled_static_solution(model, providers=(), fixed=None, t: float = 0.0, val
     held at ``values`` (same length, default 0).  The reduced system must be non-singular (pin rigid modes).
     With reverse ties (lattice nodes as slaves of the FE interface) the system is solved in the loop's reduced
     coordinates (:func:`reduced_system`) and ``return_fe=True`` also returns the list of each provider's u_FE
-    (n3_nodes, 3) (None for FE-slave ties).
+    (n3_nodes, 3) (None for FE-slave ties).  Each reverse-tie provider is put in that static state
+    (``set_static_state(u_FE, t)``): its own FE DOFs are not a function of U, so without it
+    ``pv.forces(U, t)`` / ``pv.reaction()`` would describe u_FE = 0.  A run that then starts from rest with the same
+    provider starts afresh.
     """
     import scipy.sparse.linalg as spla
     providers = list(providers)
@@ -164,9 +170,12 @@ def coupled_static_solution(model, providers=(), fixed=None, t: float = 0.0, val
         q[free] = spla.spsolve(K[free][:, free].tocsc(), rhs)
         z = T @ q
         U = z[:6 * model.n_nodes].reshape(-1, 6)
+        ufe = [None if o is None else z[o:o + pv.op.n3].reshape(-1, 3) for pv, o in zip(providers, offsets)]
+        for pv, u in zip(providers, ufe):
+            if u is not None:
+                pv.set_static_state(u, t)      # forces(U, t), reaction(), record() now describe this solution
         if not return_fe:
             return U
-        ufe = [None if o is None else z[o:o + pv.op.n3].reshape(-1, 3) for pv, o in zip(providers, offsets)]
         return U, ufe
     K, f = coupled_stiffness(model, providers, t)
     n = K.shape[0]
@@ -184,16 +193,35 @@ def coupled_static_solution(model, providers=(), fixed=None, t: float = 0.0, val
     return u.reshape(-1, 6)
 
 
+def _reduced_mass_inverse_sqrt(model, providers, keep):
+    """L⁻¹ of the loop's reduced coordinates: the lattice blocks and, for each reverse provider, 1/√M_FE on its FE
+    interface DOFs (its ``dof_mass()``, the lumped mass the explicit loop integrates), restricted to ``keep``."""
+    import scipy.sparse as sp
+    fe_inv = []
+    for pv in providers:
+        if is_reverse_tie(pv):
+            pv.attach(model)
+            fe_inv.append(np.repeat(1.0 / np.sqrt(pv.dof_mass()), 3))
+    return sp.block_diag([mass_inverse_sqrt(model), sp.diags(np.concatenate(fe_inv))], format="csr")[keep][:, keep]
+
+
 def coupled_omega_max(model, providers=(), t: float = 0.0, tol: float = 1e-8, seed=None) -> float:
-    """Highest angular frequency [rad/s] of the free elastic lattice + condensed FE regions (FE-slave ties, followers
-    included: K = K_lattice + Σ Pmᵀ A Pm of :func:`coupled_stiffness`; ARPACK, as :func:`frequency_range` without its
-    shift-invert solve for ω_min).  No DOF is held, so it bounds the ω_max of the constrained loop from above
-    (a constraint only restricts the Rayleigh quotient); damage only lowers the stiffness.  The true critical step
-    of the central-difference scheme is 2/ω_max.  ``seed``: a fixed ARPACK start vector (reproducible to the last
-    bit, e.g. serial against MPI runs); None: ARPACK's random one."""
+    """Highest angular frequency [rad/s] of the free elastic lattice + condensed FE regions (ARPACK, as
+    :func:`frequency_range` without its shift-invert solve for ω_min).  FE-slave ties (followers included):
+    K = K_lattice + Σ Pmᵀ A Pm of :func:`coupled_stiffness` with the lattice mass; reverse ties: the loop's reduced
+    coordinates (:func:`reduced_system`) with the lumped M_FE of the FE interface DOFs (``dof_mass()``).  No DOF is
+    held, so it bounds the ω_max of the constrained loop from above (a constraint only restricts the Rayleigh
+    quotient); damage only lowers the stiffness.  The true critical step of the central-difference scheme is
+    2/ω_max.  ``seed``: a fixed ARPACK start vector (reproducible to the last bit, e.g. serial against MPI runs);
+    None: ARPACK's random one."""
     import scipy.sparse.linalg as spla
-    K, _ = coupled_stiffness(model, list(providers), t)
-    Li = mass_inverse_sqrt(model)
+    providers = list(providers)
+    if any(is_reverse_tie(pv) for pv in providers):
+        K, _, _, keep, _ = reduced_system(model, providers, t)
+        Li = _reduced_mass_inverse_sqrt(model, providers, keep)
+    else:
+        K, _ = coupled_stiffness(model, providers, t)
+        Li = mass_inverse_sqrt(model)
     Kt = (Li @ K @ Li.T).tocsr()
     Kt = 0.5 * (Kt + Kt.T)
     v0 = None if seed is None else np.random.default_rng(seed).standard_normal(Kt.shape[0])
@@ -206,22 +234,16 @@ def frequency_range(model, providers=(), fixed=None, t: float = 0.0, rigid_tol: 
     ω_min is the lowest *elastic* frequency: up to 6 rigid-body (zero) modes left by ``fixed`` are skipped
     (eigenvalues below ``rigid_tol`` · ω_max²).  The true critical step of the central-difference scheme is
     2/ω_max (the solver's Gershgorin step is a lower bound of it); C = 2 ω_min critically damps the lowest mode."""
-    import scipy.sparse as sp
     import scipy.sparse.linalg as spla
     providers = list(providers)
-    Li = mass_inverse_sqrt(model)
     if any(is_reverse_tie(pv) for pv in providers):
         # reduced coordinates of the loop: the FE interface DOFs carry the lumped M_FE of the reverse provider
         K, _, _, keep, _ = reduced_system(model, providers, t)
-        fe_inv = []
-        for pv in providers:
-            if is_reverse_tie(pv):
-                pv.attach(model)
-                fe_inv.append(np.repeat(1.0 / np.sqrt(pv.M), 3))
-        Li = sp.block_diag([Li, sp.diags(np.concatenate(fe_inv))], format="csr")[keep][:, keep]
+        Li = _reduced_mass_inverse_sqrt(model, providers, keep)
         fixed = np.unique(_reduced_fixed(keep, fixed))
     else:
         K, _ = coupled_stiffness(model, providers, t)
+        Li = mass_inverse_sqrt(model)
         fixed = np.zeros(0, dtype=np.int64) if fixed is None else np.unique(np.asarray(fixed, dtype=np.int64))
     n = K.shape[0]
     free = np.setdiff1d(np.arange(n), fixed)

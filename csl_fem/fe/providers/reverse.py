@@ -252,6 +252,40 @@ class LatticeSlaveFERegion(CondensedRegionProvider):
         self._dKE0 = 0.0
         self._Wd = 0.0
         self._fl = np.zeros(3)
+        self._static_t = None     # the time of a static state set by set_static_state (None: none)
+
+    def set_static_state(self, u_fe, t: float = 0.0) -> None:
+        """Put the provider in a static state: FE interface displacements u_FE = ``u_fe`` (k, 3) [mm] at rest at time
+        t [s] (e.g. the static solution, :func:`csl_fem.solver.analysis.coupled_static_solution` calls it), with P_3,
+        E_FE, ``reaction()`` and ``record()`` evaluated there.  ``forces(U, t)`` at the same t with the slaves at N u_FE
+        keeps that state; any other call (e.g. a run that starts from rest) forgets it and starts afresh."""
+        u = np.asarray(u_fe, dtype=float)
+        if u.shape != self._u.shape or not np.all(np.isfinite(u)):
+            raise ValueError(f"FE region '{self.name}': u_fe must be a finite ({self._u.shape[0]}, 3) array of FE "
+                             f"interface displacements [mm], got shape {u.shape}")
+        self.reset()
+        self._u[...] = u
+        self._evaluate(float(t), True)
+        self._static_t = float(t)
+
+    def _slaves_follow(self, U) -> bool:
+        """Whether the slave lattice nodes of U are at N u_FE (to 1e-9 of the displacements)."""
+        Nu = np.empty((self.slave_nodes.size, 3))
+        slave_displacements(self.ties, self._u, out=Nu)
+        Us = np.asarray(U)[self.slave_nodes, :3]
+        scale = max(float(np.abs(Us).max(initial=0.0)), float(np.abs(Nu).max(initial=0.0)))
+        return bool(np.abs(Us - Nu).max(initial=0.0) <= 1e-9 * scale)
+
+    def _refuse_stale(self, U) -> None:
+        """A fresh state (u_FE = 0) only matches lattice displacements whose slave nodes are at rest."""
+        Us = np.asarray(U)[self.slave_nodes, :3]
+        if np.any(Us != 0.0):
+            raise RuntimeError(
+                f"FE region '{self.name}' (reverse tie): forces(U, t) at lattice displacements that move its slave "
+                f"lattice nodes (max |U| = {float(np.abs(Us).max()):.4g} mm) while its own FE interface DOFs u_FE are "
+                "at rest: u_FE is a state of the provider, advanced only by the explicit loop, so its P_3, reaction() "
+                "and record() would be those of u_FE = 0.  For a static state solve with "
+                "coupled_static_solution(model, providers, ...) (it sets u_FE) or call set_static_state(u_fe, t)")
 
     _RSTATE = ("_pending", "_dt_pend", "_dKE", "_dKE0", "_Wd")
     _RARRAYS = ("_u", "_v", "_vold", "_sv", "_svold", "_fl")
@@ -265,6 +299,7 @@ class LatticeSlaveFERegion(CondensedRegionProvider):
         return st
 
     def set_state(self, state: dict) -> None:
+        self._static_t = None
         super().set_state({k: v for k, v in state.items() if k in self._STATE})
         for k in self._RSTATE:
             setattr(self, k, float(state[k]))
@@ -274,14 +309,24 @@ class LatticeSlaveFERegion(CondensedRegionProvider):
     # -------------------------------------------------------------------------------- ForceProvider
     def forces(self, U, t):
         """Zero on the lattice DOFs; evaluates P_3 = A_31 U_1(t) + A_33 u_FE^n, E_FE and W_1 at t_n (u_FE^n: the
-        provider's own DOFs, advanced by Δt V_FE^{n−1/2} when the time moves on)."""
+        provider's own DOFs, advanced by Δt V_FE^{n−1/2} when the time moves on).
+
+        A static state (:meth:`set_static_state`) is kept for a call at its time with the slaves at N u_FE, else
+        forgotten.  A fresh state (u_FE = 0: a new run, or the time going back) refuses lattice displacements that
+        move the slave nodes (RuntimeError): u_FE would not follow them."""
         t = float(t)
+        if self._static_t is not None:
+            if t == self._static_t and self._slaves_follow(U):
+                return self._F
+            self.reset()
         if self._t is None or t < self._t:
             self.reset()
         elif t > self._t and self._pending:
             self._u += self._dt_pend * self._v
             self._pending = 0.0
         first = self._t is None
+        if first:
+            self._refuse_stale(U)
         self._evaluate(t, first)
         return self._F
 
@@ -292,6 +337,7 @@ class LatticeSlaveFERegion(CondensedRegionProvider):
     def constrain_velocities(self, step, t, dt, damping, V, Vn, F, Fext, a, b) -> None:
         """V_FE^{n+1/2} = a V_FE^{n−1/2} + b M_FE⁻¹ (Nᵀ (F_ext − F)_L − P_3); slaves: Vn_L = N V_FE^{n+1/2}."""
         self._need_model()
+        self._static_t = None                     # a step: the state is a dynamic one from now on
         ls = self.slave_nodes
         ties = self.ties
         if step == 0:
@@ -301,7 +347,9 @@ class LatticeSlaveFERegion(CondensedRegionProvider):
             scatter_to_masters(ties, self._fs, self._ffe, 1.0)
             wsum = np.zeros(self._v.shape[0])
             np.add.at(wsum, ties.masters, ties.coeffs * self._mL[ties.slaves])
-            np.divide(self._ffe, wsum[:, None], out=self._v)
+            # (an FE node that carries no slave — possible with fe_mass — starts at rest, not at 0/0)
+            self._v[...] = 0.0
+            np.divide(self._ffe, wsum[:, None], out=self._v, where=wsum[:, None] > 0)
             slave_displacements(ties, self._v, out=self._sv)
         # f_FE = Nᵀ (F_ext − F)_L − P_3 (the lattice forces on the slaves, external − internal, carried by N);
         # V_FE^{n+1/2} = a V_FE^{n−1/2} + b M_FE⁻¹ f_FE; the slaves' translational velocities N V_FE^{n+1/2}
