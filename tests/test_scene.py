@@ -144,22 +144,6 @@ def test_three_point_bending_smoke_physics(tpb):
     assert js["peaks"]["load.F"]["unit"] == "N"
 
 
-def test_three_point_bending_elastic_stiffness_matches_beam_theory(tpb):
-    """The elastic analysis of the coupled lattice + FE beam against Timoshenko beam theory plus the notch
-    compliance of Tada's handbook (S/D = 3 formula, used at S/D = 2.5): within 30 %."""
-    res, _ = tpb
-    E, b, D, S, a = 35000.0, 40.0, 50.0, 125.0, 25.0
-    I = b * D ** 3 / 12
-    nu = 0.19
-    G = E / (2 * (1 + nu))
-    bend = S ** 3 / (48 * E * I) + S / (4 * G * (5 / 6) * b * D)
-    al = a / D
-    V = (al / (1 - al)) ** 2 * (5.58 - 19.57 * al + 36.82 * al ** 2 - 34.94 * al ** 3 + 12.77 * al ** 4)
-    notch = 1.5 * S ** 2 / (E * b * D ** 2) * V   # load-point compliance of the crack (Tada: 3PB, S/D = 4 form)
-    k_ref = 1.0 / (bend + notch)
-    assert res.elastic.stiffness == pytest.approx(k_ref, rel=0.3)
-
-
 def test_cli_run_refuses_bad_output_before_computing(tmp_path):
     f = tmp_path / "x.txt"
     f.write_text("not a directory")

@@ -89,7 +89,7 @@ def classify_points(x, body: Solid, face_names, faces=(), zone: Solid | None = N
         assign(f.match(x, tol), f.name)
     if zone is not None:
         ti = tol_interface if tol_interface is not None else tol
-        assign(body.sdf(x) > ti, "interface")
+        assign((body.sdf(x) > ti) & (np.abs(zone.sdf(x)) <= max(ti, tol)), "interface")
     for k, nm in enumerate(BBOX_FACES):
         a, side = divmod(k, 2)
         c = hi[a] if side else lo[a]
@@ -101,8 +101,8 @@ def classify_points(x, body: Solid, face_names, faces=(), zone: Solid | None = N
         best = np.argmin(D, axis=0)
         leaves = body.leaves()
         for k, lf in enumerate(leaves):
-            if lf.name:
-                assign((best == k) & (D[k] <= tc), lf.name)
+            if lf.name:   # planar primitives: the triangles lie on the face; curved ones: within the chord error
+                assign((best == k) & (D[k] <= (tc if isinstance(lf, Cylinder) else tol)), lf.name)
     assign(np.ones(n, dtype=bool), "surface")
     return out
 
