@@ -1,0 +1,609 @@
+"""Distributed explicit central-difference run of a lattice-only scene (paper Section 5, eqs. 14–17) over MPI ranks.
+
+Units: N, mm, s, tonne (energies N·mm).
+
+Each rank owns the nodes of a partition (``partition.py``), holds the struts/tetrahedra touching them
+(``local.py``) and integrates its owned nodes with the serial kernels of ``csl_fem/solver/integrator.py``; per step:
+
+1. ghost exchange of U (``exchange.py``), forces on the owned nodes (bit-identical to the serial ones);
+2. free update (eq. 14), Fixed/Prescribed DOFs and reactions (eq. 15) on the owned DOFs — per node/DOF, so the
+   serial values;
+3. rigid platens (eqs. 15–17): each rank forms c_J = F − F_ext − M a V/b on its owned platen nodes, one
+   ``Allgatherv`` per step gives every rank the platen's whole c_J in the serial node order, and every rank then
+   solves the platen's 3×3 system and forms its resultant force and moments with the serial expressions on the
+   same arrays — the same bits as serial on every rank (a sum ``Allreduce`` of partial resultants would be
+   O(1) bytes but would add the nodes in another order: round-off);
+4. U += Δt V.
+
+U, V, the constitutive state and the platen histories (displacement, force, moments, rotations) are therefore the
+serial ones bit for bit for every P. The energies and reactions are sums over all nodes/struts/DOFs:
+
+* ``energies="exact"`` (verification mode): rank 0 receives, per step, the products R·ΔU of the constrained DOFs
+  (and F_ext·ΔU of loaded ones, and with damping the velocities V^{n+1/2}), and at output steps the velocities,
+  reactions and strut energy densities; it forms every sum with the serial expressions in the serial order, so the
+  **whole history is bit-identical** to :class:`~csl_fem.solver.explicit.ExplicitSolver`'s. Rank 0 then holds O(n)
+  arrays at output steps (and per step with damping): not for large runs.
+* ``energies="reduce"`` (production): each rank sums its own DOFs/struts/nodes, one ``Allreduce`` at each output
+  step. Columns step, time, ``<platen>_disp/_force/_moment_b/_moment_c/_rot_b/_rot_c`` stay bit-identical; W_ext,
+  E_kin, W_int(_N, _T), W_diss_N/T, W_elastic, W_damp, energy_error, ``<bc>_reaction_<d>``,
+  ``<platen>_lateral_force_<d>`` and ``<platen>_friction_work`` agree to round-off only (floating-point addition is
+  not associative: the per-rank partial sums add the same terms in another order; the serial W_ext itself is a
+  running sum over steps of sums over DOFs, the distributed one a sum over ranks of per-rank running sums).
+
+Stability: the critical step is global (Gershgorin bound per owned node, ``Allreduce`` MAX — equal to the serial
+bound bit for bit); the instability test of the serial solver runs on rank 0 at each output step on the reduced
+quantities and a NaN on any rank, and its verdict (with the message, naming the ranks with non-finite velocities)
+is broadcast, so every rank raises the same :class:`~csl_fem.solver.explicit.InstabilityError`. Rank 0 prints
+(progress bar) and writes history.csv/.npz.
+
+Not supported here (clear errors): force providers (FE regions), monitors, strut-field output, checkpoints.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from ..lattice import kinematics as kin
+from ..lattice.constitutive import state_fields
+from ..lattice.material import P_E
+from ..solver import integrator as integ
+from ..solver.explicit import ExplicitSolver, InstabilityError, Result
+from .forces import DistributedForceEvaluator, gather_owned
+
+__all__ = ["DistributedExplicitSolver", "ENERGY_MODES"]
+
+ENERGY_MODES = ("exact", "reduce")
+
+
+@numba.njit(cache=True, nogil=True)
+def _seq_sum(p):
+    """Σ p_k left to right (the order of ``integrator.dot_at``'s accumulation)."""
+    s = 0.0
+    for k in range(p.shape[0]):
+        s += p[k]
+    return s
+
+
+@dataclass
+class _PlatenRun:
+    """A platen on this rank: the global (replicated, face-sized) arrays and this rank's owned share."""
+    platen: object
+    nodes: np.ndarray            # global ids (the serial order)
+    phi: np.ndarray              # (nJ, 3)
+    mass: np.ndarray             # (nJ,)
+    pos: np.ndarray              # positions in ``nodes`` of the owned ones
+    lnodes: np.ndarray           # their local indices
+    fric: bool
+    fric_side: float
+    fric_lidx: np.ndarray        # local flat indices of the owned lateral DOFs (friction)
+    fric_gflat: np.ndarray       # their global flat indices
+    fric_gorder: np.ndarray      # global flat indices of all lateral DOFs, serial order
+    delta: float = 0.0
+    theta: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    force: float = 0.0
+    moment: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    seg_index: int = 0
+    seg_offset: float = 0.0
+    qd: float = 0.0
+    qw: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    friction_work: float = 0.0
+
+
+def _perm(gathered_ids, order):
+    """Permutation p such that concatenate(gathered values)[p] is in the order of ``order`` (global ids)."""
+    cat = np.concatenate(gathered_ids) if gathered_ids else np.zeros(0, dtype=np.int64)
+    srt = np.argsort(cat, kind="stable")
+    k = np.searchsorted(cat[srt], order)
+    return srt[k]
+
+
+class DistributedExplicitSolver:
+    """:class:`~csl_fem.solver.explicit.ExplicitSolver` for a lattice-only scene split over the ranks of ``comm``.
+
+    Parameters as ExplicitSolver's (N, mm, s, tonne): model, bcs (Fixed, Prescribed, Load, Platen — node sets may
+    span ranks), t_end, dt, dt_factor, damping, output_every, initial_velocity (global (n, 6)), dt_estimate,
+    out_dir (history.csv/.npz, written by rank 0), blowup_tol, allow_supercritical, progress (rank 0); and
+
+    comm : mpi4py communicator (default COMM_WORLD).
+    partition : "ptscotch" (default), "morton", a Partition or an (n,) owner array (``partition.py``).
+    exchange : "neighbor" or "p2p" (``exchange.py``).
+    energies : "exact" (the serial history bit for bit; rank 0 gathers O(n) data) or "reduce" (one Allreduce per
+        output step; energies and reactions to round-off) — module docstring.
+
+    The boundary conditions are validated, Δt is chosen and the platens are set up exactly as the serial solver
+    does (a serial ExplicitSolver is built for that at setup and dropped); every rank needs the global model at
+    setup only.
+    """
+
+    def __init__(self, model, bcs, t_end, dt=None, dt_factor=0.9, damping=0.0, output_every=100, field_every=None,
+                 initial_velocity=None, providers=(), monitors=None, dt_estimate="bound", out_dir=None,
+                 checkpoint_every=None, checkpoint_path=None, blowup_tol=0.5, allow_supercritical=False,
+                 progress=False, comm=None, partition="ptscotch", exchange="neighbor", energies="exact"):
+        for name, val in (("providers", list(providers)), ("monitors", monitors), ("field_every", field_every),
+                          ("checkpoint_every", checkpoint_every), ("checkpoint_path", checkpoint_path)):
+            if val:
+                raise ValueError(f"{name} = {val!r}: not supported by DistributedExplicitSolver (lattice-only scenes, "
+                                 "history output only); use ExplicitSolver")
+        if energies not in ENERGY_MODES:
+            raise ValueError(f"energies = {energies!r} is invalid: use one of {ENERGY_MODES}")
+        if comm is None:
+            from mpi4py import MPI
+            comm = MPI.COMM_WORLD
+        from mpi4py import MPI
+        self.MPI = MPI
+        self.comm = comm
+        self.root = comm.rank == 0
+        self.exact = energies == "exact"
+        self.energies = energies
+        ref = ExplicitSolver(model, bcs, t_end, dt=dt, dt_factor=dt_factor, damping=damping, output_every=output_every,
+                             initial_velocity=initial_velocity, dt_estimate=dt_estimate, blowup_tol=blowup_tol,
+                             allow_supercritical=allow_supercritical)
+        self.dt, self.t_end, self.n_steps, self.C = ref.dt, ref.t_end, ref.n_steps, ref.C
+        self.dt_crit = ref.dt_crit
+        self.dt_estimate = dt_estimate
+        self.output_every, self.blowup_tol, self.progress = ref.output_every, ref.blowup_tol, progress
+        self.out_dir = out_dir if self.root else None
+        self.dfe = DistributedForceEvaluator(model, comm, partition=partition, exchange=exchange)
+        L = self.local = self.dfe.local
+        self.partition = self.dfe.partition
+        no = L.n_owned
+        # ---- global critical step from the owned nodes (Gershgorin, as LatticeModel.omega_max_bound)
+        self.dt_crit_distributed = self._critical_step(model, L)
+        # ---- node arrays (owned rows; U also has the ghost rows)
+        self.U = np.zeros((L.n_local, 6))
+        V0 = ref.V
+        self.V = np.ascontiguousarray(V0[L.owned])
+        self.S = L.new_state()
+        # ---- boundary conditions on the owned DOFs
+        cons = ref.constrained[L.owned]                              # (no, 6) in global (node, dof) order
+        self.con_lidx = np.flatnonzero(cons)
+        self.con_gflat = (L.owned[:, None] * 6 + np.arange(6)[None, :]).ravel()[self.con_lidx]
+        cn, cd = np.divmod(self.con_lidx, 6)
+        rd = np.clip(cd - 3, 0, 2)
+        self.Mdof_con = np.ascontiguousarray(np.where(cd < 3, L.mass[cn], L.inertia[cn, rd, rd]))
+        fx = [integ.dofs_flat(L.local_of(bc.nodes)[0], bc.dofs) for bc in ref.fixed]
+        self.fixed_lidx = np.concatenate(fx) if fx else np.zeros(0, dtype=np.int64)
+        self.prescribed = [(bc, integ.dofs_flat(L.local_of(bc.nodes)[0], bc.dofs)) for bc in ref.prescribed]
+        self.loads = []
+        for ld in ref.loads:
+            k, pos = L.local_of(ld.nodes)
+            self.loads.append((ld, k, np.ascontiguousarray(ld.weights[pos])))
+        ld_g = (np.unique(np.concatenate([integ.dofs_flat(ld.nodes, (ld.dof,)) for ld in ref.loads]))
+                if ref.loads else np.zeros(0, dtype=np.int64))
+        lk, lpos = L.local_of(ld_g // 6)
+        self.load_lidx = lk * 6 + ld_g[lpos] % 6
+        self.load_gflat = ld_g[lpos]
+        self.platens = []
+        for ps in ref.platens:
+            k, pos = L.local_of(ps.nodes)
+            fric = ps.fric_idx is not None
+            lat = [d for d in range(3) if d != ps.platen.axis]
+            self.platens.append(_PlatenRun(
+                platen=ps.platen, nodes=ps.nodes, phi=ps.phi, mass=ps.mass, pos=pos, lnodes=k, fric=fric,
+                fric_side=ps.fric_side, fric_lidx=integ.dofs_flat(k, lat) if fric else np.zeros(0, np.int64),
+                fric_gflat=integ.dofs_flat(ps.nodes[pos], lat) if fric else np.zeros(0, np.int64),
+                fric_gorder=ps.fric_idx if fric else np.zeros(0, np.int64)))
+        self._setup_platen_gather()
+        # reaction columns: (name, global node set, dof) of every Fixed/Prescribed set, in the serial order
+        self.reaction_cols = [(bc.name, bc.nodes, d) for bc in ref.fixed + ref.prescribed for d in bc.dofs]
+        self._reaction_local = [(L.local_of(nodes), d) for _, nodes, d in self.reaction_cols]
+        self._own_struts = np.flatnonzero(L.strut_owned)
+        # ---- rank 0's global data for the exact sums
+        if self.exact:
+            self._setup_exact(model, V0)
+        self.E0_local = integ.kinetic(self.V, self.V, L.mass, L.inertia)
+        self._dt_crit_kind = ("Gershgorin bound, conservative: the true limit is larger" if dt_estimate == "bound"
+                              else "power-iteration estimate with a 5 % margin")
+        del ref
+        self.timing = {}
+
+    # ------------------------------------------------------------------------------------------
+    def _critical_step(self, model, L):
+        """Δt_crit = 2/ω_max with the Gershgorin bound of each owned node, max over the ranks (bit-identical to the
+        serial bound: each owned node's row sums add the same struts in the same order)."""
+        sl = L.strut_ids
+        k = np.zeros((L.n_local, 6))
+        frame = np.ascontiguousarray(model.frame[sl])
+        kin.stiffness_row_sums(L.struts, L.rel, frame, np.ascontiguousarray(model.length[sl]), L.area,
+                               np.ascontiguousarray(L.P[:, P_E]), model.material.alpha, k)
+        k = k[:L.n_owned]
+        w_t = k[:, :3].max(axis=1) / L.mass
+        w_r = np.einsum("nij,nj->ni", np.abs(L.inertia_inv), k[:, 3:]).max(axis=1)
+        w2 = float(np.maximum(w_t, w_r).max())
+        w2 = self.comm.allreduce(w2, op=self.MPI.MAX)
+        return 2.0 / float(np.sqrt(w2))
+
+    def _setup_platen_gather(self):
+        """Allgatherv layout of the platens' c_J: this rank sends its owned share of every platen (concatenated);
+        ``_cj_perm[i]`` puts the received values of platen i into the serial node order."""
+        comm = self.comm
+        mine = [ps.nodes[ps.pos] for ps in self.platens]
+        allp = comm.allgather(mine)                                   # [rank][platen] global ids
+        counts = np.array([sum(len(a) for a in r) for r in allp], dtype=np.int64)
+        self._cj_counts = counts
+        self._cj_displs = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        self._cj_send = np.zeros(int(counts[comm.rank]))
+        self._cj_recv = np.zeros(int(counts.sum()))
+        self._cj_full = []
+        self._cj_perm = []
+        for i, ps in enumerate(self.platens):
+            srcpos = []
+            for r in range(comm.size):
+                o = int(self._cj_displs[r]) + sum(len(allp[r][j]) for j in range(i))
+                srcpos.append((allp[r][i], o + np.arange(len(allp[r][i]))))
+            ids = np.concatenate([a for a, _ in srcpos])
+            rp = np.concatenate([b for _, b in srcpos])
+            order = np.argsort(ids, kind="stable")
+            k = np.searchsorted(ids[order], ps.nodes)
+            if not np.array_equal(ids[order][k], ps.nodes):           # pragma: no cover - construction invariant
+                raise RuntimeError(f"platen '{ps.platen.name}': its nodes are not all owned by some rank")
+            self._cj_perm.append(rp[order[k]])
+            self._cj_full.append(np.zeros(len(ps.nodes)))
+
+    def _setup_exact(self, model, V0):
+        comm = self.comm
+        L = self.local
+        g_con = comm.gather(self.con_gflat, root=0)
+        g_load = comm.gather(self.load_gflat, root=0)
+        g_fric = [comm.gather(ps.fric_gflat, root=0) for ps in self.platens]
+        g_struts = comm.gather(L.strut_ids[L.strut_owned], root=0)
+        self._owned_ids = comm.gather(L.owned, root=0)
+        if not self.root:
+            return
+        con_order = np.flatnonzero(np.isin(np.arange(6 * model.n_nodes), np.concatenate(g_con)))
+        self._p_con = _perm(g_con, con_order)
+        self._p_load = _perm(g_load, np.sort(np.concatenate(g_load)))
+        self._p_fric = [_perm(gf, ps.fric_gorder) for gf, ps in zip(g_fric, self.platens)]
+        cat = np.concatenate(g_struts)
+        if not np.array_equal(np.sort(cat), np.arange(model.n_struts)):  # pragma: no cover - construction invariant
+            raise RuntimeError("every strut must be owned by exactly one rank")
+        self._strut_gather = cat
+        self._g_mass, self._g_inertia, self._g_volume = model.mass, model.inertia, model.volume
+        self._g_V = np.array(V0, dtype=float, copy=True)       # rank 0's copy of V^{n−1/2} (damping, exact)
+        self._g_Vold = self._g_V.copy()
+
+    # ------------------------------------------------------------------------------------------
+    def gather(self, A):
+        """Global array on rank 0 (None elsewhere) from the owned rows ``A`` (n_owned, …) of every rank."""
+        return gather_owned(self.comm, self.local, np.ascontiguousarray(A[:self.local.n_owned]))
+
+    def gather_state(self):
+        """Global constitutive state (ns, NS) on rank 0 (None elsewhere), from the struts each rank owns."""
+        L = self.local
+        own = L.strut_owned
+        parts = self.comm.gather((L.strut_ids[own], self.S[own]), root=0)
+        if not self.root:
+            return None
+        out = np.zeros((L.n_global_struts, self.S.shape[1]))
+        for ids, a in parts:
+            out[ids] = a
+        return out
+
+    def _external(self, t, out):
+        out[:] = 0.0
+        for ld, k, w in self.loads:
+            out[k, ld.dof] += w * float(ld.history(t))
+        return out
+
+    def _platen_cj(self, F, Fext, a, b):
+        """This rank's c_J = F − F_ext − M a V/b of every platen's owned nodes → Allgatherv → full c_J per platen."""
+        o = 0
+        for ps in self.platens:
+            J = ps.lnodes
+            ax = ps.platen.axis
+            m = ps.mass[ps.pos]
+            c = F[J, ax] - Fext[J, ax] - m * a * self.V[J, ax] / b
+            self._cj_send[o:o + len(J)] = c
+            o += len(J)
+        t0 = time.perf_counter()
+        if self.comm.size > 1:
+            self.comm.Allgatherv(self._cj_send, [self._cj_recv, (self._cj_counts, self._cj_displs),
+                                                 self.MPI.DOUBLE])
+        else:
+            self._cj_recv[:] = self._cj_send
+        self.timing["platen_allgather_s"] = self.timing.get("platen_allgather_s", 0.0) + time.perf_counter() - t0
+        for i in range(len(self.platens)):
+            np.take(self._cj_recv, self._cj_perm[i], out=self._cj_full[i])
+
+    def _platen_step(self, ps, cJ, t, a, b, Vn):
+        """Eqs. (15)–(17) on the platen's whole (replicated) arrays — the serial ``_platen_step`` expressions."""
+        p = ps.platen
+        k, seg = p.segment_at(t)
+        if k != ps.seg_index:
+            ps.seg_index = k
+            ps.seg_offset = ps.delta
+        ax = p.axis
+        w = ps.mass / b
+        A = ps.phi.T @ (w[:, None] * ps.phi)
+        rhs = -ps.phi.T @ cJ
+        q = np.zeros(3)
+        known = np.zeros(3, dtype=bool)
+        if seg.mode == "displacement":
+            h = seg.history
+            target = ps.seg_offset + float(h(t + self.dt)) - float(h(seg.start))
+            q[0] = (target - ps.delta) / self.dt
+            known[0] = True
+        else:
+            rhs[0] += float(seg.history(t))
+        if p.rotation == "locked":
+            known[1:] = True
+        u = ~known
+        if np.any(u):
+            q[u] = np.linalg.solve(A[np.ix_(u, u)], rhs[u] - A[np.ix_(u, known)] @ q[known])
+        vJ = ps.phi @ q
+        Vn[ps.lnodes, ax] = vJ[ps.pos]
+        RJ = w * vJ + cJ
+        ps.force = float(RJ.sum())
+        ps.moment = ps.phi[:, 1:].T @ RJ
+        ps.qd = q[0]
+        ps.qw = q[1:].copy()
+
+    # ------------------------------------------------------------------------------------------
+    def _products(self, R, Fext, dU):
+        """(R·ΔU on the owned constrained DOFs, F_ext·ΔU on the owned loaded DOFs, R·ΔU on each friction platen's
+        owned lateral DOFs) — the terms of the serial ``dot_at`` sums."""
+        Rf, Df, Ef = R.ravel(), dU.ravel(), Fext.ravel()
+        return (Rf[self.con_lidx] * Df[self.con_lidx], Ef[self.load_lidx] * Df[self.load_lidx],
+                [Rf[ps.fric_lidx] * Df[ps.fric_lidx] for ps in self.platens])
+
+    def _root_sums(self, gathered):
+        """Rank 0: the serial sums (con, load, friction per platen) of gathered per-rank products."""
+        con = _seq_sum(np.concatenate([g[0] for g in gathered])[self._p_con])
+        load = _seq_sum(np.concatenate([g[1] for g in gathered])[self._p_load])
+        fr = [_seq_sum(np.concatenate([g[2][i] for g in gathered])[self._p_fric[i]]) for i in range(len(self.platens))]
+        return con, load, fr
+
+    def _record(self, step, t, Vn, R, W, e_scale, E0):
+        """The history row (rank 0; None elsewhere), the stop message (all ranks; None to continue) and e_scale."""
+        comm = self.comm
+        L = self.local
+        mass, J = L.mass, L.inertia
+        Vb = self.V if step == 0 else Vn
+        n_bad = int(not np.all(np.isfinite(Vn)))
+        bad_ranks = comm.gather(n_bad, root=0)
+        if self.exact:
+            Vg = self.gather(self.V)
+            Vng = self.gather(Vb)
+            Rg = self.gather(R)
+            own = self._own_struts
+            f = state_fields(self.S[own], L.P[own], L.g)
+            ff = comm.gather(np.stack([f["WN"], f["WT"], f["DN"], f["DT"]], axis=1), root=0)
+            if self.root:
+                fa = np.zeros((len(self._strut_gather), 4))
+                fa[self._strut_gather] = np.concatenate(ff)
+                vol = self._g_volume
+                W_N, W_T, D_N, D_T = (float(vol @ fa[:, i]) for i in range(4))
+                Ek = integ.kinetic(Vg, Vng, self._g_mass, self._g_inertia)
+                Ek_bar = Ek if step == 0 else integ.mean_kinetic(Vg, Vng, self._g_mass, self._g_inertia)
+                reac = [float(Rg[nodes, d].sum()) for _, nodes, d in self.reaction_cols]
+                lat = [[float(Rg[ps.nodes, d].sum()) for d in range(3) if d != ps.platen.axis] if ps.fric else []
+                       for ps in self.platens]
+                W_ext, W_damp, fric_w = W["W_ext"], W["W_damp"], W["fric"]
+        else:
+            own = self._own_struts
+            f = state_fields(self.S[own], L.P[own], L.g)
+            vol = L.volume[own]
+            vals = [W["W_ext"], W["W_damp"], *W["fric"], float(vol @ f["WN"]), float(vol @ f["WT"]),
+                    float(vol @ f["DN"]), float(vol @ f["DT"]), integ.kinetic(self.V, Vb, mass, J),
+                    integ.kinetic(self.V, self.V, mass, J) if step == 0 else integ.mean_kinetic(self.V, Vn, mass, J)]
+            for (k, _), d in self._reaction_local:
+                vals.append(float(R[k, d].sum()))
+            for ps in self.platens:
+                if ps.fric:
+                    vals += [float(R[ps.lnodes, d].sum()) for d in range(3) if d != ps.platen.axis]
+            tot = np.zeros(len(vals))
+            comm.Reduce(np.array(vals, dtype=float), tot, op=self.MPI.SUM, root=0)
+            if self.root:
+                npl = len(self.platens)
+                W_ext, W_damp = float(tot[0]), float(tot[1])
+                fric_w = [float(x) for x in tot[2:2 + npl]]
+                W_N, W_T, D_N, D_T, Ek, Ek_bar = (float(x) for x in tot[2 + npl:8 + npl])
+                nr = len(self.reaction_cols)
+                reac = [float(x) for x in tot[8 + npl:8 + npl + nr]]
+                rest = list(tot[8 + npl + nr:])
+                lat = []
+                for ps in self.platens:
+                    lat.append([float(rest.pop(0)), float(rest.pop(0))] if ps.fric else [])
+        msg = row = None
+        if self.root:
+            E_extra = 0.0
+            W_prov = 0.0
+            W_int = W_N + W_T + E_extra
+            e_scale = max(e_scale, abs(E0 + W_ext), W_int + Ek)
+            W_in = W_ext + W_prov
+            e_scale = max(e_scale, abs(E0 + W_in))
+            err = (E0 + W_in - W_int - Ek - W_damp) / e_scale if e_scale > 1e-12 else 0.0
+            row = {"step": step, "time": t, "W_ext": W_in, "E_kin": Ek, "W_int": W_int,
+                   "W_int_N": W_N, "W_int_T": W_T, "W_diss_N": D_N, "W_diss_T": D_T,
+                   "W_elastic": W_int - D_N - D_T, "W_damp": W_damp, "E_fe": E_extra, "energy_error": err}
+            for i, ps in enumerate(self.platens):
+                nm = ps.platen.name
+                row[f"{nm}_disp"] = ps.delta
+                row[f"{nm}_force"] = ps.force
+                row[f"{nm}_moment_b"] = ps.moment[0]
+                row[f"{nm}_moment_c"] = ps.moment[1]
+                row[f"{nm}_rot_b"] = ps.theta[0]
+                row[f"{nm}_rot_c"] = ps.theta[1]
+                if ps.fric:
+                    for d, v in zip([d for d in range(3) if d != ps.platen.axis], lat[i]):
+                        row[f"{nm}_lateral_force_{d}"] = v
+                    row[f"{nm}_friction_work"] = fric_w[i]
+            for (name, _, d), v in zip(self.reaction_cols, reac):
+                row[f"{name}_reaction_{d}"] = v
+            bad = [r for r, b in enumerate(bad_ranks) if b]
+            e_in = max(E0 + W_in, 0.0)
+            phys = Ek_bar + (W_int - D_N - D_T)
+            unstable = (not (np.isfinite(err) and not bad)
+                        or phys > (1 + self.blowup_tol) * e_in + 1e-12
+                        or (D_N + D_T) < -self.blowup_tol * max(e_in, 1e-12) - 1e-12
+                        or abs(err) > self.blowup_tol)
+            if unstable:
+                dt = self.dt
+                msg = (f"the simulation became unstable at step {step} (t = {t:.6g} s): energy balance error "
+                       f"{err:.3g}, kinetic + elastic = {phys:.6g} N·mm vs input = {E0 + W_in:.6g} N·mm, "
+                       f"dissipated = {D_N + D_T:.6g} N·mm"
+                       f"{', NaN in the velocities on rank(s) ' + str(bad) if bad else ''}. Δt = {dt:.4g} s, "
+                       f"critical Δt = {self.dt_crit:.4g} s ({self._dt_crit_kind}; ratio {dt / self.dt_crit:.3f})"
+                       f": the likely cause is a time step above the critical one; reduce dt or dt_factor. "
+                       f"History so far: {os.path.join(self.out_dir, 'history.csv') if self.out_dir else 'in memory'}"
+                       f" (distributed run, {comm.size} ranks)")
+        msg = comm.bcast(msg, root=0)
+        return row, msg, e_scale
+
+    # ------------------------------------------------------------------------------------------
+    def run(self) -> Result:
+        """Integrate to t_end; every rank returns a Result whose history (rank 0's, broadcast) is the serial one
+        (see the module docstring for which columns are bit-identical with ``energies="reduce"``) and whose U, V, S
+        are this rank's owned rows / local struts (``gather``/``gather_state`` assemble them on rank 0)."""
+        from ..io.results import HistoryWriter
+        comm = self.comm
+        L = self.local
+        dt = self.dt
+        no = L.n_owned
+        mass, Jinv, Jm = L.mass, L.inertia_inv, L.inertia
+        U, S = self.U, self.S
+        Uo = U[:no]
+        z = lambda: np.zeros((no, 6))  # noqa: E731
+        Fext, R, Vn, dU, dU_prev = z(), z(), z(), z(), z()
+        Vold = self.V.copy() if self.C > 0 else np.zeros((0, 6))
+        hist = HistoryWriter(os.path.join(self.out_dir, "history.csv") if self.out_dir else None) if self.root else None
+        # accumulators: exact mode → rank 0's serial sums; reduce mode → this rank's partial sums
+        W = {"W_ext": 0.0, "W_damp": 0.0, "fric": [0.0] * len(self.platens)}
+        if self.exact:
+            E0 = integ.kinetic(self._g_V, self._g_V, self._g_mass, self._g_inertia) if self.root else 0.0
+        else:
+            E0 = comm.allreduce(self.E0_local, op=self.MPI.SUM)
+        e_scale = 0.0
+        nu = self.C * dt / 2
+        pending = None          # exact mode: the second-half products of the previous step
+        bar = None
+        if self.progress and self.root:
+            from tqdm import tqdm
+            bar = tqdm(total=self.n_steps, unit="step", mininterval=1.0)
+        fe_time = 0.0
+        t0 = time.perf_counter()
+        t = 0.0
+        try:
+            for step in range(0, self.n_steps + 1):
+                t = step * dt
+                t1 = time.perf_counter()
+                F = self.dfe(U, S)
+                fe_time += time.perf_counter() - t1
+                if self.loads:
+                    self._external(t, Fext)
+                if step == 0:
+                    a, b = 1.0, dt / 2
+                else:
+                    a, b = (1 - nu) / (1 + nu), dt / (1 + nu)
+                integ.free_update(self.V, Vn, F, Fext, mass, Jinv, a, b)
+                Vflat = Vn.ravel()
+                Vflat[self.fixed_lidx] = 0.0
+                for bc, idx in self.prescribed:
+                    Vflat[idx] = (float(bc.history(t + dt)) - float(bc.history(t))) / dt
+                if self.platens:
+                    self._platen_cj(F, Fext, a, b)
+                    for ps, cJ in zip(self.platens, self._cj_full):
+                        self._platen_step(ps, cJ, t, a, b, Vn)
+                        if ps.fric:
+                            integ.friction_update(ps.lnodes, ps.platen.axis, ps.fric_side, float(ps.platen.mu), mass,
+                                                  self.V, Vn, F, Fext, a, b)
+                integ.reactions(self.con_lidx, self.Mdof_con, Vn, self.V, F, Fext, a, b, R)
+                # work of loads and reactions, first half (previous increment)
+                if self.exact:
+                    cur = self._products(R, Fext, dU_prev)
+                    payload = (pending, cur, Vn if self.C > 0 else None)
+                    gathered = comm.gather(payload, root=0)
+                    if self.root:
+                        if pending is not None:
+                            c2, l2, f2 = self._root_sums([g[0] for g in gathered])
+                            W["W_ext"] += 0.5 * (c2 + l2)
+                            for i in range(len(self.platens)):
+                                W["fric"][i] += 0.5 * f2[i]
+                        c1, l1, f1 = self._root_sums([g[1] for g in gathered])
+                        W["W_ext"] += 0.5 * (c1 + l1)
+                        for i in range(len(self.platens)):
+                            W["fric"][i] += 0.5 * f1[i]
+                        if self.C > 0:
+                            gV = self._g_V
+                            gVn = np.zeros_like(gV)
+                            for ids, g in zip(self._owned_ids, gathered):
+                                gVn[ids] = g[2]
+                            if step > 0:
+                                kk = (integ.kinetic(gV, gV, self._g_mass, self._g_inertia)
+                                      + integ.kinetic(gV, gVn, self._g_mass, self._g_inertia))
+                                if step > 1:
+                                    kk += (integ.kinetic(gV, self._g_Vold, self._g_mass, self._g_inertia)
+                                           + integ.kinetic(gV, gV, self._g_mass, self._g_inertia))
+                                W["W_damp"] += 0.5 * self.C * dt * kk
+                            self._g_Vn = gVn
+                    pending = None
+                else:
+                    W["W_ext"] += 0.5 * (integ.dot_at(self.con_lidx, R, dU_prev)
+                                         + integ.dot_at(self.load_lidx, Fext, dU_prev))
+                    for i, ps in enumerate(self.platens):
+                        if ps.fric:
+                            W["fric"][i] += 0.5 * integ.dot_at(ps.fric_lidx, R, dU_prev)
+                    if self.C > 0 and step > 0:
+                        kk = integ.kinetic(self.V, self.V, mass, Jm) + integ.kinetic(self.V, Vn, mass, Jm)
+                        if step > 1:
+                            kk += integ.kinetic(self.V, Vold, mass, Jm) + integ.kinetic(self.V, self.V, mass, Jm)
+                        W["W_damp"] += 0.5 * self.C * dt * kk
+                last = step == self.n_steps
+                if step % self.output_every == 0 or last:
+                    row, msg, e_scale = self._record(step, t, Vn, R, W, e_scale, E0)
+                    if self.root:
+                        hist.append(row)
+                    if msg is not None:
+                        raise InstabilityError(msg)
+                if last:
+                    break
+                integ.advance(Uo, Vn, dt, dU)
+                if self.exact:
+                    pending = self._products(R, Fext, dU)
+                else:
+                    W["W_ext"] += 0.5 * (integ.dot_at(self.con_lidx, R, dU) + integ.dot_at(self.load_lidx, Fext, dU))
+                    for i, ps in enumerate(self.platens):
+                        if ps.fric:
+                            W["fric"][i] += 0.5 * integ.dot_at(ps.fric_lidx, R, dU)
+                dU_prev, dU = dU, dU_prev
+                if self.C > 0:
+                    np.copyto(Vold, self.V)
+                    if self.exact and self.root:
+                        self._g_Vold, self._g_V = self._g_V, self._g_Vn
+                self.V, Vn = Vn, self.V
+                for ps in self.platens:
+                    ps.delta += ps.qd * dt
+                    ps.theta = ps.theta + ps.qw * dt
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            if bar is not None:
+                bar.close()
+            if self.root:
+                hist.close(os.path.join(self.out_dir, "history.npz") if self.out_dir else None)
+        wall = time.perf_counter() - t0
+        self.timing.update({"wall_s": wall, "force_s": fe_time, "exchange_s": self.dfe.exchange.time_s,
+                            "exchanges": self.dfe.exchange.count})
+        history = comm.bcast(hist.arrays() if self.root else None, root=0)
+        return Result(history=history, U=Uo, V=self.V, S=S, dt=dt, dt_critical=self.dt_crit, n_steps=self.n_steps,
+                      wall_s=wall, out_dir=self.out_dir, completed=True)
+
+    def mpi_report(self) -> dict:
+        """The issue's ``mpi`` block: ranks, nodes/struts/ghosts per rank, per-rank peak RSS, edge cut, imbalance."""
+        import resource
+        L = self.local
+        comm = self.comm
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        rows = comm.gather((L.n_owned, L.n_struts, L.n_ghosts, rss, self.dfe.exchange.bytes_received), root=0)
+        if not self.root:
+            return None
+        p = self.partition
+        return {"ranks": comm.size, "nodes_per_rank": [r[0] for r in rows], "struts_per_rank": [r[1] for r in rows],
+                "ghost_nodes_per_rank": [r[2] for r in rows], "max_rss_mb_per_rank": [r[3] for r in rows],
+                "bytes_received_per_exchange": [r[4] for r in rows], "edge_cut": p.edge_cut,
+                "imbalance": p.imbalance, "partition": p.method, "energies": self.energies}
