@@ -116,10 +116,10 @@ def build_prism_with_midplane(L=100.0, W=50.0, H=50.0, x_mid=None, lc=10.0, mode
     """gmsh builder: the whole prism as two boxes sharing the face x = x_mid; physical groups "x0", "x1", "mid",
     "domain" (for the pure-FE reference)."""
     import gmsh as g
-    from csl_fem.fe.gmsh_builders import _finish, _set_common_options, _surfaces_in_box
+    from csl_fem.fe.gmsh_builders import finish, set_common_options, surfaces_in_box
     xm = L / 2 if x_mid is None else float(x_mid)
     g.model.add(model_name)
-    _set_common_options(lc, 0.2 * lc)
+    set_common_options(lc, 0.2 * lc)
     occ = g.model.occ
     b1 = occ.addBox(0, 0, 0, xm, W, H)
     b2 = occ.addBox(xm, 0, 0, L - xm, W, H)
@@ -129,13 +129,13 @@ def build_prism_with_midplane(L=100.0, W=50.0, H=50.0, x_mid=None, lc=10.0, mode
     g.model.mesh.setSize(g.model.getEntities(0), lc)
     groups = {"domain": (3, g.model.addPhysicalGroup(3, [t for d, t in g.model.getEntities(3)]))}
     for nm, x in (("x0", 0.0), ("x1", L), ("mid", xm)):
-        s = _surfaces_in_box((x, 0, 0), (x, W, H), eps)
+        s = surfaces_in_box((x, 0, 0), (x, W, H), eps)
         if len(s) != 1:
             raise RuntimeError(f"face {nm}: surfaces {s}")
         groups[nm] = (2, g.model.addPhysicalGroup(2, s))
     for nm, (d, t) in groups.items():
         g.model.setPhysicalName(d, t, nm)
-    return _finish(groups)
+    return finish(groups)
 
 
 def reference_solution(L, W, H, E, nu, strain=1e-6, lateral="free", lc=None):

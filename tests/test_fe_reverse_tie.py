@@ -437,3 +437,40 @@ def test_fe_mass_on_fe_nodes_that_carry_no_lattice_node(scene):
                          output_every=20).run()
     assert np.all(np.isfinite(res.U)) and np.all(np.isfinite(pv.dof_velocities()))
     assert res.history["fe_reaction"][-1] > 0 and res.energy_balance_error < 1e-10
+
+
+# ------------------------------------------------------------------------------------ provider protocol
+def test_typed_step_context_gives_the_same_run(scene):
+    """The provider protocol (csl_fem.solver.provider): a provider that only implements the typed constrain(ctx)
+    (the default constrain_velocities packs the solver's arguments into a frozen StepContext) runs bit for bit like
+    the positional form; the context cannot be rebound; providers with DOFs of their own expose their mass and
+    velocities (dof_mass, dof_velocities), the others return None."""
+    import dataclasses
+    from csl_fem.fe.coupling import CondensedFERegion
+    from csl_fem.solver.provider import ForceProvider, StepContext
+    meso, model, _, op = scene
+    n0 = meso.nodes_on("x0")
+
+    class Typed(LatticeSlaveFERegion):
+        constrain_velocities = ForceProvider.constrain_velocities      # → constrain(StepContext(...))
+
+    def run(cls):
+        pv = couple(model, op, "interface_x1", name="fe", kinematic_history=PiecewiseLinear((0.0, 2e-5), (0.0, 1e-4)),
+                    axis=0)
+        pv.__class__ = cls
+        res = ExplicitSolver(model, [Platen.displacement(n0, 0, 0.0, name="x0")], providers=[pv], t_end=3e-5,
+                             damping=2e4, output_every=20).run()
+        return res, pv
+    (r0, p0), (r1, p1) = run(LatticeSlaveFERegion), run(Typed)
+    assert np.array_equal(r0.U, r1.U)
+    for k in ("fe_reaction", "E_fe", "energy_error"):
+        assert np.array_equal(r0.history[k], r1.history[k]), k
+    assert abs(r0.history["fe_reaction"][-1]) > 0
+    np.testing.assert_array_equal(p1.dof_velocities(), p0.dof_velocities())
+    assert p0.dof_mass().sum() == pytest.approx(model.mass[p0.slave_nodes].sum(), rel=1e-12)   # Σ N = 1
+    ctx = StepContext(step=0, t=0.0, dt=1.0, damping=0.0, a=1.0, b=0.5, V=None, Vn=None, F=None, Fext=None)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ctx.dt = 2.0
+    fwd = couple(model, op, "interface_x1", name="fwd", tie="fe_slaves")
+    assert isinstance(fwd, CondensedFERegion) and not isinstance(fwd, LatticeSlaveFERegion)
+    assert fwd.dof_mass() is None and fwd.dof_velocities() is None and fwd.controlled_dofs() is None

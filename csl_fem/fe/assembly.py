@@ -29,8 +29,14 @@ def assemble_condensed(parts, kept, ties, kinematic_part, tol=1e-6):
     All other DOFs (tied groups, untied interface groups) are condensed out like interior DOFs:
     T = Σ_parts (condensed stiffness on the global DOFs), A = T_bb − T_bs T_ss⁻¹ T_sb over the kept DOFs b
     (set 1 first), and the internal DOFs follow as u_s = G u_b, G = −T_ss⁻¹ T_sb.
-    Returns (operator, dof_of) with dof_of(part, group) → (k, 3) global DOF indices and operator.recover(u_b) →
-    the global DOF vector (kept and internal), so that any part's displacements can be recovered at output steps.
+    tol: coincidence tolerance of tied nodes, relative to max(1, the largest coordinate) [mm / mm].
+    Returns (operator, dof_of, recover) with dof_of(part, group) → (k, 3) global DOF indices and recover(u_b) → the
+    global DOF vector (kept and internal) from u_b = [U_1; U_3], so that any part's displacements [mm] can be
+    recovered at output steps.  The operator's stiffness blocks are in N/mm; its interface mass is the kept groups'
+    lumped mass [tonne] (the parts are massless in the explicit loop anyway).
+
+    Raises ValueError naming the part or the tie: a second part with a kinematic set, two tied groups with different
+    node counts or nodes that do not coincide (with the largest distance).
     """
     from scipy.spatial import cKDTree
     from csl_fem.fe.condensation import CondensedOperator

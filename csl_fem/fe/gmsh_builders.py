@@ -14,6 +14,17 @@ Physical groups are the contract with :class:`csl_fem.fe.region.ElasticRegionSpe
   ``"interface"`` (face glued to the lattice), ``"loaded"`` (opposite face, by default),
   optional ``"support"`` and any extra named faces, ``"domain"`` (the volume).
 
+* :func:`build_steel_beam_y`, :func:`build_rocker_pad_y`, :func:`build_block_y` — the four-point-shear parts with
+  **y up** (the specimen's depth axis, z across the thickness): the lever beam with hinge lines ``"apex_1"``,
+  ``"apex_2"``, ``"actuator"``; a triangular rocker pad (``"base"`` glued to the specimen, ``"apex"`` knife edge);
+  an end block (``"interface"``, optional ``"support"`` line and ``"bearing"`` strip).  They are separate builders,
+  not an ``up`` argument of the z-up ones: their parts differ (hinge lines, not bearing strips), and moved unchanged
+  they give the same meshes as before, node for node.
+
+Helpers for new builders (public; the former ``_``-names stay as aliases): :func:`set_common_options`,
+:func:`surfaces_in_box`, :func:`curves_in_box`, :func:`set_size_on`, :func:`finish`, :func:`xz_rectangle`,
+:func:`transfinite_strip`.
+
 Meshing is deterministic (single thread, fixed algorithms): the same arguments give the same node
 numbering on every machine with the same gmsh version.  The scripts ``meshes/steel_beam.py`` and
 ``meshes/elastic_block.py`` write these meshes to ``.msh`` files.
@@ -266,7 +277,8 @@ def build_elastic_block(size: typing.Sequence[float] = (100.0, 100.0, 100.0),
 # --------------------------------------------------------------------------------------- y-up builders
 # The four-point-shear parts of the paper (Sect. 6) with y up (the specimen's depth axis) and z across the
 # thickness, the axes of csl_fem.geometry's beams — unlike the z-up build_steel_beam / build_elastic_block above.
-# (Kept as separate, clearly named builders: an ``up`` argument would change the OCC operations and so the meshes.)
+# (Separate builders, not an ``up`` argument: their parts differ — hinge lines, not bearing strips.)
+# Units: mm.  Moved here from problems/four_point_shear.py unchanged (same meshes).
 
 def build_steel_beam_y(length, height, thickness, x_apex, x_actuator, origin=(0.0, 0.0, 0.0), lc=None,
                        lc_patch=5.0, n_line=None, model_name="steel_beam_y"):

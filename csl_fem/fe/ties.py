@@ -269,7 +269,19 @@ def planar_triangulation(P):
 def reverse_ties(op, X, tri_list, faces, fmap, groups, match, dist_tol, bary_tol, label):
     """Ties of the lattice face nodes (slaves) to the FE interface triangles (masters = FE interface nodes).
 
-    Returns ((ties, slave_nodes), "") or (None, reason)."""
+    Args:
+        op: the condensed operator (its ``interface_triangles``, else a planar Delaunay triangulation per group of
+            its nodes and the edge nodes it shares with other groups, :func:`group_surface_nodes`).
+        X: (n, 3) lattice node coordinates [mm]; tri_list: per lattice face (in ``faces`` order), its boundary
+            triangles; faces: the lattice face names used; fmap: {FE interface group: lattice face}; groups: the
+            operator's group names.
+        match: ``"exact"`` (every lattice face node must lie in an FE triangle) or ``"contained"`` (those outside
+            stay free).
+        dist_tol, bary_tol: containment tolerances of :func:`~csl_fem.fe.master_slave.build_ties` [mm, –].
+        label: the region's name for the messages.
+
+    Returns ((ties, slave_nodes), "") or (None, reason): ``ties`` with masters = FE interface nodes and one slave
+    per entry of ``slave_nodes`` (lattice node indices)."""
     Y = np.asarray(op.interface_coords, dtype=float)
     if op.interface_triangles is not None:
         T_fe = np.asarray(op.interface_triangles, dtype=np.int64)

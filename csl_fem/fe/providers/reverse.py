@@ -335,7 +335,16 @@ class LatticeSlaveFERegion(CondensedRegionProvider):
         return float(_kin_fn(self.M, va, vb, self._mL, sa, sb))
 
     def constrain_velocities(self, step, t, dt, damping, V, Vn, F, Fext, a, b) -> None:
-        """V_FE^{n+1/2} = a V_FE^{n−1/2} + b M_FE⁻¹ (Nᵀ (F_ext − F)_L − P_3); slaves: Vn_L = N V_FE^{n+1/2}."""
+        """V_FE^{n+1/2} = a V_FE^{n−1/2} + b M_FE⁻¹ (Nᵀ (F_ext − F)_L − P_3); slaves: Vn_L = N V_FE^{n+1/2}
+        (the solver's positional call; :meth:`constrain` is the typed one, same update)."""
+        self._step(step, t, dt, damping, V, Vn, F, Fext, a, b)
+
+    def constrain(self, ctx: StepContext) -> None:
+        """The typed form of :meth:`constrain_velocities` (same update)."""
+        self._step(ctx.step, ctx.t, ctx.dt, ctx.damping, ctx.V, ctx.Vn, ctx.F, ctx.Fext, ctx.a, ctx.b)
+
+    def _step(self, step, t, dt, damping, V, Vn, F, Fext, a, b) -> None:
+        """The FE interface DOFs' update of step n (see :meth:`constrain_velocities`)."""
         self._need_model()
         self._static_t = None                     # a step: the state is a dynamic one from now on
         ls = self.slave_nodes
@@ -375,10 +384,6 @@ class LatticeSlaveFERegion(CondensedRegionProvider):
         self._svold, self._sv, self._svn = self._sv, self._svn, self._svold
         self._pending = 1.0
         self._dt_pend = float(dt)
-
-    def constrain(self, ctx: StepContext) -> None:
-        """The typed form of :meth:`constrain_velocities` (same update)."""
-        self.constrain_velocities(ctx.step, ctx.t, ctx.dt, ctx.damping, ctx.V, ctx.Vn, ctx.F, ctx.Fext, ctx.a, ctx.b)
 
     def energy(self) -> float:
         """E_FE + the kinetic-energy and damping-work corrections of the FE DOFs (see the class docstring) [N·mm]."""
