@@ -153,3 +153,47 @@ def test_cli_run_refuses_bad_output_before_computing(tmp_path):
     r = subprocess.run([sys.executable, "-m", "csl_fem.cli", "run", os.path.join(EXAMPLES, "nope.toml"),
                         "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "not found" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def cylinder_run(tmp_path_factory):
+    sc = load_scene(os.path.join(EXAMPLES, "splitting_cylinder.toml"))
+    return run(sc, smoke=True, out=str(tmp_path_factory.mktemp("cyl")))
+
+
+def test_splitting_cylinder_smoke_equilibrium_and_strength(cylinder_run):
+    res = cylinder_run
+    p = res.peak("top.F")
+    assert p["peak_reached"]
+    k = p["index"]
+    top, bot = res.series("top.F"), res.series("bottom.F")
+    assert bot[k] == pytest.approx(top[k], rel=0.03)          # the two bearing strips carry the same force
+    f_sp = 2 * p["value"] / (np.pi * 75.0 * 30.0)            # splitting tensile strength 2F/(π D L) [MPa]
+    assert 1.0 < f_sp < 8.0
+    assert res.energy_balance_error < 1e-5
+
+
+def _l_panel_peak(out, mpi=False):
+    code = ("import sys, json; from csl_fem.scene import load_scene, run; "
+            f"r = run(load_scene({os.path.join(EXAMPLES, 'l_panel.toml')!r}), smoke=True); "
+            "from csl_fem import parallel; "
+            "print('RESULT', json.dumps([r.peak('load.F')['value'], float(r.series('base.F')[r.peak('load.F')['index']]), r.n_steps, "
+            "r.energy_balance_error])) if parallel.is_root() else None")
+    cmd = [sys.executable, "-c", code]
+    if mpi:
+        cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", "2"] + cmd
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("RESULT")][-1]
+    return json.loads(line[6:])
+
+
+@pytest.mark.mpi
+def test_l_panel_smoke_serial_equals_mpi_and_base_carries_the_load(tmp_path):
+    s = _l_panel_peak(tmp_path)
+    m = _l_panel_peak(tmp_path, mpi=True)
+    assert s[2] == m[2]
+    assert m[0] == pytest.approx(s[0], rel=1e-6)           # FE condensed over 2 ranks: round-off only
+    assert -s[1] == pytest.approx(s[0], rel=0.05)           # the glued base pulls the panel down: it reacts the load
+    assert s[3] < 1e-5
