@@ -300,3 +300,29 @@ def test_follower_errors(band, blocks):
         couple(model, op_up, "interface_y1", followers=[Follower([0], plat, 1)], tie="lattice_slaves")
     with pytest.raises(ValueError, match="component"):
         Follower([0], plat, 4)
+
+
+
+def test_set1_components_and_mean_displacement(band):
+    """Public access to the set-1 layout (problems/four_point_shear.py read the private ``_comp1``): the component of
+    each set-1 DOF (loaded face: y, z; left face: x, y, z) and the mean U_1 along one of them (vector history:
+    x → 1e-3, y → 2e-3, z → −3e-3 mm); a component that set 1 does not have, or a bad one, is refused."""
+    meso, model = band
+    op = condense(FERegion(_block_spec("upc", size=(40.0, 20.0, 20.0), origin=(0.0, 50.0, 0.0))))
+    node, comp = op.set1_dofs()
+    u1 = np.select([comp == 0, comp == 1], [1e-3, 2e-3], -3e-3)
+    pv = couple(model, op, "interface_y1", kinematic_history=lambda t: u1, name="up")
+    np.testing.assert_array_equal(pv.set1_components, comp)
+    pv.forces(np.zeros((model.n_nodes, 6)), 0.0)
+    assert pv.set1_mean_displacement(0) == pytest.approx(1e-3, rel=1e-15)
+    assert pv.set1_mean_displacement(1) == pytest.approx(2e-3, rel=1e-15)
+    assert pv.set1_mean_displacement(2) == pytest.approx(-3e-3, rel=1e-15)
+    with pytest.raises(ValueError, match="component = 3 is invalid"):
+        pv.set1_mean_displacement(3)
+    only_y = condense(FERegion(_block_spec("upy", comps={"loaded": (1,)}, size=(40.0, 20.0, 20.0),
+                                           origin=(0.0, 50.0, 0.0))))
+    pvy = couple(model, only_y, "interface_y1", kinematic_history=1e-3, axis=1, name="upy")
+    pvy.forces(np.zeros((model.n_nodes, 6)), 0.0)
+    assert pvy.set1_mean_displacement(1) == pytest.approx(1e-3, rel=1e-15)
+    with pytest.raises(ValueError, match="no DOF of component 0"):
+        pvy.set1_mean_displacement(0)

@@ -323,6 +323,24 @@ class CondensedRegionProvider(ForceProvider):
         return u
 
     @property
+    def set1_components(self) -> np.ndarray:
+        """(n1,) the component (0, 1, 2 = x, y, z) of each set-1 DOF, in the order of :attr:`U1` and :meth:`P1`."""
+        return self._comp1.copy()
+
+    def set1_mean_displacement(self, component: int) -> float:
+        """Mean of U_1 over the set-1 DOFs of ``component`` (0, 1, 2) at the last ``forces`` call [mm], e.g. the
+        actuator displacement of a scalar history along that axis; 0.0 for a region without set 1 (U_1 ≡ 0)."""
+        if component not in (0, 1, 2):
+            raise ValueError(f"FE region '{self.name}': component = {component!r} is invalid: use 0, 1 or 2")
+        if not self.n1:
+            return 0.0
+        sel = self._comp1 == int(component)
+        if not sel.any():
+            raise ValueError(f"FE region '{self.name}': set 1 has no DOF of component {component} (its components "
+                             f"are {sorted(set(int(c) for c in self._comp1))})")
+        return float(self.U1[sel].mean())
+
+    @property
     def follower_displacements(self) -> np.ndarray:
         """u_f of each follower at the last ``forces`` call [mm], (n_f,)."""
         return self._xf.copy()
