@@ -72,3 +72,113 @@ def test_ghost_exchange_forces_equal_serial_bit_for_bit(cube, partition, exchang
     if COMM.size > 1:
         assert _all(L.n_ghosts > 0) and dfe.partition.edge_cut > 0
     dfe.exchange.free()
+
+
+# ---------------------------------------------------------------------------------------------
+# distributed explicit runs against ExplicitSolver
+# ---------------------------------------------------------------------------------------------
+from csl_fem.solver.bcs import Fixed, Load, Platen  # noqa: E402
+from csl_fem.solver.explicit import ExplicitSolver, InstabilityError  # noqa: E402
+from csl_fem.solver.loading import PiecewiseLinear  # noqa: E402
+from csl_fem.distributed.solver import DistributedExplicitSolver  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def prism():
+    """40 × 40 × 60 mm tension prism, the paper's Section 6 mix (seed 2)."""
+    meso = generate(Box((40.0, 40.0, 60.0)), options=GenerationOptions(seed=2))
+    return meso, build_model(meso)
+
+
+def _scene(meso, variant):
+    """Tension to ε = 4e-4 in 1e-4 s (damaging): 'locked' — glued/free platens, pins; 'free' — a top platen with
+    free rotation and Coulomb-friction lateral DOFs, a bottom platen, a lateral Load on a few top-side nodes."""
+    bot, top = meso.nodes_on("z0"), meso.nodes_on("z1")
+    hist = PiecewiseLinear((0.0, 1e-4), (0.0, 4e-4 * 60.0))
+    if variant == "locked":
+        return [Platen.displacement(bot, 2, 0.0, lateral="free", name="bot"),
+                Platen.displacement(top, 2, hist, lateral="fixed", name="top"),
+                Fixed(bot[:1], (0, 1), name="pin"), Fixed(bot[1:2], (0,), name="pin2")]
+    side = meso.nodes_on("x1")
+    side = side[~np.isin(side, np.r_[bot, top])][:6]
+    return [Platen.displacement(bot, 2, 0.0, lateral="friction", mu=0.3, name="bot"),
+            Platen.displacement(top, 2, hist, rotation="free", lateral="free", name="top"),
+            Fixed(top[:1], (0, 1), name="pin"), Load(side, 1, PiecewiseLinear((0.0, 1e-4), (0.0, 2.0)), name="push")]
+
+
+@pytest.mark.parametrize("variant", ["locked", "free"])
+def test_tension_prism_history_equals_serial_bit_for_bit(prism, variant):
+    meso, model = prism
+    kw = dict(t_end=1.5e-4, damping=2e5 if variant == "locked" else 0.0, output_every=25)
+    ser = ExplicitSolver(model, _scene(meso, variant), **kw).run()
+    if variant == "free":      # slabs along x: the platens' nodes (z faces) lie on every rank
+        part = np.minimum(np.argsort(np.argsort(model.x[:, 0], kind="stable")) * COMM.size // model.n_nodes,
+                          COMM.size - 1)
+    else:
+        part = "ptscotch"
+    d = DistributedExplicitSolver(model, _scene(meso, variant), energies="exact", partition=part, **kw)
+    r = d.run()
+    Ug, Sg = d.gather(r.U), d.gather_state()
+    ok = d.dt_crit_distributed == ser.dt_critical and r.dt == ser.dt and r.n_steps == ser.n_steps
+    hs, hd = ser.history, r.history
+    ok &= list(hs) == list(hd) and all(np.array_equal(hs[k], hd[k]) for k in hs)     # every column, every bit
+    if COMM.rank == 0:
+        ok &= np.array_equal(Ug, ser.U) and np.array_equal(Sg, ser.S)
+    assert _all(ok)
+    assert hs["W_diss_N"][-1] + hs["W_diss_T"][-1] > 0.02 * hs["W_int"][-1]   # damage developed
+    if variant == "free":
+        assert abs(hs["top_rot_b"][-1]) + abs(hs["top_rot_c"][-1]) > 0           # the free platen rotates
+        assert hs["bot_friction_work"][-1] < 0
+        owners = np.unique(d.partition.part[meso.nodes_on("z1")])
+        if COMM.size > 1:
+            assert len(owners) == COMM.size, "the free platen's nodes should lie on every rank"
+    rep = d.mpi_report()
+    if COMM.rank == 0:
+        assert sum(rep["nodes_per_rank"]) == model.n_nodes and rep["edge_cut"] == d.partition.edge_cut
+
+
+def test_reduce_mode_kinematics_bit_for_bit_energies_to_round_off(prism):
+    meso, model = prism
+    kw = dict(t_end=1.5e-4, damping=2e5, output_every=25)
+    ser = ExplicitSolver(model, _scene(meso, "free"), **kw).run()
+    d = DistributedExplicitSolver(model, _scene(meso, "free"), energies="reduce", partition="morton", **kw)
+    r = d.run()
+    hs, hd = ser.history, r.history
+    exact = ["step", "time"] + [k for k in hs if k.startswith(("top_", "bot_")) and
+                                k.split("_", 1)[1] in ("disp", "force", "moment_b", "moment_c", "rot_b", "rot_c")]
+    ok = all(np.array_equal(hs[k], hd[k]) for k in exact)
+    for k in hs:
+        if k not in exact and k != "energy_error":
+            scale = np.abs(hs[k]).max()
+            ok &= bool(np.all(np.abs(hd[k] - hs[k]) <= 1e-12 * max(scale, 1e-300)))
+    ok &= bool(np.all(np.abs(hd["energy_error"] - hs["energy_error"]) < 1e-12))
+    Ug = d.gather(r.U)
+    if COMM.rank == 0:
+        ok &= np.array_equal(Ug, ser.U)
+    assert _all(ok)
+
+
+def test_instability_on_any_rank_stops_all_with_its_message(prism):
+    meso, model = prism
+    dtc = model.critical_time_step()
+    c = model.x.mean(0)
+    V0 = np.zeros((model.n_nodes, 6))
+    V0[:, :3] = 1e-2 * (model.x - c) * np.array([1.0, -0.5, 0.7])
+    d = DistributedExplicitSolver(model, [], t_end=400 * 2.5 * dtc, dt=2.5 * dtc, output_every=5, initial_velocity=V0,
+                                  allow_supercritical=True, energies="reduce")
+    msg = ""
+    try:
+        d.run()
+    except InstabilityError as e:
+        msg = str(e)
+    msgs = COMM.allgather(msg)
+    assert all(m and m == msgs[0] for m in msgs), msgs
+    assert "unstable" in msgs[0] and "critical" in msgs[0] and f"{COMM.size} ranks" in msgs[0]
+
+
+def test_unsupported_arguments_are_refused(prism):
+    meso, model = prism
+    with pytest.raises(ValueError, match="monitors"):
+        DistributedExplicitSolver(model, [], t_end=1e-6, monitors={"x": lambda U: 0.0})
+    with pytest.raises(ValueError, match="energies"):
+        DistributedExplicitSolver(model, [], t_end=1e-6, energies="approx")

@@ -1,0 +1,115 @@
+"""The distributed lattice (issue 12): partition statistics, local parts, and the collective tests of
+``tests/test_distributed_mpi.py`` under ``mpirun -n 1/2/3/4`` (oversubscribed). Units: N, mm, s, tonne.
+"""
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from csl_fem.distributed.local import LocalForceEvaluator, local_part
+from csl_fem.distributed.partition import partition_nodes, partition_stats
+from csl_fem.geometry.mesostructure import GenerationOptions, generate
+from csl_fem.geometry.shapes import Box
+from csl_fem.geometry.sieve import MixDesign
+from csl_fem.lattice.constitutive import S_KAP
+from csl_fem.lattice.model import ForceEvaluator, build_model
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def cube():
+    meso = generate(Box((40.0, 40.0, 40.0)), MixDesign(sizes=(2.0, 2.8, 4.0, 5.6, 8.0, 10.0), fractions=None),
+                    options=GenerationOptions(seed=5))
+    return meso, build_model(meso)
+
+
+@pytest.mark.parametrize("method", ["morton", "ptscotch"])
+def test_partition_statistics_are_the_brute_force_counts(cube, method):
+    meso, model = cube
+    P = 4
+    p = partition_nodes(model, P, method)
+    part = p.part
+    assert sorted(np.unique(part)) == list(range(P))
+    s = model.struts
+    assert p.edge_cut == int(np.sum(part[s[:, 0]] != part[s[:, 1]]))
+    for r in range(P):
+        mine = (part[s[:, 0]] == r) | (part[s[:, 1]] == r)
+        assert p.struts_per_part[r] == mine.sum()
+        # ghosts: non-owned ends of my struts and non-owned vertices of their tetrahedra
+        need = set(s[mine].ravel())
+        for k in np.flatnonzero(mine):
+            for t in model.st_idx[model.st_ptr[k]:model.st_ptr[k + 1]]:
+                need.update(model.tets[t])
+        assert p.ghost_nodes_per_part[r] == sum(1 for i in need if part[i] != r)
+    assert p.imbalance == pytest.approx(p.struts_per_part.max() / p.struts_per_part.mean())
+    assert p.imbalance < 1.1                                  # balanced by strut count
+    assert p.n_struts == model.n_struts
+    if method == "morton":                                    # contiguous chunks of the Morton node order
+        assert np.all(np.diff(part) >= 0)
+
+
+def test_ptscotch_cuts_fewer_struts_than_morton(cube):
+    meso, model = cube
+    for P in (2, 4, 8):
+        assert partition_nodes(model, P, "ptscotch").edge_cut < 0.8 * partition_nodes(model, P, "morton").edge_cut
+
+
+@pytest.mark.parametrize("P", [1, 2, 3, 4])
+def test_local_parts_give_the_serial_forces_bit_for_bit(cube, P):
+    """All parts of one process, ghosts copied from the global field: the owned forces and the local states equal
+    the serial ForceEvaluator's over a damaging loading sequence (the exchange itself: test_distributed_mpi)."""
+    meso, model = cube
+    rng = np.random.default_rng(3)
+    U0 = np.zeros((model.n_nodes, 6))
+    U0[:, :3] = 2e-4 * rng.standard_normal((model.n_nodes, 3))
+    U0[:, 3:] = 5e-5 * rng.standard_normal((model.n_nodes, 3))
+    fe = ForceEvaluator(model)
+    S = model.new_state()
+    F = [fe(k * U0, S).copy() for k in range(1, 5)]
+    assert (S[:, S_KAP] > 0).mean() > 0.2
+    part = partition_nodes(model, P, "ptscotch")
+    seen = np.zeros(model.n_nodes, int)
+    for r in range(P):
+        L = local_part(model, part, r)
+        seen[L.owned] += 1
+        lf = LocalForceEvaluator(L)
+        SL = L.new_state()
+        for k in range(1, 5):
+            assert np.array_equal(lf((k * U0)[L.nodes], SL), F[k - 1][L.owned])
+        assert np.array_equal(SL, S[L.strut_ids])
+        assert L.n_ghosts == part.ghost_nodes_per_part[r]
+        assert np.all(np.diff(L.strut_ids) > 0)               # global strut order kept
+        assert np.all(np.diff(L.ghost_owner) >= 0) and not np.any(L.ghost_owner == r)
+    assert np.all(seen == 1)                                  # every node owned exactly once
+
+
+def test_bad_partition_input(cube):
+    meso, model = cube
+    with pytest.raises(ValueError, match="n_parts"):
+        partition_nodes(model, model.n_nodes + 1)
+    with pytest.raises(ValueError, match="method"):
+        partition_nodes(model, 2, method="metis")
+    with pytest.raises(ValueError, match="rank"):
+        local_part(model, partition_nodes(model, 2).part, 2)
+    with pytest.raises(ValueError, match="part"):
+        partition_stats(np.zeros(3, int), model.struts, model.n_nodes, 2)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("P", [1, 2, 3, 4])
+def test_under_mpirun(P):
+    """tests/test_distributed_mpi.py under mpirun -n P: the ghost exchange gives the serial forces, the distributed
+    explicit runs the serial history bit for bit, an instability on any rank stops all."""
+    if shutil.which("mpirun") is None:
+        pytest.skip("mpirun not available")
+    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+               OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(P), sys.executable, "-m", "pytest", "-q",
+           "-p", "no:cacheprovider", os.path.join("tests", "test_distributed_mpi.py")]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env, cwd=ROOT)
+    assert out.returncode == 0, f"{' '.join(cmd)} failed:\n{out.stdout[-4000:]}\n{out.stderr[-3000:]}"
+    assert out.stdout.count(" passed") == P and "failed" not in out.stdout
