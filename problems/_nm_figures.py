@@ -18,6 +18,14 @@ import matplotlib.image as mpimg  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from csl_fem.io import plots  # noqa: E402
+from csl_fem.io.atomic import atomic_open  # noqa: E402
+
+
+def _savefig(fig, path, **kw):
+    """``fig.savefig`` through a temporary name (csl_fem.io.atomic): a PNG is complete or absent."""
+    from csl_fem.io.atomic import atomic_path
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=os.path.splitext(str(path))[1].lstrip(".") or "png", **kw)
 
 PAPER_PEAK = {"0": 17.40, "shear": 32.80}
 
@@ -69,7 +77,7 @@ def path6_fig(out, seed, path):
         ax.legend(fontsize=8)
         ax.axhline(0, color="k", lw=0.5)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    _savefig(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -97,7 +105,7 @@ def seeds_fig(out, seeds, path):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    _savefig(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -112,7 +120,7 @@ def panel(pngs, labels, path, ncol=4):
             ax.imshow(mpimg.imread(f))
         ax.set_title(lab, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    _savefig(fig, path, dpi=110, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -140,7 +148,7 @@ def summary(jsons, path):
                                 "per_seed": [float(x) for x in red]}
         row["seeds"] = [r["seed"] for r in pr]
         out["paths"][p] = row
-    with open(path, "w") as f:
+    with atomic_open(path, "w") as f:
         json.dump(out, f, indent=2)
     for p, row in out["paths"].items():
         red = f", reduction {100 * row['reduction']['mean']:.1f} ± {100 * row['reduction']['std']:.1f} %" \

@@ -65,6 +65,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from csl_fem.io.atomic import atomic_open  # noqa: E402
+
 __all__ = ["geometry", "build_scene", "run_one", "main", "assemble_condensed", "crack_analysis"]
 
 #: thickness of all of Ballatore's specimens [mm]
@@ -83,6 +85,14 @@ SECTION6_SIZES = (4.75, 6.35, 10.0)
 SECTION6_FRACTIONS = (0.05, 0.10, 0.16)
 #: actuator displacements [mm] per 100 mm of depth D at which the dissipated energy is recorded (post-peak energy)
 W_DELTA_GRID = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5)
+
+
+
+def _savefig(fig, path, **kw):
+    """``fig.savefig`` through a temporary name (csl_fem.io.atomic): a PNG is complete or absent."""
+    from csl_fem.io.atomic import atomic_path
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=os.path.splitext(str(path))[1].lstrip(".") or "png", **kw)
 
 
 def mix_for_d0(d0=None):
@@ -176,7 +186,7 @@ def replot(run_dir):
     c_end["dissipation_fraction_within_D/2_of_notches"] = float(diss["damage_post_peak"][central].sum()
                                                                  / max(diss["damage_post_peak"].sum(), 1e-300))
     s["crack_post_peak"], s["crack_at_peak"] = c_end, c_pk
-    with open(os.path.join(run_dir, "summary.json"), "w") as f:       # keep the summary consistent with the map
+    with atomic_open(os.path.join(run_dir, "summary.json"), "w") as f:       # keep the summary consistent with the map
         json.dump(s, f, indent=1, default=float)
     return {"crack_post_peak": c_end, "crack_at_peak": c_pk}
 
@@ -551,12 +561,12 @@ def _write_outputs(out, sc, s, cur, h, k, state, fp, fe, crack_pts, U_end, S_end
     from csl_fem.io.results import FieldWriter
     geo, meso, model = sc["geo"], sc["meso"], sc["model"]
     keys = list(cur)
-    with open(os.path.join(out, "curves.csv"), "w", newline="") as f:
+    with atomic_open(os.path.join(out, "curves.csv"), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(keys)
         for row in zip(*(np.asarray(cur[x]) for x in keys)):
             w.writerow([f"{float(v):.8g}" for v in row])
-    with open(os.path.join(out, "crack_points.csv"), "w", newline="") as f:
+    with atomic_open(os.path.join(out, "crack_points.csv"), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["x_mm", "y_mm", "dissipated_per_area_N_per_mm"])
         for r in crack_pts:
@@ -598,7 +608,7 @@ def energy_plot(path, cur, title):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    _savefig(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -638,7 +648,7 @@ def crack_figure(path, meso, geo, diss_peak, diss_end, title, d_peak, d_end):
         ax.set_xlim(-0.02 * L, 1.02 * L)
         ax.set_ylim(-1.5 * s, D + 3.5 * s)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    _savefig(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -675,7 +685,7 @@ def compare_figures(run_dirs, prefix):
         ax.legend(fontsize=7)
     fig.tight_layout()
     fn = f"{prefix}F12.png"
-    fig.savefig(fn, dpi=120)
+    _savefig(fig, fn, dpi=120)
     plt.close(fig)
     files.append(fn)
     fig, ax = plt.subplots(figsize=(5.5, 4))
@@ -692,7 +702,7 @@ def compare_figures(run_dirs, prefix):
     ax.legend(fontsize=8)
     fig.tight_layout()
     fn = f"{prefix}size_effect.png"
-    fig.savefig(fn, dpi=120)
+    _savefig(fig, fn, dpi=120)
     plt.close(fig)
     files.append(fn)
     return files
