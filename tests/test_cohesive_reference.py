@@ -150,3 +150,46 @@ def test_fe_energy_balance_and_fracture_energy():
     Fp, cp = c.peak()
     assert c.F[-1] < 0.25 * Fp and c.cmod[0] < cp < c.cmod[-1]
     assert 0.6 * law.G_F * b * D / 2 < c.cohesive_work[-1] <= law.G_F * b * D / 2 * (1 + 1e-9)
+
+
+# ------------------------------------------------------------------------------- the other specimens
+def test_tension_cylinder_uniform_limit_and_compliance():
+    """Unnotched cylinder between glued platens (axisymmetric): compliance ≈ (H/2)/(E A) (the glued ends
+    stiffen it by ~1 %), and the peak is f_t A (uniform stress; never above it)."""
+    from csl_fem.reference.cohesive import cohesive_curve, tension_specimen_elastic
+    law = SofteningLaw.bilinear_petersson(2.0, 0.09)
+    body = tension_specimen_elastic(100.0, 200.0, 0.0, E, NU, kind="axisymmetric", mesh_size=50 / 30)
+    A = math.pi * 50.0 ** 2
+    assert body.deflection_compliance * E * A / 100.0 == pytest.approx(1.0, abs=0.02)
+    c = cohesive_curve(body, law, n_steps=60)
+    assert c.peak()[0] / (law.f_t * A) == pytest.approx(1.0, abs=0.02)
+    assert c.peak()[0] <= law.f_t * A * (1 + 1e-9)
+    # a notch lowers the net-section strength (stress concentration), but l_ch ≫ ligament keeps it near f_t
+    notched = tension_specimen_elastic(100.0, 200.0, 10.0, E, NU, kind="axisymmetric", mesh_size=40 / 30)
+    cn = cohesive_curve(notched, law, n_steps=60)
+    s_n = cn.peak()[0] / notched.info["net_area_mm2"]
+    assert 0.9 * law.f_t < s_n < law.f_t
+
+
+def test_splitting_disc_centre_stress_matches_hondros():
+    """Elastic splitting disc: the tensile stress at the centre under a strip of half-angle α is
+    2F/(π D L) (sin 2α − α)/α (Hondros 1959) — read off the ligament reaction of the centre node."""
+    from csl_fem.reference.cohesive import splitting_disc_elastic
+    Dd, Lt, s = 100.0, 50.0, 15.0
+    body = splitting_disc_elastic(Dd, Lt, s, E, NU)
+    t_centre = -body.r_F[0] / body.area[0]
+    al = math.asin(s / Dd)
+    hondros = 2.0 / (math.pi * Dd * Lt) * (math.sin(2 * al) - al) / al
+    assert t_centre / hondros == pytest.approx(1.0, abs=0.02)
+
+
+def test_unnotched_beam_plastic_limit_and_rocker_supports():
+    """Modulus of rupture for l_ch ≫ D → 3 f_t (rigid-plastic); rocker support plates shorten the lever arm
+    by exactly pad/8 (moment S/4 − pad/8 per unit load) and do not clamp the beam."""
+    law = SofteningLaw.linear(3.0, 0.1)
+    D = 1e-5 * law.characteristic_length(E)
+    c = notched_beam_curve(D, 0.0, 2.5 * D, 10.0, E, NU, law, mesh_size=D / 40, n_steps=60, max_cmod=0.02 * law.w_c)
+    mor = 3 * c.peak()[0] * 2.5 * D / (2 * 10.0 * D * D)
+    assert mor / law.f_t == pytest.approx(3.0, rel=0.02)
+    eb = notched_beam_elastic(50.0, 0.0, 125.0, 50.0, E, NU, load_pad=15.0, support_pad=15.0)
+    assert float(np.sum(eb.r_F * eb.y)) == pytest.approx(125.0 / 4 - 15.0 / 8, rel=1e-9)

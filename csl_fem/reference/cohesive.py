@@ -53,6 +53,7 @@ import scipy.sparse.linalg
 
 __all__ = [
     "SofteningLaw", "CohesiveCurve", "ElasticBeam", "notched_beam_curve", "notched_beam_elastic",
+    "tension_specimen_elastic", "splitting_disc_elastic", "cohesive_curve",
     "cracked_hinge_curve", "tada_k_geometry_factor", "tada_cmod_compliance", "lefm_peak_load",
     "plastic_limit_load",
 ]
@@ -243,20 +244,9 @@ class CohesiveCurve:
     elastic_energy: typing.Optional[np.ndarray] = None
 
     def peak(self) -> typing.Tuple[float, float]:
-        """(F_max [N], CMOD at F_max [mm]); a parabola through the highest recorded point and its two
-        neighbours (in CMOD) refines both when the maximum is interior."""
+        """(F_max [N], CMOD at F_max [mm]) of the recorded points (no interpolation: the peak of a cohesive
+        curve can be a kink)."""
         k = int(np.argmax(self.F))
-        if 0 < k < len(self.F) - 1:
-            x, y = self.cmod[k - 1:k + 2], self.F[k - 1:k + 2]
-            A = np.vander(x, 3)
-            try:
-                c2, c1, c0 = np.linalg.solve(A, y)
-            except np.linalg.LinAlgError:
-                return float(self.F[k]), float(self.cmod[k])
-            if c2 < 0:
-                xm = -c1 / (2 * c2)
-                if x[0] <= xm <= x[2]:
-                    return float(c0 + c1 * xm + c2 * xm * xm), float(xm)
         return float(self.F[k]), float(self.cmod[k])
 
     def to_dict(self) -> dict:
@@ -287,14 +277,30 @@ def _graded(length: float, h0: float, ratio: float, hmax: float) -> np.ndarray:
     return np.asarray(xs)
 
 
+def _with_lines(xs: np.ndarray, lines, tol: float) -> np.ndarray:
+    """Grid ``xs`` with the given coordinates made grid lines (the nearest interior line moved, else added)."""
+    xs = np.asarray(xs, float).copy()
+    for xm in lines:
+        if np.any(np.abs(xs - xm) <= tol):
+            continue
+        j = int(np.argmin(np.abs(xs - xm)))
+        if 0 < j < len(xs) - 1 and xs[j - 1] < xm < xs[j + 1]:
+            xs[j] = xm
+        else:
+            xs = np.sort(np.append(xs, xm))
+    return np.unique(xs)
+
+
 @dataclasses.dataclass(frozen=True)
 class ElasticBeam:
-    """The condensed elastic half beam (N, mm): everything the cohesive solve needs.
+    """A condensed elastic body with a cohesive ligament on its symmetry plane (N, mm).
 
-    ``K_c`` (n × n) — ligament x-reactions per ligament x-displacement; ``r_F`` (n) — ligament reactions per unit
-    total load F (ligament held); ``c_u``, ``c_F`` — CMOD = c_F F + c_u·u; ``d_u``, ``d_F`` — deflection likewise;
-    ``y`` (n) — heights of the ligament nodes above the beam's bottom face; ``T`` (n) — their tributary lengths
-    (consistent edge weights). ``n_dofs`` — size of the FE problem.
+    ``K_c`` (n × n) — reactions of the ligament's normal DOFs per unit normal displacement (the rest free);
+    ``r_F`` (n) — ligament reactions per unit load F (ligament held); ``c_u``, ``c_F`` — control opening (CMOD)
+    = c_F F + c_u·u; ``d_u``, ``d_F`` — the load-point displacement likewise; ``y`` (n) — positions of the
+    ligament nodes along the ligament; ``area`` (n) — their tributary areas [mm²] (consistent edge weights
+    times thickness, or 2π r for axisymmetry); ``n_dofs`` — size of the FE problem; ``info`` — the inputs.
+    A node of the ligament opens (w = 2 u) when its tensile reaction reaches f_t · area.
     """
 
     K_c: np.ndarray
@@ -304,45 +310,159 @@ class ElasticBeam:
     d_u: np.ndarray
     d_F: float
     y: np.ndarray
-    T: np.ndarray
+    area: np.ndarray
     n_dofs: int
     info: dict
 
     @property
     def cmod_compliance(self) -> float:
-        """Elastic CMOD / F [mm/N] with the whole ligament bonded."""
+        """Elastic control opening (CMOD) / F [mm/N] with the whole ligament bonded."""
         return self.c_F
 
     @property
     def deflection_compliance(self) -> float:
-        """Elastic deflection / F [mm/N] with the whole ligament bonded."""
+        """Elastic load-point displacement / F [mm/N] with the whole ligament bonded."""
         return self.d_F
+
+
+def _rect_body(xs, ys, E, nu, *, weight="plane_stress", thickness=1.0, degree=2, mapping=None):
+    """Structured quadrilateral mesh with grid lines ``xs`` × ``ys`` (optionally mapped by ``mapping(X, Y)``),
+    its vector space, and the stiffness matrix (scipy CSR) of linear elasticity: plane stress with thickness,
+    or ``weight="axisymmetric"`` (x = r, y = z; 2π r weight, hoop strain u_r/r)."""
+    from mpi4py import MPI
+    import dolfinx.mesh
+    import ufl
+    from csl_fem import compat
+
+    nx, ny = len(xs) - 1, len(ys) - 1
+    mesh = dolfinx.mesh.create_rectangle(MPI.COMM_SELF, [np.array([0.0, 0.0]), np.array([1.0, 1.0])], [nx, ny],
+                                         cell_type=dolfinx.mesh.CellType.quadrilateral)
+    gx = mesh.geometry.x
+    X = np.interp(gx[:, 0], np.linspace(0.0, 1.0, nx + 1), xs)
+    Y = np.interp(gx[:, 1], np.linspace(0.0, 1.0, ny + 1), ys)
+    if mapping is not None:
+        X, Y = mapping(X, Y)
+    gx[:, 0], gx[:, 1] = X, Y
+    V = _vector_space(mesh, degree)
+    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+    mu = E / (2.0 * (1.0 + nu))
+    if weight == "axisymmetric":
+        lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+        r = ufl.SpatialCoordinate(mesh)[0]
+
+        def eps(w):
+            return ufl.as_tensor([[w[0].dx(0), 0.5 * (w[0].dx(1) + w[1].dx(0)), 0.0],
+                                  [0.5 * (w[0].dx(1) + w[1].dx(0)), w[1].dx(1), 0.0],
+                                  [0.0, 0.0, w[0] / r]])
+        dim, wgt = 3, 2.0 * math.pi * r
+    else:
+        lam = E * nu / (1.0 - nu * nu)  # plane stress
+
+        def eps(w):
+            return ufl.sym(ufl.grad(w))
+        dim, wgt = 2, compat.constant(mesh, float(thickness))
+
+    def sig(w):
+        return lam * ufl.tr(eps(w)) * ufl.Identity(dim) + 2.0 * mu * eps(w)
+
+    A = compat.assemble_matrix(compat.form(wgt * ufl.inner(sig(u), eps(v)) * ufl.dx))
+    indptr, indices, data = A.getValuesCSR()
+    K = scipy.sparse.csr_matrix((data, indices, indptr), shape=A.getSize())
+    A.destroy()
+    Xd = V.tabulate_dof_coordinates()[:, :2]
+    if K.shape[0] != 2 * Xd.shape[0]:
+        raise RuntimeError(f"unexpected dof layout: {K.shape[0]} dofs for {Xd.shape[0]} nodes")
+    return mesh, V, K, Xd
+
+
+def _edge_weights(pos: np.ndarray, degree: int, radial: bool) -> np.ndarray:
+    """∫ N_i ds (or ∫ N_i 2π r dr with ``radial``) of the nodes at sorted positions ``pos`` along an edge."""
+    T = np.zeros(len(pos))
+    g, gw = np.polynomial.legendre.leggauss(4)
+    step = 2 if degree == 2 else 1
+    for k in range(0, len(pos) - 1, step):
+        nodes = pos[k:k + step + 1]
+        a, b_ = nodes[0], nodes[-1]
+        s = 0.5 * (a + b_) + 0.5 * (b_ - a) * g
+        wq = 0.5 * (b_ - a) * gw * (2.0 * math.pi * s if radial else 1.0)
+        for i in range(len(nodes)):
+            Ni = np.ones_like(s)
+            for j in range(len(nodes)):
+                if j != i:
+                    Ni *= (s - nodes[j]) / (nodes[i] - nodes[j])
+            T[k + i] += float(np.sum(Ni * wq))
+    return T
+
+
+def _condense(K, n_dofs, lig_dofs, area, ypos, f, fixed, control, defl_w, info):
+    """Condense ``K`` onto the ligament DOFs; ``f`` the load vector of a unit load; ``fixed`` held DOFs;
+    ``control`` (dof, factor): control opening = factor · u[dof]; ``defl_w`` weights of the load-point
+    displacement (δ = Σ w_i u_i)."""
+    isfix = np.zeros(n_dofs, bool)
+    isfix[lig_dofs] = True
+    isfix[fixed] = True
+    I_dofs = np.nonzero(~isfix)[0]
+    K = K.tocsr()
+    K_II = K[I_dofs][:, I_dofs].tocsc()
+    K_IL = K[I_dofs][:, lig_dofs].toarray()
+    K_LL = K[lig_dofs][:, lig_dofs].toarray()
+    lu = scipy.sparse.linalg.splu(K_II)
+    nL = len(lig_dofs)
+    K_c = K_LL.copy()
+    for j0 in range(0, nL, 64):
+        Xb = lu.solve(np.ascontiguousarray(K_IL[:, j0:j0 + 64]))
+        K_c[:, j0:j0 + 64] -= K_IL.T @ Xb
+    K_c = 0.5 * (K_c + K_c.T)
+    f_I = f[I_dofs]
+    r_F = K_IL.T @ lu.solve(f_I) - f[lig_dofs]
+    pos = np.full(n_dofs, -1)
+    pos[I_dofs] = np.arange(len(I_dofs))
+
+    def functional(q_full):
+        """q·u = c_F F + c_u·u_L for a functional q on all DOFs."""
+        q_L = q_full[lig_dofs]
+        q_I = q_full[I_dofs]
+        if not np.any(q_I):
+            return 0.0, q_L.copy()
+        z = lu.solve(q_I)
+        return float(z @ f_I), q_L - K_IL.T @ z
+
+    qc = np.zeros(n_dofs)
+    qc[control[0]] = control[1]
+    c_F, c_u = functional(qc)
+    d_F, d_u = functional(defl_w)
+    if c_F <= 0.0:
+        raise RuntimeError(f"the control opening does not grow under load (c_F = {c_F!r}); choose a control point "
+                           "off the ligament")
+    info = dict(info)
+    info.update({"n_dofs": int(n_dofs), "n_ligament_nodes": int(nL)})
+    return ElasticBeam(K_c=K_c, r_F=r_F, c_u=c_u, c_F=c_F, d_u=d_u, d_F=d_F, y=np.asarray(ypos), area=area,
+                       n_dofs=int(n_dofs), info=info)
 
 
 def notched_beam_elastic(D: float, a0_over_D: float, span: float, thickness: float, E: float, nu: float, *,
                          mesh_size: typing.Optional[float] = None, load_pad: float = 0.0,
                          support_pad: float = 0.0, overhang: float = 0.0, grading: float = 1.2,
-                         degree: int = 2) -> ElasticBeam:
+                         degree: int = 2, gauge: typing.Optional[float] = None) -> ElasticBeam:
     """Plane-stress FE model of the half notched beam, condensed onto the ligament (dolfinx; N, mm, MPa).
 
     Geometry: half beam 0 ≤ x ≤ S/2 + overhang, 0 ≤ y ≤ D; symmetry plane x = 0, zero-width notch 0 ≤ y < a0
-    on it (traction-free), ligament a0 ≤ y ≤ D (x-DOFs condensed). Load: total F, i.e. F/2 on the half beam,
-    as a uniform pressure over 0 ≤ x ≤ load_pad/2 of the top face (a nodal force at x = 0 if load_pad = 0);
-    support: u_y = 0 on the bottom nodes with |x − S/2| ≤ support_pad/2 (frictionless, rigid; the node at
-    x = S/2 if 0). Deflection = the pad-averaged (work-conjugate) load-point displacement. With point load /
-    support the deflection contains the mesh-dependent local indentation; CMOD does not.
+    on it (traction-free), ligament a0 ≤ y ≤ D (x-DOFs condensed). ``a0_over_D = 0`` is the unnotched beam
+    (modulus of rupture). Load: total F, i.e. F/2 on the half beam, as a uniform pressure over
+    0 ≤ x ≤ load_pad/2 of the top face (a nodal force at x = 0 if load_pad = 0); support: u_y = 0 on the bottom
+    nodes with |x − S/2| ≤ support_pad/2 (frictionless, rigid; the node at x = S/2 if 0). Deflection = the
+    pad-averaged (work-conjugate) load-point displacement; with a point load / support it contains the
+    mesh-dependent local indentation, CMOD does not. Control opening: CMOD = 2 u_x of the mouth (x = 0, y = 0);
+    for the unnotched beam, where the mouth is on the ligament, 2 u_x of the bottom-face point x = ``gauge``
+    (default D/10): the opening of a clip gauge of length 2·gauge across the crack.
 
     Mesh: 9-node quadrilaterals (``degree`` 2), uniform spacing ``mesh_size`` (default (D − a0)/60) along the
     ligament, growing geometrically by ``grading`` away from it (to D/6 at most), grid lines at the pad edges.
     """
-    from mpi4py import MPI
-    import dolfinx.fem
-    import dolfinx.mesh
-    import ufl
-    from csl_fem import compat
-
     D = _positive("D", D)
-    a = _alpha(a0_over_D)
+    a = float(a0_over_D)
+    if not (0.0 <= a < 1.0) or not math.isfinite(a):
+        raise ValueError(f"a0_over_D must lie in [0, 1); got {a0_over_D!r}")
     S = _positive("span", span)
     b = _positive("thickness", thickness)
     E = _positive("E", E)
@@ -359,157 +479,226 @@ def notched_beam_elastic(D: float, a0_over_D: float, span: float, thickness: flo
     load_pad, support_pad, overhang = (_positive("load_pad", load_pad, True),
                                        _positive("support_pad", support_pad, True),
                                        _positive("overhang", overhang, True))
-    if overhang < support_pad / 2:
-        overhang = support_pad / 2  # the support pad must fit on the beam
+    overhang = max(overhang, support_pad / 2)  # the support pad must fit on the beam
     if load_pad / 2 >= S / 2 - support_pad / 2:
         raise ValueError(f"load_pad = {load_pad!r} mm overlaps the support pad on span {S!r} mm")
     if not (1.0 <= float(grading) <= 2.0):
         raise ValueError(f"grading must lie in [1, 2]; got {grading!r}")
     if degree not in (1, 2):
         raise ValueError(f"degree must be 1 or 2; got {degree!r}")
+    g = (D / 10.0 if gauge is None else _positive("gauge", gauge)) if a0 == 0.0 else 0.0
+    if g >= S / 2:
+        raise ValueError(f"gauge = {g!r} mm must be < span/2")
     hmax = max(h, D / 6.0)
     Lx = S / 2 + overhang
-
-    # ---- grid lines: x graded from the symmetry plane, with lines at the pad edges and at S/2
-    xs = _graded(Lx, h, float(grading), hmax)
-    must = [S / 2] + ([load_pad / 2] if load_pad > 0 else []) + \
-        ([S / 2 - support_pad / 2, min(S / 2 + support_pad / 2, Lx)] if support_pad > 0 else [])
-    for xm in must:
-        j = int(np.argmin(np.abs(xs - xm)))
-        if j == 0 or j == len(xs) - 1:
-            if not np.any(np.isclose(xs, xm, rtol=0, atol=1e-9 * D)):
-                xs = np.sort(np.append(xs, xm))
-        else:
-            xs[j] = xm
-    xs = np.unique(np.round(xs, 12))
-    ys_lig = a0 + np.linspace(0.0, h_lig, int(math.ceil(h_lig / h - 1e-9)) + 1)
-    ys_notch = a0 - _graded(a0, ys_lig[1] - ys_lig[0], float(grading), hmax)[::-1]
-    ys = np.unique(np.concatenate([ys_notch, ys_lig]))
-    ys[0], ys[-1] = 0.0, D
-    nx, ny = len(xs) - 1, len(ys) - 1
-
-    mesh = dolfinx.mesh.create_rectangle(MPI.COMM_SELF, [np.array([0.0, 0.0]), np.array([1.0, 1.0])], [nx, ny],
-                                         cell_type=dolfinx.mesh.CellType.quadrilateral)
-    gx = mesh.geometry.x
-    gx[:, 0] = np.interp(gx[:, 0], np.linspace(0.0, 1.0, nx + 1), xs)
-    gx[:, 1] = np.interp(gx[:, 1], np.linspace(0.0, 1.0, ny + 1), ys)
-
-    V = _vector_space(mesh, degree)
-    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
-    lam = E * nu / (1.0 - nu * nu)  # plane stress
-    mu = E / (2.0 * (1.0 + nu))
-
-    def eps(w):
-        return ufl.sym(ufl.grad(w))
-
-    def sig(w):
-        return lam * ufl.tr(eps(w)) * ufl.Identity(2) + 2.0 * mu * eps(w)
-
-    bconst = compat.constant(mesh, b)
-    A = compat.assemble_matrix(compat.form(bconst * ufl.inner(sig(u), eps(v)) * ufl.dx))
-    indptr, indices, data = A.getValuesCSR()
-    K = scipy.sparse.csr_matrix((data, indices, indptr), shape=A.getSize())
-    A.destroy()
-    ndof = K.shape[0]
-    X = V.tabulate_dof_coordinates()[:, :2]
-    nn = X.shape[0]
-    if ndof != 2 * nn:
-        raise RuntimeError(f"unexpected dof layout: {ndof} dofs for {nn} nodes")
     tol = 1e-9 * D
+    lines = [S / 2] + ([load_pad / 2] if load_pad > 0 else []) + ([g] if g > 0 else []) + \
+        ([S / 2 - support_pad / 2, min(S / 2 + support_pad / 2, Lx)] if support_pad > 0 else [])
+    xs = _with_lines(_graded(Lx, h, float(grading), hmax), lines, tol)
+    ys_lig = a0 + np.linspace(0.0, h_lig, int(math.ceil(h_lig / h - 1e-9)) + 1)
+    ys = ys_lig if a0 == 0.0 else \
+        np.unique(np.concatenate([a0 - _graded(a0, ys_lig[1] - ys_lig[0], float(grading), hmax)[::-1], ys_lig]))
+    ys[0], ys[-1] = 0.0, D
+    mesh, V, K, X = _rect_body(xs, ys, E, nu, thickness=b, degree=degree)
+    ndof = K.shape[0]
 
-    # ---- load vector of a total load F = 1 (F/2 = 0.5 on the half beam), pointing −y
-    f = np.zeros(ndof)
+    f = np.zeros(ndof)  # a total load F = 1: 0.5 on the half beam, pointing −y
     top = np.nonzero(np.abs(X[:, 1] - D) < tol)[0]
     if load_pad > 0:
+        import ufl
+        from csl_fem import compat
         xq = ufl.SpatialCoordinate(mesh)
-        q = 0.5 / (load_pad / 2)
+        v = ufl.TestFunction(V)
         ind = ufl.conditional(ufl.And(ufl.gt(xq[1], D - tol), ufl.lt(xq[0], load_pad / 2 + tol)), 1.0, 0.0)
-        vec = compat.assemble_vector(compat.form(-compat.constant(mesh, q) * ind * v[1] * ufl.ds))
+        vec = compat.assemble_vector(compat.form(-compat.constant(mesh, 0.5 / (load_pad / 2)) * ind * v[1] * ufl.ds))
         f[:] = vec.array
         vec.destroy()
     else:
-        i_load = top[np.argmin(X[top, 0])]
-        f[2 * i_load + 1] = -0.5
+        f[2 * top[np.argmin(X[top, 0])] + 1] = -0.5
     if abs(f.sum() + 0.5) > 1e-8:
         raise RuntimeError(f"load vector sums to {f.sum():.6g}, expected -0.5 (half of a unit load)")
-
-    # ---- supports, ligament, mouth
     bot = np.nonzero(np.abs(X[:, 1]) < tol)[0]
     if support_pad > 0:
+        # a rigid rocker plate: u_y = θ (x − S/2) on its nodes, θ free (the DOF of its outermost node)
         sup = bot[np.abs(X[bot, 0] - S / 2) <= support_pad / 2 + tol]
+        arm = X[sup, 0] - S / 2
+        jm = int(np.argmax(np.abs(arm)))
+        master = 2 * sup[jm] + 1
+        Tm = scipy.sparse.identity(ndof, format="lil")
+        for i, n in enumerate(sup):
+            if i != jm:
+                Tm[2 * n + 1, 2 * n + 1] = 0.0
+                Tm[2 * n + 1, master] = arm[i] / arm[jm]
+        Tm = Tm.tocsr()
+        K = (Tm.T @ K @ Tm).tocsr()
+        held = np.array([2 * n + 1 for i, n in enumerate(sup) if i != jm], dtype=np.int64)
     else:
-        sup = bot[[np.argmin(np.abs(X[bot, 0] - S / 2))]]
+        held = 2 * bot[[np.argmin(np.abs(X[bot, 0] - S / 2))]] + 1
     sym = np.nonzero(np.abs(X[:, 0]) < tol)[0]
     lig = sym[X[sym, 1] >= a0 - tol]
     lig = lig[np.argsort(X[lig, 1])]
-    mouth = sym[np.argmin(X[sym, 1])]
     yl = X[lig, 1]
-    # consistent tributary lengths of the ligament nodes: ∫ N_i dy along the edge
-    T = np.zeros(len(lig))
-    if degree == 2:
-        for k in range(0, len(lig) - 1, 2):
-            L = yl[k + 2] - yl[k]
-            T[k] += L / 6.0
-            T[k + 1] += 4.0 * L / 6.0
-            T[k + 2] += L / 6.0
-    else:
-        dy = np.diff(yl)
-        T[:-1] += dy / 2
-        T[1:] += dy / 2
-    if abs(T.sum() - h_lig) > 1e-9 * D:
+    area = b * _edge_weights(yl, degree, radial=False)
+    if abs(area.sum() - b * h_lig) > 1e-9 * b * D:
         raise RuntimeError("tributary lengths of the ligament do not add up to the ligament")
-
-    L_dofs = 2 * lig
-    fixed = np.zeros(ndof, bool)
-    fixed[L_dofs] = True
-    fixed[2 * sup + 1] = True
-    I_dofs = np.nonzero(~fixed)[0]
-    K = K.tocsr()
-    K_II = K[I_dofs][:, I_dofs].tocsc()
-    K_IL = K[I_dofs][:, L_dofs].toarray()
-    K_LL = K[L_dofs][:, L_dofs].toarray()
-    lu = scipy.sparse.linalg.splu(K_II)
-    nL = len(L_dofs)
-    # condensation: X_L = K_II^-1 K_IL (in blocks of columns), y_f = K_II^-1 f_I
-    K_c = K_LL.copy()
-    for j0 in range(0, nL, 64):
-        Xb = lu.solve(np.ascontiguousarray(K_IL[:, j0:j0 + 64]))
-        K_c[:, j0:j0 + 64] -= K_IL.T @ Xb
-    K_c = 0.5 * (K_c + K_c.T)
-    f_I = f[I_dofs]
-    y_f = lu.solve(f_I)
-    r_F = K_IL.T @ y_f - f[L_dofs]
-    pos = np.full(ndof, -1)
-    pos[I_dofs] = np.arange(len(I_dofs))
-    # CMOD = 2 u_x(mouth): functional q·u_I with q = 2 e_mouth,x
-    q = np.zeros(len(I_dofs))
-    q[pos[2 * mouth]] = 2.0
-    z = lu.solve(q)
-    c_F = float(z @ f_I)
-    c_u = -(K_IL.T @ z)
-    # deflection = −(f·u)/(f·1) over the load DOFs (f sums to −0.5): δ = 2 Σ (−f_i) u_i ... sign: f_i < 0
-    qd = np.zeros(len(I_dofs))
-    qd[:] = f_I / (-0.5)  # weights (≥ 0, sum 1) times the displacement component: δ = −Σ w_i u_i
-    zd = lu.solve(-qd)
-    d_F = float(zd @ f_I)
-    d_u = -(K_IL.T @ zd)
-    info = {"D_mm": D, "a0_mm": a0, "span_mm": S, "thickness_mm": b, "E_MPa": E, "nu": nu,
-            "mesh_size_mm": h, "degree": degree, "n_cells": nx * ny, "n_dofs": ndof, "n_ligament_nodes": nL,
+    ctrl = bot[np.argmin(np.abs(X[bot, 0] - g))]
+    info = {"specimen": "notched_beam", "D_mm": D, "a0_mm": a0, "span_mm": S, "thickness_mm": b, "E_MPa": E,
+            "nu": nu, "mesh_size_mm": h, "degree": degree, "n_cells": (len(xs) - 1) * (len(ys) - 1),
             "load_pad_mm": load_pad, "support_pad_mm": support_pad, "overhang_mm": overhang,
-            "grading": float(grading)}
-    return ElasticBeam(K_c=K_c, r_F=r_F, c_u=c_u, c_F=c_F, d_u=d_u, d_F=d_F, y=yl, T=T, n_dofs=ndof, info=info)
+            "grading": float(grading), "gauge_mm": g, "plane": "stress"}
+    return _condense(K, ndof, 2 * lig, area, yl, f, held, (2 * ctrl, 2.0), f / 0.5, info)
 
 
-def _solve_state(beam: ElasticBeam, law: SofteningLaw, b: float, cmod: float, u: np.ndarray, F: float,
+def tension_specimen_elastic(width: float, height: float, notch_depth: float, E: float, nu: float, *,
+                             kind: str = "axisymmetric", thickness: float = 1.0,
+                             mesh_size: typing.Optional[float] = None, grading: float = 1.2,
+                             degree: int = 2, gauge: typing.Optional[float] = None) -> ElasticBeam:
+    """Direct-tension specimen with a crack plane at mid-height, between glued rigid platens (N, mm, MPa).
+
+    ``kind="axisymmetric"``: a cylinder of diameter ``width`` with a circumferential notch of depth
+    ``notch_depth`` (zero width) at mid-height; ``kind="plane"``: a prism of width ``width`` and ``thickness``
+    with two opposite edge notches (plane stress, 2-D). Quarter model 0 ≤ x ≤ width/2 (x = 0 the axis or the
+    centre line, u_x = 0), 0 ≤ z ≤ height/2; the ligament 0 ≤ x ≤ width/2 − notch_depth on z = 0 (u_z
+    condensed), the notch beyond it traction-free; the top z = height/2 glued to a rigid platen (u_x = 0,
+    u_z = δ the same for all its nodes: one master DOF carrying the total force F). Load-point displacement =
+    δ (half the platen separation); control opening = 2 u_z at the notch mouth (x = width/2, z = 0), or, for
+    ``notch_depth = 0``, at the side face x = width/2, z = ``gauge`` (default width/20). F is the total force
+    of the whole specimen in both kinds (``info["net_area_mm2"]`` the whole net section).
+    """
+    W = _positive("width", width)
+    H = _positive("height", height)
+    a = _positive("notch_depth", notch_depth, allow_zero=True)
+    if a >= W / 2:
+        raise ValueError(f"notch_depth = {notch_depth!r} mm must be < width/2 = {W / 2:g} mm")
+    if kind not in ("axisymmetric", "plane"):
+        raise ValueError(f"kind = {kind!r} is invalid: use 'axisymmetric' or 'plane'")
+    b = _positive("thickness", thickness)
+    E = _positive("E", E)
+    nu = float(nu)
+    if not (-1.0 < nu < 0.5):
+        raise ValueError(f"nu must lie in (-1, 0.5); got {nu!r}")
+    h_lig = W / 2 - a
+    h = float(mesh_size) if mesh_size is not None else h_lig / 60.0
+    _positive("mesh_size", h)
+    if h > h_lig / 4:
+        raise ValueError(f"mesh_size must be <= ligament/4 = {h_lig / 4:g} mm; got {h!r}")
+    g = (W / 20.0 if gauge is None else _positive("gauge", gauge)) if a == 0.0 else 0.0
+    tol = 1e-9 * W
+    xs_lig = np.linspace(0.0, h_lig, int(math.ceil(h_lig / h - 1e-9)) + 1)
+    xs = xs_lig if a == 0.0 else np.unique(np.concatenate(
+        [xs_lig, h_lig + _graded(a, xs_lig[1] - xs_lig[0], float(grading), max(h, W / 12))]))
+    xs[-1] = W / 2
+    zs = _with_lines(_graded(H / 2, h, float(grading), max(h, W / 6)), [g] if g > 0 else [], tol)
+    mesh, V, K, X = _rect_body(xs, zs, E, nu, weight="axisymmetric" if kind == "axisymmetric" else "plane_stress",
+                               thickness=b, degree=degree)
+    ndof = K.shape[0]
+    topn = np.nonzero(np.abs(X[:, 1] - H / 2) < tol)[0]
+    axis = np.nonzero(np.abs(X[:, 0]) < tol)[0]
+    base = np.nonzero(np.abs(X[:, 1]) < tol)[0]
+    lig = base[X[base, 0] <= h_lig + tol]
+    lig = lig[np.argsort(X[lig, 0])]
+    xl = X[lig, 0]
+    area = _edge_weights(xl, degree, radial=(kind == "axisymmetric")) * (1.0 if kind == "axisymmetric" else b)
+    exact = math.pi * h_lig ** 2 if kind == "axisymmetric" else 2 * b * h_lig  # the whole net section
+    if abs(area.sum() / (exact if kind == "axisymmetric" else exact / 2) - 1) > 1e-9:
+        raise RuntimeError("tributary areas of the ligament do not add up to the ligament")
+    # rigid platen: the top nodes' u_z become one master DOF (the first of them); their u_x are held
+    master = 2 * topn[0] + 1
+    T = scipy.sparse.identity(ndof, format="lil")
+    for n in topn[1:]:
+        T[2 * n + 1, 2 * n + 1] = 0.0
+        T[2 * n + 1, master] = 1.0
+    T = T.tocsr()
+    K = (T.T @ K @ T).tocsr()
+    slaves = np.array([2 * n + 1 for n in topn[1:]], dtype=np.int64)
+    fixed = np.unique(np.concatenate([2 * topn, 2 * axis, slaves]))
+    f = np.zeros(ndof)
+    f[master] = 1.0 if kind == "axisymmetric" else 0.5  # F is the total force (the plane model is half of it)
+    side = np.nonzero(np.abs(X[:, 0] - W / 2) < tol)[0]
+    ctrl = side[np.argmin(np.abs(X[side, 1] - g))]
+    dw = np.zeros(ndof)
+    dw[master] = 1.0
+    info = {"specimen": f"tension_{kind}", "width_mm": W, "height_mm": H, "notch_depth_mm": a, "thickness_mm": b,
+            "E_MPa": E, "nu": nu, "mesh_size_mm": h, "degree": degree, "gauge_mm": g,
+            "net_area_mm2": exact, "n_cells": (len(xs) - 1) * (len(zs) - 1)}
+    return _condense(K, ndof, 2 * lig + 1, area, xl, f, fixed, (2 * ctrl + 1, 2.0), dw, info)
+
+
+def splitting_disc_elastic(diameter: float, length: float, strip: float, E: float, nu: float, *,
+                           mesh_size: typing.Optional[float] = None, grading: float = 1.15,
+                           degree: int = 2) -> ElasticBeam:
+    """Brazilian splitting disc (plane stress, thickness ``length``) with a cohesive crack on the loaded
+    diameter (N, mm, MPa).
+
+    Quarter disc x, y ≥ 0 (a structured grid on the unit square mapped by the elliptic square-to-disc map);
+    the crack on x = 0 (the ligament 0 ≤ y ≤ R, u_x condensed), y = 0 a symmetry line (u_y = 0). Load: total
+    F on a strip of width ``strip`` at the top, spread uniformly over the strip's horizontal projection,
+    vertical. Load-point displacement: the load-weighted u_y of the strip; control opening: the increase of
+    the horizontal diameter, 2 u_x(R, 0) (a transverse-deformation control).
+    """
+    Dd = _positive("diameter", diameter)
+    Lt = _positive("length", length)
+    s = _positive("strip", strip)
+    if s >= Dd / 2:
+        raise ValueError(f"strip = {strip!r} mm must be < diameter/2")
+    E = _positive("E", E)
+    nu = float(nu)
+    R = Dd / 2
+    h = float(mesh_size) if mesh_size is not None else R / 60.0
+    _positive("mesh_size", h)
+    if h > R / 4:
+        raise ValueError(f"mesh_size must be <= R/4 = {R / 4:g} mm; got {h!r}")
+    us = s / 2 / (R / math.sqrt(2.0))  # the strip edge x = s/2 on the top edge v = 1 (x = u R/√2)
+    xs = _with_lines(_graded(1.0, h / R, float(grading), 1.0 / 8), [us], 1e-12)
+    ys = np.linspace(0.0, 1.0, int(math.ceil(R / h)) + 1)
+
+    def mapping(u, v):
+        return R * u * np.sqrt(1.0 - 0.5 * v * v), R * v * np.sqrt(1.0 - 0.5 * u * u)
+
+    mesh, V, K, X = _rect_body(xs, ys, E, nu, thickness=Lt, degree=degree, mapping=mapping)
+    ndof = K.shape[0]
+    tol = 1e-9 * R
+    import ufl
+    from csl_fem import compat
+    xq = ufl.SpatialCoordinate(mesh)
+    nrm = ufl.FacetNormal(mesh)
+    vt = ufl.TestFunction(V)
+    rr = ufl.sqrt(xq[0] ** 2 + xq[1] ** 2)
+    ind = ufl.conditional(ufl.And(ufl.gt(rr, 0.99 * R), ufl.lt(xq[0], s / 2 + tol)), 1.0, 0.0)
+    # −(F/2)/(s/2) per unit horizontal projection: traction −(F/s) |n_y| e_y, F = 1 (the quarter carries F/2)
+    L = -compat.constant(mesh, 1.0 / s) * abs(nrm[1]) * ind * vt[1] * compat.constant(mesh, Lt) * ufl.ds
+    vec = compat.assemble_vector(compat.form(L))
+    f = vec.array.copy() / Lt
+    vec.destroy()
+    if not -f.sum() > 0.4:
+        raise RuntimeError(f"splitting disc: the strip load sums to {-f.sum():.4g}, expected about 0.5")
+    f *= 0.5 / -f.sum()  # the chordal arc: exactly F/2 = 0.5 on the quarter
+    base = np.nonzero(np.abs(X[:, 1]) < tol)[0]
+    sym = np.nonzero(np.abs(X[:, 0]) < tol)[0]
+    lig = sym[np.argsort(X[sym, 1])]
+    yl = X[lig, 1]
+    area = Lt * _edge_weights(yl, degree, radial=False)
+    if abs(area.sum() / (Lt * R) - 1) > 1e-9:
+        raise RuntimeError("tributary lengths of the ligament do not add up to the radius")
+    ctrl = base[np.argmax(X[base, 0])]
+    info = {"specimen": "splitting_disc", "diameter_mm": Dd, "length_mm": Lt, "strip_mm": s, "E_MPa": E, "nu": nu,
+            "mesh_size_mm": h, "degree": degree, "n_cells": (len(xs) - 1) * (len(ys) - 1), "plane": "stress"}
+    return _condense(K, ndof, 2 * lig, area, yl, f, 2 * base + 1, (2 * ctrl, 2.0), f / 0.5, info)
+
+
+def _solve_state(beam: ElasticBeam, law: SofteningLaw, cmod: float, u: np.ndarray, F: float,
                  open_: np.ndarray, wmax: np.ndarray, k_contact: float, tol: float, max_iter: int = 80):
-    """Newton on (u_open, F) at prescribed CMOD; returns (u, F, converged, iterations)."""
+    """Newton on (u_open, F) at prescribed control opening; returns (u, F, converged, iterations)."""
     O = np.nonzero(open_)[0]
     n = len(O)
+    if n == 0:
+        return u, cmod / beam.c_F, True, 0
     K_OO = beam.K_c[np.ix_(O, O)]
     rF = beam.r_F[O]
     cu = beam.c_u[O]
-    TO = beam.T[O]
+    AO = beam.area[O]
     wm = wmax[O]
+    scale_c = float(np.abs(np.diag(beam.K_c)).mean())
     z = np.concatenate([u[O], [F]])
 
     def resid(z):
@@ -519,25 +708,22 @@ def _solve_state(beam: ElasticBeam, law: SofteningLaw, b: float, cmod: float, u:
         env, tan_env = law._stress_tangent(np.maximum(wp, wm))
         # secant unloading below the largest opening reached, contact for w < 0
         unl = (wp < wm) & (wm > 0)
-        sig = np.where(unl, env * wp / np.where(wm > 0, wm, 1.0), env)
-        tan = np.where(unl, env / np.where(wm > 0, wm, 1.0), tan_env)
+        wmd = np.where(wm > 0, wm, 1.0)
+        sig = np.where(unl, env * wp / wmd, env)
+        tan = np.where(unl, env / wmd, tan_env)
         neg = w < 0
         sig = np.where(neg, k_contact * w, sig)
         tan = np.where(neg, k_contact, tan)
-        Pn = b * TO * sig
         g = np.empty(n + 1)
-        g[:n] = K_OO @ uo + rF * z[n] + Pn
+        g[:n] = K_OO @ uo + rF * z[n] + AO * sig
         g[n] = (beam.c_F * z[n] + cu @ uo - cmod) * scale_c
         return g, tan
 
-    scale_c = float(np.abs(np.diag(beam.K_c)).mean()) if n else 1.0
-    if n == 0:
-        return u, cmod / beam.c_F, True, 0
     g, tan = resid(z)
     for it in range(1, max_iter + 1):
         J = np.zeros((n + 1, n + 1))
         J[:n, :n] = K_OO
-        J[np.arange(n), np.arange(n)] += b * TO * tan * 2.0
+        J[np.arange(n), np.arange(n)] += AO * tan * 2.0
         J[:n, n] = rF
         J[n, :n] = cu * scale_c
         J[n, n] = beam.c_F * scale_c
@@ -563,52 +749,37 @@ def _solve_state(beam: ElasticBeam, law: SofteningLaw, b: float, cmod: float, u:
     return uu, float(z[n]), False, max_iter
 
 
-def notched_beam_curve(D: float, a0_over_D: float, span: float, thickness: float, E: float, nu: float,
-                       law: SofteningLaw, *, mesh_size: typing.Optional[float] = None, n_steps: int = 200,
-                       max_cmod: typing.Optional[float] = None, load_pad: float = 0.0, support_pad: float = 0.0,
-                       overhang: float = 0.0, beam: typing.Optional[ElasticBeam] = None) -> CohesiveCurve:
-    """Load–CMOD–deflection curve of a notched three-point-bending beam with a Hillerborg cohesive crack.
+def cohesive_curve(body: ElasticBeam, law: SofteningLaw, *, n_steps: int = 200,
+                   max_cmod: typing.Optional[float] = None) -> CohesiveCurve:
+    """Quasi-static response of a condensed body (:func:`notched_beam_elastic`, :func:`tension_specimen_elastic`,
+    :func:`splitting_disc_elastic`) with the cohesive ``law`` on its ligament, under control of its opening
+    (N, mm, MPa).
 
-    Args (N, mm, MPa): D depth, a0_over_D relative notch depth, span S, thickness b, E, nu (plane stress),
-    law the cohesive σ(w); mesh_size the element size along the ligament (default (D − a0)/60);
-    n_steps CMOD increments, spaced quadratically (fine early) up to max_cmod (default 1.5 w_c + the elastic
-    CMOD at the plastic-limit load); load_pad/support_pad/overhang see :func:`notched_beam_elastic`;
-    ``beam`` a precomputed :func:`notched_beam_elastic` of the same geometry (reused, e.g. for several laws).
-
-    Returns a :class:`CohesiveCurve` (``peak()`` → (F_max, CMOD at F_max)); the first point is the origin.
-    Raises RuntimeError (naming the CMOD) if Newton does not converge.
+    ``n_steps`` control increments, spaced quadratically (fine early) up to ``max_cmod`` (default 1.5 w_c +
+    the elastic opening at the load that puts f_t on the whole ligament). At each step: Newton on the open
+    nodes' openings and F; then the closed node whose tensile reaction exceeds f_t·area the most opens and the
+    step is solved again, until none does. Raises RuntimeError (naming the opening) if Newton fails.
     """
     if not isinstance(law, SofteningLaw):
         raise TypeError(f"law must be a SofteningLaw; got {type(law).__name__}")
-    b = _positive("thickness", thickness)
     n_steps = int(n_steps)
     if n_steps < 5:
         raise ValueError(f"n_steps must be >= 5; got {n_steps!r}")
-    if beam is None:
-        beam = notched_beam_elastic(D, a0_over_D, span, thickness, E, nu, mesh_size=mesh_size,
-                                    load_pad=load_pad, support_pad=support_pad, overhang=overhang)
-    else:
-        same = (abs(beam.info["D_mm"] - float(D)) < 1e-12 * D and abs(beam.info["span_mm"] - float(span)) < 1e-9
-                and abs(beam.info["a0_mm"] - float(a0_over_D) * float(D)) < 1e-9 * D
-                and beam.info["thickness_mm"] == b and beam.info["E_MPa"] == float(E))
-        if not same:
-            raise ValueError("beam: the precomputed ElasticBeam was built for another geometry or E: "
-                             f"{beam.info}")
-    F_pl = plastic_limit_load(D, a0_over_D, span, b, law.f_t)
     if max_cmod is None:
-        max_cmod = 1.5 * law.w_c + beam.c_F * F_pl
+        max_cmod = 1.5 * law.w_c + body.c_F * law.f_t * float(body.area.sum())
     max_cmod = _positive("max_cmod", max_cmod)
     cmods = max_cmod * (np.arange(1, n_steps + 1) / n_steps) ** 2
-    n = len(beam.y)
+    n = len(body.y)
     u = np.zeros(n)
     F = 0.0
     open_ = np.zeros(n, bool)
     wmax = np.zeros(n)
-    h_e = float(beam.info["mesh_size_mm"])
-    k_contact = 1e3 * float(E) / h_e
-    Fs = law.f_t * b * h_e
+    h_e = float(body.info["mesh_size_mm"])
+    E = float(body.info["E_MPa"])
+    k_contact = 1e3 * E / h_e
+    Fs = law.f_t * float(np.median(body.area))
     tol = 1e-10 * Fs * math.sqrt(n + 1)
-    out_c, out_F, out_d, out_a, out_wc, out_ue = [0.0], [0.0], [0.0], [0.0], [0.0], [0.0]
+    out = [(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]
     wk, sk = np.asarray(law.w), np.asarray(law.sigma)
     Phi_k = np.concatenate([[0.0], np.cumsum(0.5 * (sk[1:] + sk[:-1]) * np.diff(wk))])
 
@@ -617,46 +788,73 @@ def notched_beam_curve(D: float, a0_over_D: float, span: float, thickness: float
         j = np.clip(np.searchsorted(wk, w, side="right") - 1, 0, len(wk) - 1)
         return np.where(w >= wk[-1], Phi_k[-1], Phi_k[j] + 0.5 * (sk[j] + sig) * (w - wk[j]))
 
-    a0 = beam.info["a0_mm"]
+    y0 = float(body.y[0])
     total_iter = 0
     for c in cmods:
         for _ in range(n + 1):
-            u, F, ok, it = _solve_state(beam, law, b, c, u, F, open_, wmax, k_contact, tol)
+            u, F, ok, it = _solve_state(body, law, c, u, F, open_, wmax, k_contact, tol)
             total_iter += it
             if not ok:
-                raise RuntimeError(f"cohesive Newton did not converge at CMOD = {c:.6g} mm "
+                raise RuntimeError(f"cohesive Newton did not converge at control opening {c:.6g} mm "
                                    f"({int(open_.sum())} open nodes); try a smaller mesh_size or more n_steps")
-            R = beam.K_c @ u + beam.r_F * F
-            t = -R / (b * beam.T)  # tensile traction the bond carries [MPa]
+            R = body.K_c @ u + body.r_F * F
+            t = -R / body.area  # tensile traction the bond carries [MPa]
             ratio = np.where(open_, -np.inf, t / law.f_t)
             j = int(np.argmax(ratio))
             if ratio[j] <= 1.0 + 1e-9:
                 break
             open_[j] = True
         else:  # pragma: no cover - cannot open more nodes than exist
-            raise RuntimeError(f"active set did not settle at CMOD = {c:.6g} mm")
+            raise RuntimeError(f"active set did not settle at control opening {c:.6g} mm")
         wmax = np.maximum(wmax, 2.0 * np.maximum(u, 0.0))
         w = 2.0 * u
         env = law.stress(wmax)
-        sig = np.where(w < 0, k_contact * w, np.where(wmax > 0, env * np.maximum(w, 0) / np.where(wmax > 0, wmax, 1), 0))
-        sig = np.where(open_ & (w >= wmax) & (w >= 0), law.stress(np.maximum(w, 0)), sig)
+        sig = np.where(wmax > 0, env * np.maximum(w, 0.0) / np.where(wmax > 0, wmax, 1.0), 0.0)
+        sig = np.where(open_ & (w >= wmax) & (w >= 0), law.stress(np.maximum(w, 0.0)), sig)
+        sig = np.where(w < 0, k_contact * w, sig)
         sig = np.where(open_, sig, 0.0)
-        crack_e = np.where(w < 0, 0.5 * k_contact * w * w, 0.5 * sig * np.maximum(w, 0))
-        work_c = float(np.sum(b * beam.T * (Phi(wmax) - 0.5 * env * wmax + crack_e)))
-        defl = beam.d_F * F + beam.d_u @ u
-        out_c.append(c)
-        out_F.append(F)
-        out_d.append(defl)
-        out_wc.append(work_c)
-        out_ue.append(0.5 * (F * defl - float(np.sum(b * beam.T * sig * w))))
-        out_a.append(float(beam.y[open_].max() - a0) if open_.any() else 0.0)
-    info = dict(beam.info)
+        crack_e = np.where(w < 0, 0.5 * k_contact * w * w, 0.5 * sig * np.maximum(w, 0.0))
+        work_c = float(np.sum(body.area * (Phi(wmax) - 0.5 * env * wmax + crack_e)))
+        defl = body.d_F * F + body.d_u @ u
+        crack = float(np.abs(body.y[open_] - y0).max()) if open_.any() else 0.0
+        out.append((c, F, defl, crack, work_c, 0.5 * (F * defl - float(np.sum(body.area * sig * w)))))
+    arr = np.asarray(out)
+    info = dict(body.info)
     info.update({"law": law.name, "f_t_MPa": law.f_t, "G_F_N_per_mm": law.G_F, "w_c_mm": law.w_c,
                  "l_ch_mm": law.characteristic_length(E), "n_steps": n_steps, "max_cmod_mm": max_cmod,
                  "newton_iterations": total_iter})
-    return CohesiveCurve(cmod=np.asarray(out_c), F=np.asarray(out_F), deflection=np.asarray(out_d),
-                         crack_length=np.asarray(out_a), model="fe", info=info,
-                         cohesive_work=np.asarray(out_wc), elastic_energy=np.asarray(out_ue))
+    return CohesiveCurve(cmod=arr[:, 0], F=arr[:, 1], deflection=arr[:, 2], crack_length=arr[:, 3], model="fe",
+                         info=info, cohesive_work=arr[:, 4], elastic_energy=arr[:, 5])
+
+
+def notched_beam_curve(D: float, a0_over_D: float, span: float, thickness: float, E: float, nu: float,
+                       law: SofteningLaw, *, mesh_size: typing.Optional[float] = None, n_steps: int = 200,
+                       max_cmod: typing.Optional[float] = None, load_pad: float = 0.0, support_pad: float = 0.0,
+                       overhang: float = 0.0, beam: typing.Optional[ElasticBeam] = None) -> CohesiveCurve:
+    """Load–CMOD–deflection curve of a notched three-point-bending beam with a Hillerborg cohesive crack.
+
+    Args (N, mm, MPa): D depth, a0_over_D relative notch depth (0: unnotched, CMOD is then a clip-gauge
+    opening, see :func:`notched_beam_elastic`), span S, thickness b, E, nu (plane stress), law the cohesive
+    σ(w); mesh_size the element size along the ligament (default (D − a0)/60); n_steps CMOD increments
+    up to max_cmod (see :func:`cohesive_curve`); load_pad/support_pad/overhang see :func:`notched_beam_elastic`;
+    ``beam`` a precomputed :func:`notched_beam_elastic` of the same geometry (reused, e.g. for several laws).
+
+    Returns a :class:`CohesiveCurve` (``peak()`` → (F_max, CMOD at F_max)); the first point is the origin.
+    """
+    if not isinstance(law, SofteningLaw):
+        raise TypeError(f"law must be a SofteningLaw; got {type(law).__name__}")
+    b = _positive("thickness", thickness)
+    if beam is None:
+        beam = notched_beam_elastic(D, a0_over_D, span, thickness, E, nu, mesh_size=mesh_size,
+                                    load_pad=load_pad, support_pad=support_pad, overhang=overhang)
+    else:
+        inf = beam.info
+        same = (inf.get("specimen") == "notched_beam" and abs(inf["D_mm"] - float(D)) < 1e-12 * D
+                and abs(inf["span_mm"] - float(span)) < 1e-9 and abs(inf["a0_mm"] - float(a0_over_D) * D) < 1e-9 * D
+                and inf["thickness_mm"] == b and inf["E_MPa"] == float(E))
+        if not same:
+            raise ValueError(f"beam: the precomputed ElasticBeam was built for another geometry or E: {inf}")
+    return cohesive_curve(beam, law, n_steps=n_steps, max_cmod=max_cmod)
 
 
 # ================================================================================================ hinge

@@ -1,0 +1,333 @@
+#!/usr/bin/env python
+"""The tensile strength of the CSL lattice, test by test, beside an independent cohesive-crack prediction.
+
+Units: N, mm, s, tonne (stress MPa, G_F N/mm; the JSONs also give N/m where named so).
+
+Section 6 parameters (``CSLMaterial()``) and mix, seeds 1 2 3; every lattice run is one explicit simulation
+under platen displacement control (csl_fem.solver.explicit), stopped after the peak once the force has dropped
+below ``--stop-fraction`` of it (the notched cylinder runs on to 2 % — its σ(w) feeds the cohesive reference):
+
+=================  =====================================================================================
+prism_glued        prism 100 × 100 × 200 mm (z), glued rigid platens, rotation locked: f_t = F/100²
+                   (the set-up of problems/calibration.py --test tension, today's f_t)
+prism_rotating     same, both platens free to rotate (eqs. 16–17), lateral DOFs glued
+prism_notched      same prism with two opposite notches 10 mm deep × 3 mm wide at mid-length (faces x0, x1,
+                   through y): net-section stress F/(80 × 100)
+cylinder_notched   Ø100 × 200 mm, circumferential notch 10 × 3 mm at mid-height, glued platens (calibration.py
+                   --test fracture): net-section stress F/(π 40²); its σ(w) = (F/A_net, δ − F/K₀), K₀ the
+                   initial platen stiffness, w shifted to 0 at the peak
+splitting          Brazilian disc Ø100 × 50 mm (axis z), load along y through rigid glued strips 15 mm wide
+                   (|x| ≤ 7.5 mm of the lateral surface, top moving, bottom held): f_sp = 2F/(π D L)
+mor                unnotched beam 150 × 50 × 50 mm (x; thickness y; depth z), three-point bending, span 125 mm,
+                   supports: rigid platens glued to bottom strips 15 mm wide, free to rotate (rockers; the left
+                   one's lateral DOFs held, the right one's free), load: a rigid platen on a top strip 15 mm wide
+                   at mid-span (rotation and lateral DOFs free): f_r = 3FS/(2bD²)
+=================  =====================================================================================
+
+Cohesive predictions (csl_fem.reference.cohesive, dolfinx): a Hillerborg crack on each test's symmetry plane
+with the lattice's own σ(w) from the notched cylinder (law "lattice": as measured, σ(0) = the cylinder's net
+peak stress; law "lattice@f_t": the same shape and G_F rescaled to σ(0) = the glued prism's f_t). See
+docs/cohesive_reference.md for the models of each test.
+
+Usage (from the repository root)::
+
+    NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/strength_table.py --smoke
+    NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/strength_table.py --tests prism_glued --seeds 1 2 3
+    .venv/bin/python benchmarks/strength_table.py --table          # cohesive predictions + table from the runs
+
+Every run writes ``benchmarks/results/strength_table_runs/<test>_seed<k>.json`` (``..._smoke`` with --smoke);
+``--table`` reads them and writes ``benchmarks/results/strength_table.json`` and a Markdown table on stdout.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import math
+import os
+import platform
+import subprocess
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+RUNS = os.path.join(HERE, "results", "strength_table_runs")
+TESTS = ("prism_glued", "prism_rotating", "prism_notched", "cylinder_notched", "splitting", "mor")
+
+#: full-size specimens (mm) and platen speeds (mm/s)
+FULL = {
+    "prism_glued": dict(size=(100.0, 100.0, 200.0), rate=4.0, d_max=0.035),
+    "prism_rotating": dict(size=(100.0, 100.0, 200.0), rate=4.0, d_max=0.035),
+    "prism_notched": dict(size=(100.0, 100.0, 200.0), notch_depth=10.0, notch_width=3.0, rate=4.0, d_max=0.035),
+    "cylinder_notched": dict(diameter=100.0, height=200.0, notch_depth=10.0, notch_width=3.0, rate=8.0,
+                             d_slow=0.04, tail_factor=4.0, d_max=0.30),
+    "splitting": dict(diameter=100.0, length=50.0, strip=15.0, rate=4.0, d_max=0.08),
+    "mor": dict(length=150.0, thickness=50.0, depth=50.0, span=125.0, strip=15.0, rate=4.0, d_max=0.08),
+}
+#: --smoke: small specimens, fast rates (seconds per test; the numbers mean nothing)
+SMOKE = {
+    "prism_glued": dict(size=(30.0, 30.0, 45.0), rate=20.0, d_max=0.012),
+    "prism_rotating": dict(size=(30.0, 30.0, 45.0), rate=20.0, d_max=0.012),
+    "prism_notched": dict(size=(30.0, 30.0, 45.0), notch_depth=5.0, notch_width=3.0, rate=20.0, d_max=0.012),
+    "cylinder_notched": dict(diameter=30.0, height=45.0, notch_depth=5.0, notch_width=3.0, rate=20.0,
+                             d_slow=0.01, tail_factor=2.0, d_max=0.03),
+    "splitting": dict(diameter=40.0, length=20.0, strip=10.0, rate=20.0, d_max=0.03),
+    "mor": dict(length=100.0, thickness=40.0, depth=40.0, span=80.0, strip=16.0, rate=20.0, d_max=0.03),
+}
+RAMP_TRANSITS = 5.0
+
+
+# ================================================================================================ lattice runs
+def _history(levels, transit, ramp_transits=RAMP_TRANSITS, knots=8):
+    """δ(t) of a platen whose speed goes 0 → v₁ → v₂ … by half-cosine ramps of ``ramp_transits`` transits
+    (levels: [(v, d_until), …], mm/s and mm); returns (PiecewiseLinear, t_end), continued 10 % past t_end."""
+    from csl_fem.solver.loading import PiecewiseLinear
+    T_r = ramp_transits * transit
+    ts, ds, vp = [0.0], [0.0], 0.0
+    for v, d_until in levels:
+        t0, d0 = ts[-1], ds[-1]
+        for k in range(1, knots * int(math.ceil(ramp_transits)) + 1):
+            tau = T_r * k / (knots * int(math.ceil(ramp_transits)))
+            ts.append(t0 + tau)
+            ds.append(d0 + vp * tau + 0.5 * (v - vp) * (tau - T_r / math.pi * math.sin(math.pi * tau / T_r)))
+        ts.append(ts[-1] + (d_until - ds[-1]) / v)
+        ds.append(float(d_until))
+        vp = v
+    t_end = ts[-1]
+    ts.append(1.1 * t_end)
+    ds.append(ds[-1] + vp * 0.1 * t_end)
+    return PiecewiseLinear(tuple(ts), tuple(ds)), t_end
+
+
+def _strip(meso, face_nodes, axis, center, half_width):
+    """Nodes of ``face_nodes`` with |x_axis − center| ≤ half_width."""
+    x = meso.x[face_nodes]
+    sel = face_nodes[np.abs(x[:, axis] - center) <= half_width]
+    if len(sel) < 2:
+        raise ValueError(f"strip at x[{axis}] = {center:g} ± {half_width:g} mm holds only {len(sel)} nodes")
+    return sel
+
+
+def _stopper(key, frac, sign=1.0):
+    """stop_when: once |F| has fallen below ``frac`` of its running maximum after a peak."""
+    state = {"max": 0.0}
+
+    def stop(row):
+        f = sign * float(row[key])
+        if f > state["max"]:
+            state["max"] = f
+        elif state["max"] > 0 and f < frac * state["max"]:
+            return f"post-peak drop to {frac:g} of the peak"
+        return None
+    return stop
+
+
+def run_one(test, seed, cfg, stop_fraction=0.6):
+    """One lattice simulation; returns a dict (strength, peak, curve, run data)."""
+    from csl_fem.geometry.mesostructure import GenerationOptions, generate
+    from csl_fem.geometry.shapes import Box, Cylinder, Notch, NotchedCylinder, NotchedPrism
+    from csl_fem.lattice.material import CSLMaterial
+    from csl_fem.lattice.model import build_model
+    from csl_fem.solver.bcs import Platen
+    from csl_fem.solver.explicit import ExplicitSolver
+
+    mat = CSLMaterial()
+    c = math.sqrt(mat.E_m / mat.density)
+    t0 = time.perf_counter()
+    frac = stop_fraction
+    if test.startswith("prism"):
+        Lx, Ly, Lz = cfg["size"]
+        if test == "prism_notched":
+            a, w = cfg["notch_depth"], cfg["notch_width"]
+            shape = NotchedPrism((Lx, Ly, Lz), [Notch("x0", a, Lz / 2, w, along="z"),
+                                                Notch("x1", a, Lz / 2, w, along="z")])
+            area = (Lx - 2 * a) * Ly
+        else:
+            shape = Box((Lx, Ly, Lz))
+            area = Lx * Ly
+        meso = generate(shape, options=GenerationOptions(seed=int(seed)))
+        bot, top, axis, L = meso.nodes_on("z0"), meso.nodes_on("z1"), 2, Lz
+        rot = "free" if test == "prism_rotating" else "locked"
+        levels = [(cfg["rate"], cfg["d_max"])]
+        sign, factor = 1.0, 1.0 / area
+    elif test == "cylinder_notched":
+        shape = NotchedCylinder(cfg["diameter"], cfg["height"], cfg["notch_depth"], cfg["notch_width"])
+        meso = generate(shape, options=GenerationOptions(seed=int(seed)))
+        bot, top, axis, L = meso.nodes_on("bottom"), meso.nodes_on("top"), 2, cfg["height"]
+        rot = "locked"
+        levels = [(cfg["rate"], cfg["d_slow"]), (cfg["rate"] * cfg["tail_factor"], cfg["d_max"])]
+        area = math.pi * (cfg["diameter"] / 2 - cfg["notch_depth"]) ** 2
+        sign, factor = 1.0, 1.0 / area
+        frac = 0.02
+    elif test == "splitting":
+        Dd, Lt, s = cfg["diameter"], cfg["length"], cfg["strip"]
+        meso = generate(Cylinder(Dd, Lt), options=GenerationOptions(seed=int(seed)))
+        lat = meso.nodes_on("lateral")
+        y = meso.x[lat, 1]
+        top = _strip(meso, lat[y > 0], 0, 0.0, s / 2)
+        bot = _strip(meso, lat[y < 0], 0, 0.0, s / 2)
+        axis, L, rot = 1, Dd, "locked"
+        levels = [(-cfg["rate"], -cfg["d_max"])]
+        sign, factor = -1.0, 2.0 / (math.pi * Dd * Lt)
+        area = None
+    elif test == "mor":
+        Lb, b, Dd, S, s = cfg["length"], cfg["thickness"], cfg["depth"], cfg["span"], cfg["strip"]
+        meso = generate(Box((Lb, b, Dd)), options=GenerationOptions(seed=int(seed)))
+        z0, z1 = meso.nodes_on("z0"), meso.nodes_on("z1")
+        left = _strip(meso, z0, 0, Lb / 2 - S / 2, s / 2)
+        right = _strip(meso, z0, 0, Lb / 2 + S / 2, s / 2)
+        top = _strip(meso, z1, 0, Lb / 2, s / 2)
+        bot = None
+        axis, L, rot = 2, Lb, "free"
+        levels = [(-cfg["rate"], -cfg["d_max"])]
+        sign, factor = -1.0, 3.0 * S / (2.0 * b * Dd * Dd)
+        area = None
+    else:
+        raise ValueError(f"test '{test}' is unknown: use one of {TESTS}")
+    model = build_model(meso, mat)
+    transit = L / c
+    hist, t_end = _history(levels, transit)
+    if test == "mor":
+        # rocker supports: rigid platens free to rotate (a glued strip held in u_z would clamp the beam's ends),
+        # the left one pinned (lateral DOFs glued), the right one a roller (lateral DOFs free)
+        bcs = [Platen.displacement(left, axis, 0.0, rotation="free", lateral="fixed", name="left"),
+               Platen.displacement(right, axis, 0.0, rotation="free", lateral="free", name="right"),
+               Platen.displacement(top, axis, hist, rotation="free", lateral="free", name="top")]
+    else:
+        bcs = [Platen.displacement(bot, axis, 0.0, lateral="fixed", rotation=rot, name="bot"),
+               Platen.displacement(top, axis, hist, lateral="fixed", rotation=rot, name="top")]
+    build_s = time.perf_counter() - t0
+    res = ExplicitSolver(model, bcs, t_end, output_every=50, stop_when=_stopper("top_force", frac, sign)).run()
+    h = res.history
+    d = sign * np.asarray(h["top_disp"], float)
+    F = sign * np.asarray(h["top_force"], float)
+    if "bot_disp" in h:
+        d = d - sign * np.asarray(h["bot_disp"], float)
+        F = 0.5 * (F - sign * np.asarray(h["bot_force"], float))
+    F[0] = 0.0  # the t = 0 record holds the start-up impulse of the platen, not a static force
+    k = 1 + int(np.argmax(F[1:]))
+    return {"test": test, "seed": int(seed), "strength_MPa": float(F[k] * factor), "peak_force_N": float(F[k]),
+            "peak_disp_mm": float(d[k]), "net_area_mm2": area, "strength_factor_per_N": factor,
+            "specimen": cfg, "rotation": rot, "time_to_peak_transits": float(h["time"][k] / transit),
+            "stopped_by": res.stopped_by, "n_steps": int(res.n_steps), "n_struts": int(model.n_struts),
+            "energy_balance_error": float(res.energy_balance_error), "wall_s": float(res.wall_s),
+            "build_s": build_s, "curve": {"disp_mm": d.tolist(), "force_N": F.tolist()}}
+
+
+# ================================================================================================ σ(w)
+def lattice_softening(run, n_points=40):
+    """The lattice's σ(w) from a notched-cylinder run: σ = F/A_net, w = δ − F/K₀ − w_peak on the post-peak
+    branch (K₀: secant stiffness 10–40 % of the peak on the rising branch), σ made non-increasing (running
+    minimum), thinned to ``n_points`` points, the tail closed linearly to 0 with the mean slope of the last
+    quarter of the record (at least 1.5× the last w). Returns (SofteningLaw, info)."""
+    from csl_fem.reference.cohesive import SofteningLaw
+    d = np.asarray(run["curve"]["disp_mm"])
+    F = np.asarray(run["curve"]["force_N"])
+    A = run["net_area_mm2"]
+    k = int(np.argmax(F))
+    pre = (F > 0.1 * F[k]) & (F < 0.4 * F[k]) & (np.arange(len(F)) < k)
+    K0 = float(np.polyfit(d[pre], F[pre], 1)[0])
+    w = d - F / K0
+    wpk = w[k]
+    ws = np.maximum(w[k:] - wpk, 0.0)
+    ss = np.minimum.accumulate(F[k:] / A)
+    ws = np.maximum.accumulate(ws)
+    grid = np.linspace(0.0, ws[-1], n_points)
+    sg = np.interp(grid, ws, ss)
+    sg[0] = F[k] / A
+    q = len(grid) * 3 // 4
+    slope = (sg[-1] - sg[q]) / (grid[-1] - grid[q])
+    w_end = grid[-1] + (sg[-1] / -slope if slope < 0 else 0.5 * grid[-1])
+    w_end = max(w_end, 1.5 * grid[-1]) if sg[-1] > 0 else grid[-1]
+    wt = np.append(grid, w_end) if sg[-1] > 0 else grid
+    st = np.append(sg, 0.0) if sg[-1] > 0 else sg
+    keep = np.concatenate([[True], np.diff(wt) > 1e-12])
+    law = SofteningLaw.tabulated(wt[keep], st[keep], name=f"lattice (seed {run['seed']})")
+    info = {"K0_N_per_mm": K0, "w_at_peak_inelastic_mm": float(wpk), "f_t_MPa": law.f_t,
+            "G_F_N_per_m": law.G_F * 1e3, "w_record_end_mm": float(grid[-1]), "w_c_mm": law.w_c,
+            "sigma_at_record_end_MPa": float(sg[-1]),
+            "G_F_tail_fraction": float(0.5 * sg[-1] * (w_end - grid[-1]) / law.G_F) if sg[-1] > 0 else 0.0}
+    return law, info
+
+
+# ================================================================================================ I/O, main
+def _git():
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True,
+                              timeout=10).stdout.strip() or None
+    except Exception:  # noqa: BLE001 - informational
+        return None
+
+
+def _env():
+    import numba
+    return {"python": platform.python_version(), "numba_threads": int(numba.get_num_threads()), "git": _git(),
+            "cpu_count": os.cpu_count()}
+
+
+def _write(path, obj):
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(obj, f, indent=1)
+        f.write("\n")
+
+
+def run_lattice(tests, seeds, smoke, stop_fraction):
+    cfgs = SMOKE if smoke else FULL
+    out = []
+    for test in tests:
+        for seed in seeds:
+            r = run_one(test, seed, cfgs[test], stop_fraction=stop_fraction)
+            r["smoke"] = bool(smoke)
+            r["environment"] = _env()
+            tag = "_smoke" if smoke else ""
+            _write(os.path.join(RUNS, f"{test}_seed{seed}{tag}.json"), r)
+            print(f"[{test} seed {seed}] strength {r['strength_MPa']:.4g} MPa  peak {r['peak_force_N']:.5g} N  "
+                  f"steps {r['n_steps']}  wall {r['wall_s']:.0f} s  ({r['stopped_by']})", flush=True)
+            out.append(r)
+    return out
+
+
+def load_runs(smoke=False):
+    tag = "_smoke" if smoke else ""
+    runs = {}
+    for p in sorted(glob.glob(os.path.join(RUNS, f"*_seed*{tag}.json"))):
+        if not smoke and p.endswith("_smoke.json"):
+            continue
+        with open(p) as f:
+            r = json.load(f)
+        runs.setdefault(r["test"], []).append(r)
+    return runs
+
+
+def make_table(smoke=False, json_path=None):
+    runs = load_runs(smoke)
+    for t in TESTS:
+        for r in runs.get(t, []):
+            print(t, r["seed"], r["strength_MPa"])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--smoke", action="store_true", help="tiny specimens, one seed, every test + the table")
+    ap.add_argument("--tests", nargs="+", choices=TESTS, help="lattice tests to run")
+    ap.add_argument("--seeds", nargs="+", type=int, default=[1])
+    ap.add_argument("--stop-fraction", type=float, default=0.6,
+                    help="end a run once the force has dropped below this fraction of its peak (not the cylinder)")
+    ap.add_argument("--table", action="store_true", help="cohesive predictions + table from the stored runs")
+    ap.add_argument("--json", default=None, help="table JSON (default benchmarks/results/strength_table.json)")
+    a = ap.parse_args(argv)
+    if not (0.0 < a.stop_fraction < 1.0):
+        ap.error(f"--stop-fraction must lie in (0, 1); got {a.stop_fraction!r}")
+    if a.smoke:
+        run_lattice(a.tests or TESTS, a.seeds[:1], True, a.stop_fraction)
+        a.table = True
+    elif a.tests:
+        run_lattice(a.tests, a.seeds, False, a.stop_fraction)
+    if a.table:
+        make_table(a.smoke, a.json)
+
+
+if __name__ == "__main__":
+    main()
