@@ -167,7 +167,8 @@ def _nm(tmp_path, *args):
 def test_nm_knob_extremes_stay_stable_and_close(tmp_path):
     base = _nm(tmp_path, "--dt-estimate", "power")
     fast = _nm(tmp_path, "--dt-estimate", "power", "--dt-factor", "1.0")      # the largest Δt the solver allows
-    heavy = _nm(tmp_path, "--mass-scale", "16", "--rate", "10")                # ×16 mass at ¼ of the speed
+    # ×16 mass at ¼ of the speed over a 4× longer time (at 1 ms it stopped 0.9 % after its maximum: no peak, issue 13)
+    heavy = _nm(tmp_path, "--mass-scale", "16", "--rate", "10", "--t-end", "4e-3")
     coarse = _nm(tmp_path, "--d0", "8")
     lo, _ = __import__("nooru_mohamed").band_range(100.0)
     narrow = _nm(tmp_path, "--dt-estimate", "power", "--lattice", "partial", "--band", str(lo))   # smallest band
