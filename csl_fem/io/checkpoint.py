@@ -17,7 +17,8 @@ dataset) or holds a non-finite value (NaN/inf in the state) is reported as corru
 previous one is used; if none is good, :class:`CheckpointError` names both files.
 
 Public API: ``CheckpointError``, ``CheckpointMismatch``, ``previous_path(path)``, ``exists(path)``,
-``scene_record(solver, run_params)``, ``save(path, solver, step, loop, hist, fields, record)``,
+``scene_record(solver, run_params)``, ``signature(record)`` (SHA-256 of the record's canonical JSON, stored as the
+file's ``signature``), ``save(path, solver, step, loop, hist, fields, record)``,
 ``load(path, solver, record, log=print)``, ``describe(obj)``, ``diff(a, b)``.
 """
 from __future__ import annotations
@@ -33,8 +34,8 @@ import numpy as np
 from ..validate import InputError
 from .atomic import fsync_dir, fsync_file, temporary_name
 
-__all__ = ["CheckpointError", "CheckpointMismatch", "previous_path", "exists", "scene_record", "save", "load",
-           "describe", "diff", "FORMAT"]
+__all__ = ["CheckpointError", "CheckpointMismatch", "previous_path", "exists", "scene_record", "signature", "save",
+           "load", "describe", "diff", "FORMAT"]
 
 FORMAT = 2   # 1: the seven-number signature of before issue 13 (refused: no parameter record)
 
@@ -135,6 +136,11 @@ def scene_record(solver, run_params=None) -> dict:
     return {"format": FORMAT, "run": run, "solver": s, "arrays": arrays}
 
 
+def signature(record) -> str:
+    """SHA-256 of the canonical JSON of a :func:`scene_record` (the checkpoint's signature)."""
+    return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
+
+
 def _flatten(d, prefix=""):
     out = {}
     if isinstance(d, dict):
@@ -198,7 +204,9 @@ def save(path, solver, step, loop, hist, fields, record) -> None:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = FORMAT
             f.attrs["step"] = int(step)
-            f.attrs["params_json"] = json.dumps(record, sort_keys=True)
+            text = json.dumps(record, sort_keys=True)
+            f.attrs["params_json"] = text
+            f.attrs["signature"] = signature(record)
             for k in ("U", "V", "S"):
                 f.create_dataset(k, data=getattr(solver, k))
             for k in ("dU_prev", "Vold"):
@@ -262,7 +270,8 @@ def _read(path) -> dict:
                 return {"old_format": True}
             if int(f.attrs.get("complete", 0)) != 1:
                 raise _Corrupt("incomplete file (written by an interrupted run)")
-            raw = {"record": json.loads(f.attrs["params_json"]), "step": int(f.attrs["step"])}
+            raw = {"record": json.loads(f.attrs["params_json"]), "step": int(f.attrs["step"]),
+                   "signature": str(f.attrs["signature"])}
             for k in ("U", "V", "S", "dU_prev", "Vold"):
                 raw[k] = f[k][()]
             for k in ("W_ext", "W_damp", "e_scale", "E0"):
@@ -310,7 +319,9 @@ def _check(path, raw, solver, record):
         raise CheckpointMismatch(f"checkpoint {path} was written before checkpoints recorded their parameters "
                                  "(format 1): it cannot be verified against this run and is not resumed; remove it "
                                  "(or run with --overwrite) to start afresh")
-    d = diff(raw["record"], record)
+    d = [] if raw["signature"] == signature(record) else diff(raw["record"], record)
+    if not d and raw["signature"] != signature(record):
+        raise CheckpointMismatch(f"checkpoint {path}: its signature does not match its parameter record (edited?)")
     old_c = raw["record"].get("solver", {}).get("damping")
     if d and old_c == 0 and solver.C > 0 and raw["Vold"].shape != solver.V.shape:
         raise CheckpointMismatch(f"checkpoint {path} was written without damping (no V^(n-3/2) stored): resume it "
@@ -343,6 +354,11 @@ def _apply(raw, solver) -> dict:
     for pv, st in zip(solver.providers, raw["providers"]):
         pv.set_state(st)
     return {k: raw[k] for k in ("step", "dU_prev", "Vold", "W_ext", "W_damp", "e_scale", "E0", "history", "fields")}
+
+
+def _rank() -> int:
+    mpi = sys.modules.get("mpi4py.MPI")
+    return 0 if mpi is None else mpi.COMM_WORLD.rank
 
 
 def _barrier():
@@ -378,6 +394,8 @@ def load(path, solver, record, log=None) -> dict:
             _check(p, raw, solver, record)
             if p != path:
                 log(f"csl-fem: resuming from the previous checkpoint {p} (step {raw['step']})")
+            elif _rank() == 0:
+                log(f"csl-fem: resuming from checkpoint {p} (step {raw['step']})")
             return _apply(raw, solver)
     finally:
         _barrier()
