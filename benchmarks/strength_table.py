@@ -18,6 +18,8 @@ cylinder_notched   Ø100 × 200 mm, circumferential notch 10 × 3 mm at mid-heig
                    initial platen stiffness, w shifted to 0 at the peak
 splitting          Brazilian disc Ø100 × 50 mm (axis z), load along y through rigid glued strips 15 mm wide
                    (|x| ≤ 7.5 mm of the lateral surface, top moving, bottom held): f_sp = 2F/(π D L)
+beam_notched       the same beam with a notch 25 × 3 mm from the bottom at mid-span (a0/D = 0.5; the issue's
+                   beam): the peak load F [N] (the "strength" column holds F in N for this row)
 mor                unnotched beam 150 × 50 × 50 mm (x; thickness y; depth z), three-point bending, span 125 mm,
                    supports: rigid platens glued to bottom strips 15 mm wide, free to rotate (rockers; the left
                    one's lateral DOFs held, the right one's free), load: a rigid platen on a top strip 15 mm wide
@@ -53,7 +55,7 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RUNS = os.path.join(HERE, "results", "strength_table_runs")
-TESTS = ("prism_glued", "prism_rotating", "prism_notched", "cylinder_notched", "splitting", "mor")
+TESTS = ("prism_glued", "prism_rotating", "prism_notched", "cylinder_notched", "splitting", "mor", "beam_notched")
 
 #: full-size specimens (mm) and platen speeds (mm/s)
 FULL = {
@@ -64,6 +66,8 @@ FULL = {
                              d_slow=0.04, tail_factor=4.0, d_max=0.30),
     "splitting": dict(diameter=100.0, length=50.0, strip=15.0, rate=4.0, d_max=0.08),
     "mor": dict(length=150.0, thickness=50.0, depth=50.0, span=125.0, strip=15.0, rate=4.0, d_max=0.08),
+    "beam_notched": dict(length=150.0, thickness=50.0, depth=50.0, span=125.0, strip=15.0, notch_depth=25.0,
+                         notch_width=3.0, rate=4.0, d_max=0.15),
 }
 #: --smoke: small specimens, fast rates (seconds per test; the numbers mean nothing)
 SMOKE = {
@@ -74,6 +78,8 @@ SMOKE = {
                              d_slow=0.01, tail_factor=2.0, d_max=0.03),
     "splitting": dict(diameter=40.0, length=20.0, strip=10.0, rate=20.0, d_max=0.03),
     "mor": dict(length=100.0, thickness=40.0, depth=40.0, span=80.0, strip=16.0, rate=20.0, d_max=0.03),
+    "beam_notched": dict(length=100.0, thickness=40.0, depth=40.0, span=80.0, strip=16.0, notch_depth=16.0,
+                         notch_width=3.0, rate=20.0, d_max=0.03),
 }
 RAMP_TRANSITS = 5.0
 
@@ -171,9 +177,11 @@ def run_one(test, seed, cfg, stop_fraction=0.6):
         levels = [(-cfg["rate"], -cfg["d_max"])]
         sign, factor = -1.0, 2.0 / (math.pi * Dd * Lt)
         area = None
-    elif test == "mor":
+    elif test in ("mor", "beam_notched"):
         Lb, b, Dd, S, s = cfg["length"], cfg["thickness"], cfg["depth"], cfg["span"], cfg["strip"]
-        meso = generate(Box((Lb, b, Dd)), options=GenerationOptions(seed=int(seed)))
+        shape = Box((Lb, b, Dd)) if test == "mor" else \
+            NotchedPrism((Lb, b, Dd), [Notch("z0", cfg["notch_depth"], Lb / 2, cfg["notch_width"], along="x")])
+        meso = generate(shape, options=GenerationOptions(seed=int(seed)))
         z0, z1 = meso.nodes_on("z0"), meso.nodes_on("z1")
         left = _strip(meso, z0, 0, Lb / 2 - S / 2, s / 2)
         right = _strip(meso, z0, 0, Lb / 2 + S / 2, s / 2)
@@ -181,14 +189,14 @@ def run_one(test, seed, cfg, stop_fraction=0.6):
         bot = None
         axis, L, rot = 2, Lb, "free"
         levels = [(-cfg["rate"], -cfg["d_max"])]
-        sign, factor = -1.0, 3.0 * S / (2.0 * b * Dd * Dd)
+        sign, factor = -1.0, (3.0 * S / (2.0 * b * Dd * Dd) if test == "mor" else 1.0)
         area = None
     else:
         raise ValueError(f"test '{test}' is unknown: use one of {TESTS}")
     model = build_model(meso, mat)
     transit = L / c
     hist, t_end = _history(levels, transit)
-    if test == "mor":
+    if test in ("mor", "beam_notched"):
         # rocker supports: rigid platens free to rotate (a glued strip held in u_z would clamp the beam's ends),
         # the left one pinned (lateral DOFs glued), the right one a roller (lateral DOFs free)
         bcs = [Platen.displacement(left, axis, 0.0, rotation="free", lateral="fixed", name="left"),
@@ -216,11 +224,13 @@ def run_one(test, seed, cfg, stop_fraction=0.6):
 
 
 # ================================================================================================ σ(w)
-def lattice_softening(run, n_points=40):
-    """The lattice's σ(w) from a notched-cylinder run: σ = F/A_net, w = δ − F/K₀ − w_peak on the post-peak
-    branch (K₀: secant stiffness 10–40 % of the peak on the rising branch), σ made non-increasing (running
-    minimum), thinned to ``n_points`` points, the tail closed linearly to 0 with the mean slope of the last
-    quarter of the record (at least 1.5× the last w). Returns (SofteningLaw, info)."""
+def lattice_softening(run, n_points=40, shift=False):
+    """The lattice's σ(w) from a notched-cylinder run: σ = F/A_net, w = δ − F/K₀ on the post-peak branch (K₀:
+    secant stiffness between 10 and 40 % of the peak on the rising branch); σ(w) = the net peak stress for
+    0 ≤ w ≤ w_peak (the inelastic opening already reached at the peak, a plateau), or, with ``shift``, w − w_peak
+    (no plateau). σ made non-increasing (running minimum), sampled at ``n_points`` points; the tail beyond the
+    record closed linearly to 0 with the mean slope of the last quarter of the record (at least to 1.5× the last
+    w). Returns (SofteningLaw, info)."""
     from csl_fem.reference.cohesive import SofteningLaw
     d = np.asarray(run["curve"]["disp_mm"])
     F = np.asarray(run["curve"]["force_N"])
@@ -229,26 +239,97 @@ def lattice_softening(run, n_points=40):
     pre = (F > 0.1 * F[k]) & (F < 0.4 * F[k]) & (np.arange(len(F)) < k)
     K0 = float(np.polyfit(d[pre], F[pre], 1)[0])
     w = d - F / K0
-    wpk = w[k]
-    ws = np.maximum(w[k:] - wpk, 0.0)
+    wpk = float(w[k])
+    ws = np.maximum.accumulate(np.maximum(w[k:] - (wpk if shift else 0.0), 0.0))
     ss = np.minimum.accumulate(F[k:] / A)
-    ws = np.maximum.accumulate(ws)
-    grid = np.linspace(0.0, ws[-1], n_points)
+    grid = np.linspace(ws[0], ws[-1], n_points)
     sg = np.interp(grid, ws, ss)
     sg[0] = F[k] / A
+    if grid[0] > 0:
+        grid, sg = np.concatenate([[0.0], grid]), np.concatenate([[F[k] / A], sg])
     q = len(grid) * 3 // 4
     slope = (sg[-1] - sg[q]) / (grid[-1] - grid[q])
     w_end = grid[-1] + (sg[-1] / -slope if slope < 0 else 0.5 * grid[-1])
-    w_end = max(w_end, 1.5 * grid[-1]) if sg[-1] > 0 else grid[-1]
-    wt = np.append(grid, w_end) if sg[-1] > 0 else grid
-    st = np.append(sg, 0.0) if sg[-1] > 0 else sg
+    w_end = max(w_end, 1.5 * grid[-1])
+    wt, st = np.append(grid, w_end), np.append(sg, 0.0)
     keep = np.concatenate([[True], np.diff(wt) > 1e-12])
-    law = SofteningLaw.tabulated(wt[keep], st[keep], name=f"lattice (seed {run['seed']})")
-    info = {"K0_N_per_mm": K0, "w_at_peak_inelastic_mm": float(wpk), "f_t_MPa": law.f_t,
+    law = SofteningLaw.tabulated(wt[keep], st[keep], name=f"lattice seed {run['seed']}" + (" shifted" if shift else ""))
+    info = {"seed": run["seed"], "K0_N_per_mm": K0, "w_at_peak_mm": wpk, "f_t_MPa": law.f_t,
             "G_F_N_per_m": law.G_F * 1e3, "w_record_end_mm": float(grid[-1]), "w_c_mm": law.w_c,
             "sigma_at_record_end_MPa": float(sg[-1]),
-            "G_F_tail_fraction": float(0.5 * sg[-1] * (w_end - grid[-1]) / law.G_F) if sg[-1] > 0 else 0.0}
+            "G_F_tail_fraction": float(0.5 * sg[-1] * (w_end - grid[-1]) / law.G_F)}
     return law, info
+
+
+def mean_law(laws, n=200, name="lattice"):
+    """Seed-averaged σ(w): the mean of the laws' σ on a common w grid (0 … the largest w_c)."""
+    from csl_fem.reference.cohesive import SofteningLaw
+    wc = max(l.w_c for l in laws)
+    g = np.concatenate([np.linspace(0.0, 0.1 * wc, n // 2, endpoint=False), np.linspace(0.1 * wc, wc, n // 2)])
+    s = np.mean([l.stress(g) for l in laws], axis=0)
+    s[-1] = 0.0
+    return SofteningLaw.tabulated(g, s, name=name)
+
+
+def scaled_law(law, f_t, name):
+    """The same shape and G_F with σ(0) = f_t: σ'(w) = (f_t/f_t0) σ(w f_t/f_t0)."""
+    from csl_fem.reference.cohesive import SofteningLaw
+    k = f_t / law.f_t
+    return SofteningLaw.tabulated(np.asarray(law.w) / k, np.asarray(law.sigma) * k, name=name)
+
+
+#: lattice macroscopic elasticity (docs/validation.md §1: E 38.20 GPa, ν 0.193, seeds 1–3)
+E_LATTICE, NU_LATTICE = 38200.0, 0.193
+
+
+def cohesive_prediction(test, cfg, law, n_steps=150, divisions=60):
+    """(strength [MPa] by the test's own formula, F_peak [N], details) of the cohesive reference;
+    ``divisions`` elements along the ligament."""
+    from csl_fem.reference import cohesive as co
+    E, nu = E_LATTICE, NU_LATTICE
+    if test in ("prism_glued", "prism_rotating", "prism_notched"):
+        Lx, Ly, Lz = cfg["size"]
+        a = cfg.get("notch_depth", 0.0) if test == "prism_notched" else 0.0
+        body = co.tension_specimen_elastic(Lx, Lz, a, E, nu, kind="plane", thickness=Ly,
+                                           mesh_size=(Lx / 2 - a) / divisions)
+        factor = 1.0 / body.info["net_area_mm2"]
+        model = "plane stress, crack at mid-length, glued rigid platens" + (" (rotation irrelevant: symmetric)"
+                                                                            if test == "prism_rotating" else "")
+    elif test == "cylinder_notched":
+        body = co.tension_specimen_elastic(cfg["diameter"], cfg["height"], cfg["notch_depth"], E, nu,
+                                           kind="axisymmetric",
+                                           mesh_size=(cfg["diameter"] / 2 - cfg["notch_depth"]) / divisions)
+        factor = 1.0 / body.info["net_area_mm2"]
+        model = "axisymmetric, zero-width notch, glued rigid platens"
+    elif test == "splitting":
+        body = co.splitting_disc_elastic(cfg["diameter"], cfg["length"], cfg["strip"], E, nu,
+                                         mesh_size=cfg["diameter"] / 2 / divisions)
+        factor = 2.0 / (math.pi * cfg["diameter"] * cfg["length"])
+        model = "plane stress disc, strip load, crack on the loaded diameter"
+    elif test in ("mor", "beam_notched"):
+        a = cfg.get("notch_depth", 0.0) / cfg["depth"]
+        body = co.notched_beam_elastic(cfg["depth"], a, cfg["span"], cfg["thickness"], E, nu,
+                                       load_pad=cfg["strip"], support_pad=cfg["strip"],
+                                       mesh_size=cfg["depth"] * (1 - a) / divisions)
+        factor = 3.0 * cfg["span"] / (2.0 * cfg["thickness"] * cfg["depth"] ** 2) if test == "mor" else 1.0
+        model = "plane stress half beam, rocker supports and load pad of the strip width"
+    else:
+        raise ValueError(f"test '{test}' is unknown")
+    c = co.cohesive_curve(body, law, n_steps=n_steps)
+    Fp, cp = c.peak()
+    det = {"model": model, "F_peak_N": Fp, "control_opening_at_peak_mm": cp, "n_dofs": body.n_dofs,
+           "law": law.name, "law_f_t_MPa": law.f_t, "law_G_F_N_per_m": law.G_F * 1e3}
+    if test == "splitting":
+        # the elastic-cohesive disc has no load maximum once the crack is through (the two halves carry the
+        # load in compression); its splitting load is taken at the end of the unstable crack run: the first
+        # step after which the crack has crossed 70 % of the radius
+        R = cfg["diameter"] / 2
+        j = int(np.nonzero(c.crack_length >= 0.7 * R)[0][0])
+        det.update({"F_at_crack_through_N": float(c.F[j]), "note": "F at crack length 0.7 R (no peak)"})
+        Fp = float(c.F[j])
+        first = float(law.f_t / (-body.r_F[0] / body.area[0]))
+        det["F_first_cracking_N"] = first
+    return Fp * factor, Fp, det
 
 
 # ================================================================================================ I/O, main
@@ -283,7 +364,7 @@ def run_lattice(tests, seeds, smoke, stop_fraction):
             r["environment"] = _env()
             tag = "_smoke" if smoke else ""
             _write(os.path.join(RUNS, f"{test}_seed{seed}{tag}.json"), r)
-            print(f"[{test} seed {seed}] strength {r['strength_MPa']:.4g} MPa  peak {r['peak_force_N']:.5g} N  "
+            print(f"[{test} seed {seed}] strength {r['strength_MPa']:.4g} {UNITS[test]}  peak {r['peak_force_N']:.5g} N  "
                   f"steps {r['n_steps']}  wall {r['wall_s']:.0f} s  ({r['stopped_by']})", flush=True)
             out.append(r)
     return out
@@ -301,11 +382,69 @@ def load_runs(smoke=False):
     return runs
 
 
+UNITS = {t: "MPa" for t in TESTS}
+UNITS["beam_notched"] = "N"
+
+
+def _mean_sd(v):
+    v = np.asarray(v, float)
+    return float(v.mean()), (float(v.std(ddof=1)) if len(v) > 1 else 0.0)
+
+
 def make_table(smoke=False, json_path=None):
+    """Cohesive predictions for every test with stored lattice runs; JSON + Markdown table."""
     runs = load_runs(smoke)
+    if "cylinder_notched" not in runs:
+        raise SystemExit("no notched-cylinder run stored: its σ(w) feeds the cohesive reference "
+                         "(run --tests cylinder_notched first)")
+    cfgs = SMOKE if smoke else FULL
+    laws, linfo = [], []
+    for r in sorted(runs["cylinder_notched"], key=lambda r: r["seed"]):
+        lw, inf = lattice_softening(r)
+        laws.append(lw)
+        linfo.append(inf)
+    law = mean_law(laws, name=f"lattice (notched cylinder, {len(laws)} seed(s))")
+    f_prism = _mean_sd([r["strength_MPa"] for r in runs["prism_glued"]])[0] if "prism_glued" in runs else None
+    variants = {"lattice": law}
+    if f_prism:
+        variants["lattice@f_t"] = scaled_law(law, f_prism, name=f"lattice σ(w) scaled to f_t = {f_prism:.3f}")
+    rows, md = [], []
+    hdr = "| test | lattice (seeds) | mean ± sd | cohesive, σ(w) as measured | ratio | cohesive, σ(w) at prism f_t | ratio |"
+    md += [hdr, "|" + "---|" * 7]
     for t in TESTS:
-        for r in runs.get(t, []):
-            print(t, r["seed"], r["strength_MPa"])
+        if t not in runs:
+            continue
+        vals = [r["strength_MPa"] for r in sorted(runs[t], key=lambda r: r["seed"])]
+        m, sd = _mean_sd(vals)
+        row = {"test": t, "unit": UNITS[t], "lattice_per_seed": vals, "seeds": [r["seed"] for r in runs[t]],
+               "lattice_mean": m, "lattice_sd": sd,
+               "lattice_peak_disp_mm": [r["peak_disp_mm"] for r in runs[t]],
+               "lattice_wall_s": [r["wall_s"] for r in runs[t]], "cohesive": {}}
+        for nm, lw in variants.items():
+            t0 = time.perf_counter()
+            sN, Fp, det = cohesive_prediction(t, cfgs[t], lw, n_steps=50 if smoke else 150,
+                                              divisions=16 if smoke else 60)
+            det["wall_s"] = time.perf_counter() - t0
+            row["cohesive"][nm] = {"strength": sN, "ratio_lattice_over_cohesive": m / sN, **det}
+        rows.append(row)
+        c1 = row["cohesive"]["lattice"]
+        c2 = row["cohesive"].get("lattice@f_t")
+        u = UNITS[t]
+        fmt = (lambda x: f"{x:.0f}") if u == "N" else (lambda x: f"{x:.3f}")
+        md.append(f"| {t} [{u}] | {', '.join(fmt(v) for v in vals)} | {fmt(m)} ± {fmt(sd)} | {fmt(c1['strength'])} | "
+                  f"{c1['ratio_lattice_over_cohesive']:.3f} | " +
+                  (f"{fmt(c2['strength'])} | {c2['ratio_lattice_over_cohesive']:.3f} |" if c2 else "– | – |"))
+    out = {"smoke": bool(smoke), "E_MPa": E_LATTICE, "nu": NU_LATTICE, "rows": rows,
+           "laws": {nm: {"name": lw.name, "f_t_MPa": lw.f_t, "G_F_N_per_m": lw.G_F * 1e3, "w_c_mm": lw.w_c,
+                         "w_mm": list(lw.w), "sigma_MPa": list(lw.sigma)} for nm, lw in variants.items()},
+           "laws_per_seed": linfo, "markdown": "\n".join(md), "environment": _env(),
+           "command": "NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/strength_table.py " +
+                      ("--smoke" if smoke else "--table")}
+    path = json_path or os.path.join(HERE, "results", "strength_table_smoke.json" if smoke else "strength_table.json")
+    _write(path, out)
+    print("\n".join(md))
+    print(f"law: f_t {law.f_t:.3f} MPa, G_F {law.G_F * 1e3:.1f} N/m, w_c {law.w_c:.3f} mm; written {path}")
+    return out
 
 
 def main(argv=None):

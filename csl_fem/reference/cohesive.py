@@ -53,7 +53,7 @@ import scipy.sparse.linalg
 
 __all__ = [
     "SofteningLaw", "CohesiveCurve", "ElasticBeam", "notched_beam_curve", "notched_beam_elastic",
-    "tension_specimen_elastic", "splitting_disc_elastic", "cohesive_curve",
+    "tension_specimen_elastic", "splitting_disc_elastic", "cohesive_curve", "verification_table",
     "cracked_hinge_curve", "tada_k_geometry_factor", "tada_cmod_compliance", "lefm_peak_load",
     "plastic_limit_load",
 ]
@@ -943,3 +943,66 @@ def cracked_hinge_curve(D: float, a0_over_D: float, span: float, thickness: floa
             "elastic_deflection_per_N": d_el, "max_cmod_mm": max_cmod}
     return CohesiveCurve(cmod=arr[:, 0], F=arr[:, 1], deflection=arr[:, 2], crack_length=arr[:, 3],
                          model="hinge", info=info)
+
+
+# ================================================================================================ verification
+def verification_table(E: float = 30000.0, nu: float = 0.2) -> typing.List[dict]:
+    """The verification limits of docs/cohesive_reference.md (the cases of tests/test_cohesive_reference.py),
+    printed as a Markdown table; returns the rows. Units N, mm, MPa. About a minute.
+
+    Run: ``.venv/bin/python -c "from csl_fem.reference.cohesive import verification_table as v; v()"``.
+    """
+    rows = []
+
+    def add(case, value, reference, what):
+        rows.append({"case": case, "value": value, "reference": reference, "ratio": value / reference,
+                     "what": what})
+
+    for al in (0.3, 0.5):
+        fe = notched_beam_elastic(100.0, al, 400.0, 50.0, E, nu).cmod_compliance
+        fe2 = notched_beam_elastic(100.0, al, 400.0, 50.0, E, nu, mesh_size=100 * (1 - al) / 30).cmod_compliance
+        ref = tada_cmod_compliance(100.0, al, 400.0, 50.0, E)
+        add(f"(a) CMOD compliance, a0/D = {al}, S/D = 4 [mm/N]", fe, ref, "Tada V1 (1 %)")
+        add(f"(a) same, Richardson extrapolation of h = ligament/30, /60", 2 * fe - fe2, ref, "Tada V1 (1 %)")
+    law = SofteningLaw.linear(3.0, 0.1)
+    lch = law.characteristic_length(E)
+    Z = []
+    for r in (10.0, 20.0):
+        D = r * lch
+        P = lefm_peak_load(D, 0.5, 4 * D, 10.0, E, law.G_F)
+        c = notched_beam_curve(D, 0.5, 4 * D, 10.0, E, nu, law, mesh_size=lch / 10, n_steps=60,
+                               max_cmod=0.5 * law.w_c + 1.2 * tada_cmod_compliance(D, 0.5, 4 * D, 10.0, E) * P)
+        Fp = c.peak()[0]
+        Z.append(E * law.G_F * (10.0 * D / Fp) ** 2)
+        add(f"(b) peak / LEFM load, D = {r:g} l_ch (linear softening)", Fp, P, "approaches 1 from below")
+    add("(b) √(size-effect slope) vs Tada/Srawley k(0.5), S/D = 4", math.sqrt((Z[1] - Z[0]) / (10 * lch)),
+        tada_k_geometry_factor(0.5, 4.0), "LEFM limit")
+    D = 1e-5 * lch
+    c = notched_beam_curve(D, 0.5, 4 * D, 10.0, E, nu, law, mesh_size=D / 60, n_steps=60, max_cmod=0.05 * law.w_c)
+    add("(c) peak / F_pl = 2 f_t b (D−a0)²/S, D = 1e-5 l_ch, a0/D = 0.5", c.peak()[0],
+        plastic_limit_load(D, 0.5, 4 * D, 10.0, law.f_t), "rigid-plastic limit")
+    c = notched_beam_curve(D, 0.0, 2.5 * D, 10.0, E, nu, law, mesh_size=D / 40, n_steps=60, max_cmod=0.02 * law.w_c)
+    add("(c) modulus of rupture / 3 f_t, unnotched, D = 1e-5 l_ch", 3 * c.peak()[0] * 2.5 * D / (2 * 10.0 * D * D),
+        3 * law.f_t, "rigid-plastic limit")
+    Ec = 38200.0
+    for kind in ("linear", "bilinear_petersson"):
+        lw = getattr(SofteningLaw, kind)(1.98, 0.088)
+        for Dd in (50.0, 100.0):
+            eb = notched_beam_elastic(Dd, 0.5, 2.5 * Dd, 50.0, Ec, nu)
+            fe = notched_beam_curve(Dd, 0.5, 2.5 * Dd, 50.0, Ec, nu, lw, beam=eb, n_steps=120)
+            hi = cracked_hinge_curve(Dd, 0.5, 2.5 * Dd, 50.0, Ec, lw, elastic=(eb.c_F, eb.d_F))
+            add(f"(d) FE / hinge peak, D = {Dd:g}, S = 2.5 D, {kind} (E 38.2 GPa, f_t 1.98, G_F 88 N/m) [N]",
+                fe.peak()[0], hi.peak()[0], "cracked hinge s = h/2")
+            add(f"(d) FE / hinge CMOD at peak, same [mm]", fe.peak()[1], hi.peak()[1], "cracked hinge s = h/2")
+    body = tension_specimen_elastic(100.0, 200.0, 0.0, E, nu, kind="axisymmetric", mesh_size=50 / 30)
+    c = cohesive_curve(body, SofteningLaw.bilinear_petersson(2.0, 0.09), n_steps=60)
+    add("unnotched cylinder Ø100 × 200, glued platens: peak / f_t A", c.peak()[0], 2.0 * math.pi * 50 ** 2,
+        "uniform tension")
+    sd = splitting_disc_elastic(100.0, 50.0, 15.0, E, nu)
+    al = math.asin(15.0 / 100.0)
+    add("splitting disc Ø100, strip 15: elastic centre stress per F [1/mm²]", -sd.r_F[0] / sd.area[0],
+        2.0 / (math.pi * 100 * 50) * (math.sin(2 * al) - al) / al, "Hondros 1959")
+    print("| case | value | reference | ratio | reference is |\n|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['case']} | {r['value']:.5g} | {r['reference']:.5g} | {r['ratio']:.4f} | {r['what']} |")
+    return rows
