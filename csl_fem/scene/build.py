@@ -199,18 +199,19 @@ def build(scene: Scene, seed: int | None = None, progress=None, log=print) -> Bu
                              f"{' within ' + str(fd.fixture.within) if fd.fixture.within else ''}: check face, at, "
                              "within and width")
     for g in scene.gauges:
-        built.gauges[g.name] = _gauge_nodes(meso, g)
+        built.gauges[g.name] = _gauge_nodes(meso, g, spacing)
     built.timing["build_s"] = time.perf_counter() - t0
     return built
 
 
-def _gauge_nodes(meso, g):
+def _gauge_nodes(meso, g, spacing):
     out = []
+    radius = g.radius if g.radius is not None else spacing
     for end in (g.a, g.b):
         d = np.linalg.norm(meso.x - np.asarray(end)[None], axis=1)
-        sel = np.flatnonzero(d <= g.radius)
+        sel = np.flatnonzero(d <= radius)
         if len(sel) == 0:
-            raise InputError(f"gauge '{g.name}': no lattice node within radius = {g.radius:g} mm of {list(end)} "
+            raise InputError(f"gauge '{g.name}': no lattice node within radius = {radius:g} mm of {list(end)} "
                              f"(nearest at {d.min():.3g} mm): move the point onto the lattice or enlarge the radius")
         out.append(sel)
     return tuple(out)

@@ -213,8 +213,8 @@ class SceneResult:
 
 def _history_of(rate, t_soft, t_end, value=None):
     """Soft-started ramp at ``rate`` to ``value`` (then held), or unbounded until t_end."""
-    if value is None:
-        return PiecewiseLinear.soft_ramp(rate, t_end, t_soft)
+    if value is None:    # the ramp goes on past t_end: no deceleration of the driver at the last step
+        return PiecewiseLinear.soft_ramp(rate, 1.05 * t_end + t_soft, t_soft)
     t_v = t_soft / 2 + value / rate
     if t_v <= t_soft:
         return PiecewiseLinear((0.0, t_soft), (0.0, value))

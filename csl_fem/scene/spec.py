@@ -75,7 +75,7 @@ class Gauge:
     a: tuple
     b: tuple
     axis: str
-    radius: float = 3.0
+    radius: float | None = None      # default: the surface-node spacing 2 ξ d_a of the mix
 
 
 @dataclass(frozen=True)
@@ -360,7 +360,7 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
                 raise InputError(f"{w}: missing key '{key}'")
         gauges.append(Gauge(str(g["name"]), _vec(f"{w}.a", g["a"]), _vec(f"{w}.b", g["b"]),
                             choice(f"{w}.axis", g["axis"], list(AXES)),
-                            positive(f"{w}.radius", g.get("radius", 3.0), "mm")))
+                            positive(f"{w}.radius", g["radius"], "mm") if "radius" in g else None))
     c = d.get("control", {})
     check_keys(c, ("periods_to_peak", "peak_factor", "dt_factor", "damping_ratio", "t_end", "records"), "[control]")
     s = d.get("stop", {})
