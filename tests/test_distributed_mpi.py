@@ -77,7 +77,7 @@ def test_ghost_exchange_forces_equal_serial_bit_for_bit(cube, partition, exchang
 # ---------------------------------------------------------------------------------------------
 # distributed explicit runs against ExplicitSolver
 # ---------------------------------------------------------------------------------------------
-from csl_fem.solver.bcs import Fixed, Load, Platen  # noqa: E402
+from csl_fem.solver.bcs import Fixed, Load, Platen, Prescribed  # noqa: E402
 from csl_fem.solver.explicit import ExplicitSolver, InstabilityError  # noqa: E402
 from csl_fem.solver.loading import PiecewiseLinear  # noqa: E402
 from csl_fem.distributed.solver import DistributedExplicitSolver  # noqa: E402
@@ -92,7 +92,8 @@ def prism():
 
 def _scene(meso, variant):
     """Tension to ε = 4e-4 in 1e-4 s (damaging): 'locked' — glued/free platens, pins; 'free' — a top platen with
-    free rotation and Coulomb-friction lateral DOFs, a bottom platen, a lateral Load on a few top-side nodes."""
+    free rotation, a bottom platen with Coulomb-friction lateral DOFs, a lateral Load on a few side nodes, a Prescribed
+    lateral displacement of a few others."""
     bot, top = meso.nodes_on("z0"), meso.nodes_on("z1")
     hist = PiecewiseLinear((0.0, 1e-4), (0.0, 4e-4 * 60.0))
     if variant == "locked":
@@ -101,7 +102,9 @@ def _scene(meso, variant):
                 Fixed(bot[:1], (0, 1), name="pin"), Fixed(bot[1:2], (0,), name="pin2")]
     side = meso.nodes_on("x1")
     side = side[~np.isin(side, np.r_[bot, top])][:6]
-    return [Platen.displacement(bot, 2, 0.0, lateral="friction", mu=0.3, name="bot"),
+    left = meso.nodes_on("x0")
+    left = left[~np.isin(left, np.r_[bot, top])][:4]
+    return [Prescribed(left, (0,), PiecewiseLinear((0.0, 1e-4), (0.0, -2e-3)), name="pull"),Platen.displacement(bot, 2, 0.0, lateral="friction", mu=0.3, name="bot"),
             Platen.displacement(top, 2, hist, rotation="free", lateral="free", name="top"),
             Fixed(top[:1], (0, 1), name="pin"), Load(side, 1, PiecewiseLinear((0.0, 1e-4), (0.0, 2.0)), name="push")]
 
