@@ -48,6 +48,7 @@ import json
 import math
 import os
 import platform
+import re
 import subprocess
 import time
 
@@ -129,8 +130,15 @@ def _stopper(key, frac, sign=1.0):
     return stop
 
 
-def run_one(test, seed, cfg, stop_fraction=0.6):
-    """One lattice simulation; returns a dict (strength, peak, curve, run data)."""
+KNOBS = ("euclidean", "no_confinement", "half_rate", "short")
+
+
+def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
+    """One lattice simulation; returns a dict (strength, peak, curve, run data).
+
+    ``knob`` (issue item 3, one at a time): "euclidean" — K(ω) slope in the Euclidean plane
+    (``CSLMaterial(slope_plane="euclidean")``); "no_confinement" — f(λ) off (``build_model(use_confinement=False)``);
+    "half_rate" — half the platen speed; "short" — prisms 100 mm long instead of 200 mm."""
     from csl_fem.geometry.mesostructure import GenerationOptions, generate
     from csl_fem.geometry.shapes import Box, Cylinder, Notch, NotchedCylinder, NotchedPrism
     from csl_fem.lattice.material import CSLMaterial
@@ -138,7 +146,16 @@ def run_one(test, seed, cfg, stop_fraction=0.6):
     from csl_fem.solver.bcs import Platen
     from csl_fem.solver.explicit import ExplicitSolver
 
-    mat = CSLMaterial()
+    if knob not in (None,) + KNOBS:
+        raise ValueError(f"knob = {knob!r} is unknown: use one of {KNOBS}")
+    cfg = dict(cfg)
+    if knob == "half_rate":
+        cfg["rate"] = cfg["rate"] / 2
+    if knob == "short":
+        if "size" not in cfg:
+            raise ValueError(f"knob 'short' applies to the prisms only, not to '{test}'")
+        cfg["size"] = (cfg["size"][0], cfg["size"][1], cfg["size"][2] / 2)
+    mat = CSLMaterial(slope_plane="euclidean") if knob == "euclidean" else CSLMaterial()
     c = math.sqrt(mat.E_m / mat.density)
     t0 = time.perf_counter()
     frac = stop_fraction
@@ -193,7 +210,7 @@ def run_one(test, seed, cfg, stop_fraction=0.6):
         area = None
     else:
         raise ValueError(f"test '{test}' is unknown: use one of {TESTS}")
-    model = build_model(meso, mat)
+    model = build_model(meso, mat, use_confinement=(knob != "no_confinement"))
     transit = L / c
     hist, t_end = _history(levels, transit)
     if test in ("mor", "beam_notched"):
@@ -215,7 +232,7 @@ def run_one(test, seed, cfg, stop_fraction=0.6):
         F = 0.5 * (F - sign * np.asarray(h["bot_force"], float))
     F[0] = 0.0  # the t = 0 record holds the start-up impulse of the platen, not a static force
     k = 1 + int(np.argmax(F[1:]))
-    return {"test": test, "seed": int(seed), "strength_MPa": float(F[k] * factor), "peak_force_N": float(F[k]),
+    return {"test": test, "seed": int(seed), "knob": knob, "strength_MPa": float(F[k] * factor), "peak_force_N": float(F[k]),
             "peak_disp_mm": float(d[k]), "net_area_mm2": area, "strength_factor_per_N": factor,
             "specimen": cfg, "rotation": rot, "time_to_peak_transits": float(h["time"][k] / transit),
             "stopped_by": res.stopped_by, "n_steps": int(res.n_steps), "n_struts": int(model.n_struts),
@@ -354,15 +371,15 @@ def _write(path, obj):
         f.write("\n")
 
 
-def run_lattice(tests, seeds, smoke, stop_fraction):
+def run_lattice(tests, seeds, smoke, stop_fraction, knob=None):
     cfgs = SMOKE if smoke else FULL
     out = []
     for test in tests:
         for seed in seeds:
-            r = run_one(test, seed, cfgs[test], stop_fraction=stop_fraction)
+            r = run_one(test, seed, cfgs[test], stop_fraction=stop_fraction, knob=knob)
             r["smoke"] = bool(smoke)
             r["environment"] = _env()
-            tag = "_smoke" if smoke else ""
+            tag = ("_smoke" if smoke else "") + (f"_{knob}" if knob else "")
             _write(os.path.join(RUNS, f"{test}_seed{seed}{tag}.json"), r)
             print(f"[{test} seed {seed}] strength {r['strength_MPa']:.4g} {UNITS[test]}  peak {r['peak_force_N']:.5g} N  "
                   f"steps {r['n_steps']}  wall {r['wall_s']:.0f} s  ({r['stopped_by']})", flush=True)
@@ -370,16 +387,40 @@ def run_lattice(tests, seeds, smoke, stop_fraction):
     return out
 
 
-def load_runs(smoke=False):
-    tag = "_smoke" if smoke else ""
+def load_runs(smoke=False, knob=None):
+    """{test: [run, …]} of the stored runs of one kind (full or smoke; base or one knob)."""
+    tag = ("_smoke" if smoke else "") + (f"_{knob}" if knob else "")
+    pat = re.compile(r"^(" + "|".join(TESTS) + r")_seed(\d+)" + re.escape(tag) + r"\.json$")
     runs = {}
-    for p in sorted(glob.glob(os.path.join(RUNS, f"*_seed*{tag}.json"))):
-        if not smoke and p.endswith("_smoke.json"):
+    for p in sorted(glob.glob(os.path.join(RUNS, "*.json"))):
+        if not pat.match(os.path.basename(p)):
             continue
         with open(p) as f:
             r = json.load(f)
         runs.setdefault(r["test"], []).append(r)
     return runs
+
+
+def knob_table(json_path=None):
+    """Change of the lattice strength with each knob (same seeds as the base runs); JSON + Markdown."""
+    base = load_runs()
+    rows, md = [], ["| test | knob | seeds | base | with the knob | change |", "|---|---|---|---|---|---|"]
+    for knob in KNOBS:
+        kr = load_runs(knob=knob)
+        for t in TESTS:
+            for r in sorted(kr.get(t, []), key=lambda r: r["seed"]):
+                b = [x for x in base.get(t, []) if x["seed"] == r["seed"]]
+                if not b:
+                    continue
+                ch = r["strength_MPa"] / b[0]["strength_MPa"] - 1
+                rows.append({"test": t, "knob": knob, "seed": r["seed"], "base": b[0]["strength_MPa"],
+                             "knob_value": r["strength_MPa"], "change": ch, "wall_s": r["wall_s"]})
+                md.append(f"| {t} [{UNITS[t]}] | {knob} | {r['seed']} | {b[0]['strength_MPa']:.4g} | "
+                          f"{r['strength_MPa']:.4g} | {100 * ch:+.1f} % |")
+    path = json_path or os.path.join(HERE, "results", "strength_table_knobs.json")
+    _write(path, {"rows": rows, "markdown": "\n".join(md), "environment": _env()})
+    print("\n".join(md))
+    return rows
 
 
 UNITS = {t: "MPa" for t in TESTS}
@@ -454,6 +495,8 @@ def main(argv=None):
     ap.add_argument("--seeds", nargs="+", type=int, default=[1])
     ap.add_argument("--stop-fraction", type=float, default=0.6,
                     help="end a run once the force has dropped below this fraction of its peak (not the cylinder)")
+    ap.add_argument("--knob", choices=KNOBS, help="issue item 3: rerun --tests with one knob changed")
+    ap.add_argument("--knob-table", action="store_true", help="table of the knob runs against the base runs")
     ap.add_argument("--table", action="store_true", help="cohesive predictions + table from the stored runs")
     ap.add_argument("--json", default=None, help="table JSON (default benchmarks/results/strength_table.json)")
     a = ap.parse_args(argv)
@@ -463,7 +506,9 @@ def main(argv=None):
         run_lattice(a.tests or TESTS, a.seeds[:1], True, a.stop_fraction)
         a.table = True
     elif a.tests:
-        run_lattice(a.tests, a.seeds, False, a.stop_fraction)
+        run_lattice(a.tests, a.seeds, False, a.stop_fraction, knob=a.knob)
+    if a.knob_table:
+        knob_table()
     if a.table:
         make_table(a.smoke, a.json)
 
