@@ -204,6 +204,11 @@ def prepare_output_dir(path, overwrite: bool = False, resume: bool = False, name
                              "results of two runs would mix; use --overwrite to empty it first"
                              + (", --resume to continue a checkpointed run" if resumable else "")
                              + ", or another directory")
+        cwd = os.path.abspath(os.getcwd())
+        if p in (os.path.abspath(os.sep), os.path.abspath(os.path.expanduser("~"))) \
+                or cwd == p or cwd.startswith(p.rstrip(os.sep) + os.sep):
+            raise InputError(f"{name} = {path!r}: --overwrite would empty the file-system root, the home directory "
+                             "or the working directory (or one above it): give a dedicated output directory")
         for e in ents:
             q = os.path.join(p, e)
             try:

@@ -59,7 +59,7 @@ def test_unknown_keys_get_the_closest_valid_name():
         choice("--shape", "boxx", ["box", "cylinder"])
 
 
-def test_output_dir_refused_when_not_empty_unless_overwrite_or_resume(tmp_path):
+def test_output_dir_refused_when_not_empty_unless_overwrite_or_resume(tmp_path, monkeypatch):
     d = tmp_path / "run"
     assert prepare_output_dir(d) == str(d) and d.is_dir()
     (d / "summary.json").write_text("{}")
@@ -76,6 +76,11 @@ def test_output_dir_refused_when_not_empty_unless_overwrite_or_resume(tmp_path):
         prepare_output_dir(f)
     with pytest.raises(InputError, match="exclude each other"):
         prepare_output_dir(d, overwrite=True, resume=True)
+    (d / "keep").write_text("x")
+    monkeypatch.chdir(d)
+    with pytest.raises(InputError, match="would empty .* the working directory"):
+        prepare_output_dir(d, overwrite=True)                                      # never the cwd or above it
+    assert (d / "keep").exists()
 
 
 def test_output_file_prepared_and_test_written(tmp_path):
