@@ -8,6 +8,7 @@ demo       the README's main job on a small default scene
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -171,8 +172,9 @@ def cmd_generate(a):
 
 
 def _prepare_demo_dir(out, overwrite):
-    """The demo's directory: created; a previous demo's output (its run.json says kind "demo") is replaced; any
-    other non-empty directory is refused unless --overwrite."""
+    """The demo's directory: created; a previous demo's output (its run.json says kind "demo", or, from before
+    run.json, its summary.json names a demo scene) is replaced; any other non-empty directory is refused unless
+    --overwrite."""
     from .io.manifest import read_manifest
     from .validate import InputError, prepare_output_dir
     try:
@@ -182,6 +184,13 @@ def _prepare_demo_dir(out, overwrite):
             m = read_manifest(out) if os.path.isdir(out) else None
         except (OSError, ValueError):
             m = None
+        if m is None:   # a demo directory of before run.json (issue 13): its summary.json names the scene
+            try:
+                with open(os.path.join(out, "summary.json")) as f:
+                    if json.load(f).get("scene") in ("four-point-shear", "tension"):
+                        m = {"kind": "demo"}
+            except (OSError, ValueError, AttributeError):
+                pass
         if m is None or m.get("kind") != "demo":
             raise
         return prepare_output_dir(out, overwrite=True, name="--out")

@@ -221,3 +221,12 @@ def test_case5_problem_out_that_is_a_file_or_not_empty(tmp_path):
     rc, text, _ = _script("nooru_mohamed.py", "--smoke", "--out", str(d))
     assert rc == 2 and "is not empty" in text and "--overwrite" in text and "--resume" in text
     assert (d / "summary.json").read_text() == '{"rate": 40}'
+
+
+def test_demo_refuses_a_foreign_non_empty_directory(tmp_path, capsys):
+    """`csl-fem demo --out DIR` replaces a previous demo's output only; anything else needs --overwrite."""
+    (tmp_path / "thesis.tex").write_text("x")
+    t0 = time.perf_counter()
+    assert cli_main(["demo", "--out", str(tmp_path), "--quiet"]) == 2
+    assert "is not empty" in capsys.readouterr().err and (tmp_path / "thesis.tex").exists()
+    assert time.perf_counter() - t0 < 5.0
