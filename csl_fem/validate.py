@@ -16,6 +16,7 @@ number(name, value, lo=, hi=, lo_open=, hi_open=, integer=, unit=)   a checked f
 positive(name, value, unit=) / non_negative(name, value, unit=)    shorthands of :func:`number`
 choice(name, value, choices)           value must be one of ``choices`` (suggestion on a near miss)
 not_applicable(name, value, context)   an option given where it has no meaning → InputError
+dataclass_kwargs(cls, table, where)    a TOML table / scene block → checked keyword arguments of a dataclass
 prepare_output_file(path, name=)       create the parent directory, test-write the file's directory
 prepare_output_dir(path, overwrite=, resume=, name=)  create / check an output directory before the run
 on_root(fn, ...)                       run an output pre-flight on MPI rank 0, same outcome on every rank
@@ -31,7 +32,7 @@ import shutil
 import tempfile
 from collections.abc import Iterable, Mapping
 
-__all__ = ["InputError", "check_keys", "number", "positive", "non_negative", "choice", "not_applicable",
+__all__ = ["InputError", "check_keys", "number", "positive", "non_negative", "choice", "not_applicable", "dataclass_kwargs",
            "suggest", "prepare_output_file", "prepare_output_dir", "on_root", "guarded_main", "MANIFEST_NAME"]
 
 #: name of the run manifest every output directory gets (csl_fem.io.manifest); it does not make a directory
@@ -133,6 +134,48 @@ def choice(name: str, value, choices: Iterable):
         raise InputError(f"{name} = {value!r} is invalid{_hint(value, [str(c) for c in choices])}: valid values "
                          f"are {', '.join(repr(c) for c in choices)}")
     return value
+
+
+def dataclass_kwargs(cls, table: Mapping, where: str, prefix: str = "") -> dict:
+    """Keyword arguments for the (frozen) dataclass ``cls`` from a mapping (a TOML table, a scene block), checked:
+    unknown keys refused with the closest field name (:func:`check_keys`); each value checked against the field's
+    default — an int default takes an integer, a float (or None) default a finite number, a bool default a bool, a
+    str default a str, a tuple/list default a list of finite numbers — with messages naming ``prefix + key``. Ranges
+    and consistency are then the dataclass's own ``__post_init__``. Returns a new dict."""
+    import dataclasses
+    flds = {f.name: f for f in dataclasses.fields(cls) if not f.name.startswith("_")}
+    check_keys(table, flds, where)
+    out = {}
+    for k, v in table.items():
+        f = flds[k]
+        d = f.default if f.default is not dataclasses.MISSING else None
+        nm = f"{where} {prefix}{k}"
+        if v is None:                                  # "not given" where the field allows it (the class decides)
+            out[k] = None
+        elif isinstance(d, bool):
+            if not isinstance(v, bool):
+                raise InputError(f"{nm} = {v!r} is invalid: it must be true or false")
+            out[k] = v
+        elif isinstance(d, str) or (d is None and isinstance(v, str) and not _numeric(v)):
+            if not isinstance(v, str):
+                raise InputError(f"{nm} = {v!r} is invalid: it must be a string")
+            out[k] = v
+        elif isinstance(d, int):
+            out[k] = number(nm, v, integer=True)
+        elif isinstance(d, (tuple, list)) or isinstance(v, (tuple, list)):
+            vals = v if isinstance(v, (tuple, list)) else [v]
+            out[k] = tuple(number(f"{nm}[{i}]", x) for i, x in enumerate(vals))
+        else:
+            out[k] = number(nm, v)
+    return out
+
+
+def _numeric(v) -> bool:
+    try:
+        float(v)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def not_applicable(name: str, value, context: str) -> None:

@@ -59,6 +59,24 @@ def test_unknown_keys_get_the_closest_valid_name():
         choice("--shape", "boxx", ["box", "cylinder"])
 
 
+def test_dataclass_kwargs_checks_a_table_against_the_fields():
+    """The helper the scene files use: unknown keys, wrong types and non-finite numbers refused, named."""
+    from csl_fem.geometry.mesostructure import GenerationOptions
+    from csl_fem.geometry.sieve import MixDesign
+    from csl_fem.validate import dataclass_kwargs
+    assert dataclass_kwargs(GenerationOptions, {"seed": 3, "gap": 0.2}, "[generation]") == {"seed": 3, "gap": 0.2}
+    assert dataclass_kwargs(MixDesign, {"sizes": [4.75, 10], "fractions": None}, "[mix]") == \
+        {"sizes": (4.75, 10.0), "fractions": None}
+    for table, match in (({"seed": 3.5}, "seed = 3.5 is invalid: it must be an integer"),
+                         ({"seed": True}, "seed = True is invalid"),
+                         ({"gapp": 0.1}, "unknown key 'gapp' (did you mean 'gap'?)"),
+                         ({"gap": "x"}, "gap = 'x' is invalid: it must be a finite number"),
+                         ({"xi": float("nan")}, "xi = nan is invalid")):
+        with pytest.raises(InputError) as e:
+            dataclass_kwargs(GenerationOptions, table, "[generation]")
+        assert match in str(e.value) and str(e.value).startswith("[generation]")
+
+
 def test_output_dir_refused_when_not_empty_unless_overwrite_or_resume(tmp_path, monkeypatch):
     d = tmp_path / "run"
     assert prepare_output_dir(d) == str(d) and d.is_dir()
