@@ -541,7 +541,7 @@ def check_options(test, cfg, seeds, mass_scale, rate):
     never replaced by the defaults. Raises csl_fem.validate.InputError naming the option."""
     from csl_fem.validate import InputError, number, positive
     for s in seeds:
-        number("--seed(s)", s, lo=0, integer=True)
+        number("--seeds" if len(seeds) > 1 else "--seed", s, lo=0, integer=True)
     positive("--mass-scale", mass_scale)
     if rate is not None:
         positive("--rate", rate, "mm/s")

@@ -738,7 +738,7 @@ def check_args(a):
                 raise InputError(f"{opt} = {v:g} applies to --lattice partial only (got --lattice {a.lattice})")
             positive(opt, v, "mm" if opt == "--zone" else "MPa")
     for s in (a.seeds or [a.seed]):
-        number("--seed(s)", s, lo=0, integer=True)
+        number("--seeds" if a.seeds else "--seed", s, lo=0, integer=True)
     if a.rate is not None:
         positive("--rate", a.rate, "mm/s")
     positive("--periods-to-peak", a.periods)

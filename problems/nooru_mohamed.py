@@ -463,7 +463,7 @@ def check_args(a):
     for p in (a.path if a.path != ["all"] else []):
         choice("--path", p, ALL_PATHS)
     for s in (a.seeds or [a.seed]):
-        number("--seed(s)", s, lo=0, integer=True)
+        number("--seeds" if a.seeds else "--seed", s, lo=0, integer=True)
     size, thick, nd = (100.0, 25.0, 12.5) if a.smoke else (200.0, 50.0, 25.0)
     rate = positive("--rate", a.rate, "mm/s") if a.rate is not None else (40.0 if a.smoke else 10.0)
     t_end = positive("--t-end", a.t_end, "s") if a.t_end is not None else (1.0e-3 if a.smoke else 6.0e-3)
