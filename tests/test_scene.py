@@ -130,7 +130,7 @@ def test_three_point_bending_smoke_physics(tpb):
     # quasi-static equilibrium at the peak: the two supports carry the load; symmetric span → about half each
     assert L[k] + R[k] == pytest.approx(F[k], rel=0.03)
     assert L[k] / F[k] == pytest.approx(0.5, abs=0.1)
-    assert res.energy_balance_error < 1e-5
+    assert res.energy_balance_error < 1e-6
     # a crack opens the notch: CMOD grows after the peak and the dissipated energy is positive
     cmod = res.series("CMOD")
     assert cmod[-1] > 2 * cmod[k] > 0
@@ -142,6 +142,19 @@ def test_three_point_bending_smoke_physics(tpb):
                 "energy_balance_error", "peaks", "stopped_by"):
         assert key in js
     assert js["peaks"]["load.F"]["unit"] == "N"
+
+
+def test_three_point_bending_partial_lattice_matches_full_lattice(tpb):
+    """Lattice only in the middle 60 mm (FE ends with the supports) against the whole beam latticed, same scene
+    otherwise (smoke mix, seed 1): measured 725.8 vs 752.2 N (−3.5 %); tolerance 10 %."""
+    import dataclasses
+    from csl_fem.scene import Zone
+    res, _ = tpb
+    sc = load_scene(os.path.join(EXAMPLES, "three_point_bending.toml"))
+    full = run(dataclasses.replace(sc, zone=Zone()), smoke=True)
+    assert full.summary()["n_fe_nodes"] == 0 and full.summary()["n_struts"] > res.summary()["n_struts"]
+    assert res.peak("load.F")["value"] == pytest.approx(full.peak("load.F")["value"], rel=0.10)
+    assert full.energy_balance_error < 1e-6
 
 
 def test_cli_run_refuses_bad_output_before_computing(tmp_path):

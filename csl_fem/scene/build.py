@@ -89,6 +89,7 @@ class FixtureDofs:
     sign: float
     nodes: np.ndarray
     fe_group: str | None = None
+    fe_region: str | None = None     # name of the FE region (Built.fe_regions) the group belongs to
 
 
 @dataclass
@@ -104,6 +105,9 @@ class Built:
     fixtures: dict
     fe: object = None                # the FE provider (CondensedFERegion / LatticeSlaveFERegion) or None
     fe_spec: object = None
+    #: every elastic region: (name, ElasticRegionSpec, {FE interface group: lattice face}, match) — the FE part
+    #: (body − zone, "fe") and each pad fixture ("pad_<name>")
+    fe_regions: list = field(default_factory=list)
     fe_info: dict = field(default_factory=dict)
     gauges: dict = field(default_factory=dict)
     timing: dict = field(default_factory=dict)
@@ -186,12 +190,16 @@ def build(scene: Scene, seed: int | None = None, progress=None, log=print) -> Bu
         axis, c = face_plane(fx.face, scene.body, scene.faces)
         inward = _inward(fx.face, scene.body, scene.faces, axis, c)
         sign = fx.direction if fx.control != "fixed" else inward
-        nodes = _select_nodes(meso, fx, axis, c, spacing, scene.body)
+        # a pad acts through its own FE region (its base is tied to the face): no lattice condition
+        nodes = np.zeros(0, np.int64) if fx.kind == "pad" else _select_nodes(meso, fx, axis, c, spacing, scene.body)
         fixtures[fx.name] = FixtureDofs(fx, axis, inward, sign, nodes)
     built = Built(scene, seed, shape, meso, model, material, mix, fixtures,
                   timing={"generation_s": t1 - t0, "model_s": t2 - t1})
     if scene.zone.region is not None:
         _build_fe(built, log)
+    for nm, fd in fixtures.items():
+        if fd.fixture.kind == "pad":
+            _build_pad(built, fd, spacing)
     for nm, fd in fixtures.items():
         if len(fd.nodes) == 0 and fd.fe_group is None:
             raise InputError(f"fixture '{nm}': no lattice or FE node on face {fd.fixture.face!r}"
@@ -244,6 +252,7 @@ def _build_fe(built: Built, log):
         if g not in probe:
             continue
         fd = built.fixtures[fx.name]
+        fd.fe_region = "fe"
         if fx.control == "load":
             raise InputError(f"fixture '{fx.name}' is under load control and touches the elastic FE part: load "
                              "control is available on the lattice only (extend the zone over face "
@@ -269,12 +278,54 @@ def _build_fe(built: Built, log):
                              kinematic_components=comps if kin_groups else (0, 1, 2),
                              kinematic_overlap="interface")
     built.fe_spec = spec
+    built.fe_regions.append(("fe", spec, {"interface": "interface"}, "exact"))
     built.fe_info = {"E": E, "nu": z.nu, "mesh_size": lc, "interface_mesh_size": lci,
                      "kinematic_groups": kin_groups, "n_nodes": probe["__n_nodes"],
                      "volume": probe["__volume"]}
     lat_vol = float(built.meso.cell_volume.sum())
     built.fe_info["lattice_volume_fraction"] = lat_vol / (lat_vol + probe["__volume"])
     built.fe_info["condense_s"] = time.perf_counter() - t0
+
+
+def _build_pad(built: Built, fd: FixtureDofs, spacing):
+    """A pad fixture: its gmsh rocker (fe_part.build_pad) as an elastic region tied to the lattice face it sits on."""
+    from ..fe.region import ElasticRegionSpec
+    fx = fd.fixture
+    sc = built.scene
+    if fx.face not in built.meso.face_names or len(built.meso.nodes_on(fx.face)) == 0:
+        raise InputError(f"fixture '{fx.name}': a pad must sit on a lattice face; face {fx.face!r} has no lattice "
+                         "node (extend the lattice zone over it, or use a line on the FE part)")
+    along = axis_index(fx.along)
+    perp = 3 - along - fd.axis
+    x = built.meso.x[built.meso.nodes_on(fx.face)]
+    under = np.abs(x[:, perp] - fx.at) <= fx.width / 2
+    if not under.any():
+        raise InputError(f"fixture '{fx.name}': no lattice node of face {fx.face!r} under the pad (at = {fx.at:g} mm, "
+                         f"width = {fx.width:g} mm)")
+    _, c = face_plane(fx.face, sc.body, sc.faces)
+    lo, hi = (np.asarray(v, float) for v in sc.body.bounds())
+    span = (float(x[:, along].min()), float(x[:, along].max()))
+    kw = dict(axis=fd.axis, plane=c, outward=-fd.inward, along=along, perp=perp, at=fx.at, width=fx.width,
+              height=fx.height, span=span, lc=min(fx.width / 4.0, spacing / 2.0), name=f"pad_{fx.name}")
+    comps = (0, 1, 2) if fx.hold == "pin" else tuple(sorted({fd.axis, along}))
+    spec = ElasticRegionSpec(name=f"pad_{fx.name}", mesh=_PadBuilder(kw), E=fx.E, nu=fx.nu, density=7.85e-9,
+                             interface_groups=("base",), kinematic_groups=("apex",), kinematic_components=comps)
+    fd.fe_group, fd.fe_region = "apex", f"pad_{fx.name}"
+    built.fe_regions.append((f"pad_{fx.name}", spec, {"base": fx.face}, "contained"))
+
+
+class _PadBuilder:
+    """A picklable gmsh builder of a pad fixture (ElasticRegionSpec.mesh)."""
+
+    def __init__(self, kw):
+        self.kw = kw
+
+    def __call__(self):
+        from .fe_part import build_pad
+        return build_pad(**self.kw)
+
+    def __repr__(self):
+        return f"rocker pad {self.kw['name']}"
 
 
 class _Builder:

@@ -137,3 +137,46 @@ def build_fe_part(body, zone, faces=(), fixtures=(), lc=None, lc_interface=None,
     out = gb.finish(groups)
     out["surface_names"] = {int(s): n for s, n in surf_name.items()}
     return out
+
+
+def build_pad(axis, plane, outward, along, perp, at, width, height, span, lc=None, name="pad"):
+    """A rocker pad (gmsh builder, mm): a triangular prism whose base (``width`` wide across ``perp``, centred at
+    ``at``) lies on the face plane x_axis = ``plane``, whose apex line is ``height`` away on the ``outward`` side
+    (±1), extruded along ``along`` over ``span`` = (lo, hi). Groups: ``"base"`` (glued to the lattice face),
+    ``"apex"`` (the knife edge: a hinge, no moment about the line), ``"domain"``."""
+    import gmsh as g
+    occ = g.model.occ
+    g.model.add(name)
+    w, h = float(width), float(height)
+    lcp = float(lc) if lc else w / 4.0
+    gb.set_common_options(lcp, lcp * 0.2)
+
+    def P(u_perp, u_axis, u_along):
+        p = [0.0, 0.0, 0.0]
+        p[perp], p[axis], p[along] = u_perp, u_axis, u_along
+        return p
+
+    lo, hi = span
+    ya = plane + outward * h
+    pts = [occ.addPoint(*P(at - w / 2, plane, lo)), occ.addPoint(*P(at + w / 2, plane, lo)),
+           occ.addPoint(*P(at, ya, lo))]
+    ls = [occ.addLine(pts[0], pts[1]), occ.addLine(pts[1], pts[2]), occ.addLine(pts[2], pts[0])]
+    tri = occ.addPlaneSurface([occ.addCurveLoop(ls)])
+    d = [0.0, 0.0, 0.0]
+    d[along] = hi - lo
+    occ.extrude([(2, tri)], *d)
+    occ.synchronize()
+    eps = 1e-6 * max(w, h, hi - lo)
+    bl, bh = np.array(P(at - w / 2, plane, lo)), np.array(P(at + w / 2, plane, hi))
+    base = gb.surfaces_in_box(np.minimum(bl, bh), np.maximum(bl, bh), eps)
+    al, ah = np.array(P(at, ya, lo)), np.array(P(at, ya, hi))
+    apex = gb.curves_in_box(np.minimum(al, ah), np.maximum(al, ah), eps)
+    vols = [t for (dd, t) in g.model.getEntities(3)]
+    if len(vols) != 1 or len(base) != 1 or len(apex) != 1:
+        raise RuntimeError(f"pad '{name}': unexpected OCC result: volumes {vols}, base {base}, apex {apex}")
+    g.model.mesh.setSize(g.model.getEntities(0), lcp)
+    groups = {"domain": (3, g.model.addPhysicalGroup(3, vols)), "base": (2, g.model.addPhysicalGroup(2, base)),
+              "apex": (1, g.model.addPhysicalGroup(1, apex))}
+    for nm, (dd, t) in groups.items():
+        g.model.setPhysicalName(dd, t, nm)
+    return gb.finish(groups)

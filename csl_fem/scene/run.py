@@ -94,11 +94,12 @@ def _lattice_dofs(built: Built, drive: str):
     return u, val[first]
 
 
-def _fe_direction(pv, built: Built, drive: str):
+def _fe_direction(op, built: Built, drive: str, region: str):
+    """The set-1 direction d of the driver in FE region ``region`` (None if the driver has no DOF there)."""
     fd = built.fixtures[drive]
-    if fd.fe_group is None:
+    if fd.fe_group is None or fd.fe_region != region:
         return None
-    return fd.sign * _set1_mask(pv.op, fd.axis, fd.fe_group)
+    return fd.sign * _set1_mask(op, fd.axis, fd.fe_group)
 
 
 def _set1_mask(op, axis, group):
@@ -108,12 +109,12 @@ def _set1_mask(op, axis, group):
     return m
 
 
-def _couple(built: Built, op_or_spec, history, direction, tie="auto"):
+def _couple(built: Built, op_or_spec, mapping, match, name, history, direction, tie="auto"):
     from ..fe.coupling import couple
-    kw = dict(kinematic_history=history, direction=direction, name="fe", match="exact", tie=tie)
+    kw = dict(kinematic_history=history, direction=direction, name=name, match=match, tie=tie)
     if history is None:
         kw.pop("direction")
-    return couple(built.model, op_or_spec, {"interface": "interface"}, **kw)
+    return couple(built.model, op_or_spec, mapping, **kw)
 
 
 def elastic_analysis(built: Built, providers=(), peak_factor=2.5) -> ElasticAnalysis:
@@ -271,20 +272,21 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
     ctl = scene.control
     drv = scene.driver
     fd_drv = built.fixtures[drv.name]
-    # ---- FE part: condense once, re-tie with each history
-    pv_static = None
-    op = None
-    if built.fe_spec is not None:
-        t0 = time.perf_counter()
-        d = None
-        pv0 = _couple(built, built.fe_spec, None, None)
-        op = pv0.op
-        tie = pv0.tie
-        d = _fe_direction(pv0, built, drv.name)
-        pv_static = _couple(built, op, 1.0, d, tie) if d is not None else pv0
+    # ---- FE regions (the FE part, pads): condense once each, re-tie with each history
+    regions = []           # (name, op, mapping, match, tie, provider of the static analysis)
+    t0 = time.perf_counter()
+    for rname, spec, mapping, match in built.fe_regions:
+        # a pad covers part of a lattice face: its FE base nodes follow the lattice (the reverse tie would enslave
+        # every node of the face)
+        pv0 = _couple(built, spec, mapping, match, rname, None, None, "fe_slaves" if match == "contained" else "auto")
+        d = _fe_direction(pv0.op, built, drv.name, rname)
+        pvs = _couple(built, pv0.op, mapping, match, rname, 1.0, d, pv0.tie) if d is not None else pv0
+        regions.append((rname, pv0.op, mapping, match, pv0.tie, pvs))
+        if rname == "fe":
+            built.fe_info["tie"] = pv0.tie
+    if regions:
         built.fe_info["condense_s"] = time.perf_counter() - t0
-        built.fe_info["tie"] = tie
-    el = elastic_analysis(built, [pv_static] if pv_static is not None else [], ctl.peak_factor)
+    el = elastic_analysis(built, [r[5] for r in regions], ctl.peak_factor)
     T1 = el.period_1
     t_soft = 2.0 * T1
     if drv.control == "displacement":
@@ -326,11 +328,12 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
                 if fx.hold == "roller":
                     bcs.append(Fixed(fd.nodes, (along,), name=f"{nm}_line"))
     providers = []
-    pv = None
-    if op is not None:
-        d = _fe_direction(pv_static, built, drv.name)
-        pv = _couple(built, op, hist if d is not None else None, d, built.fe_info["tie"])
+    prov_of = {}
+    for rname, op, mapping, match, tie, _ in regions:
+        d = _fe_direction(op, built, drv.name, rname)
+        pv = _couple(built, op, mapping, match, rname, hist if d is not None else None, d, tie)
         providers.append(pv)
+        prov_of[rname] = pv
     # ---- channels (functions of a history record)
     channels, fns = {}, {}
     monitors = {}
@@ -343,10 +346,11 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
                 parts_u.append(lambda r, nm=nm, s=fd.sign: s * r[f"{nm}_disp"])
             else:
                 parts_F.append(lambda r, nm=nm, s=fd.sign, a=fd.axis: s * r[f"{nm}_reaction_{a}"])
-        if fd.fe_group is not None and pv is not None:
-            sel = _set1_mask(op, fd.axis, fd.fe_group)
-            monitors[f"{nm}.F_fe"] = (lambda U, sel=sel, s=fd.sign: s * float(sel @ pv.P1()))
-            monitors[f"{nm}.u_fe"] = (lambda U, sel=sel, s=fd.sign: s * float(sel @ pv.U1) / max(sel.sum(), 1.0))
+        if fd.fe_group is not None and fd.fe_region in prov_of:
+            pv = prov_of[fd.fe_region]
+            sel = _set1_mask(pv.op, fd.axis, fd.fe_group)
+            monitors[f"{nm}.F_fe"] = (lambda U, sel=sel, s=fd.sign, pv=pv: s * float(sel @ pv.P1()))
+            monitors[f"{nm}.u_fe"] = (lambda U, sel=sel, s=fd.sign, pv=pv: s * float(sel @ pv.U1) / max(sel.sum(), 1.0))
             parts_F.append(lambda r, nm=nm: r[f"{nm}.F_fe"])
             if not parts_u:
                 parts_u.append(lambda r, nm=nm: r[f"{nm}.u_fe"])

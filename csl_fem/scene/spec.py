@@ -40,7 +40,10 @@ class Fixture:
 
     kind: ``"platen"`` — a rigid plate glued to the face (or to the part of it inside ``within``);
         ``"line"`` — a knife-edge / roller / pin line across the face along ``along`` at ``at`` (the coordinate
-        along the face's third axis), ``width`` [mm] wide.
+        along the face's third axis), ``width`` [mm] wide;
+        ``"pad"`` — an elastic (steel: ``E`` 200 GPa, ``nu`` 0.3) rocker pad ``width`` wide and ``height`` high glued to
+        a lattice face along ``along`` at ``at``, loaded or held on its apex line (a knife edge that spreads the load
+        over the pad's base instead of a few lattice nodes).
     face: a face name (docs/scenes.md: x0 … z1, named faces, named primitives).
     control: ``"fixed"``, ``"displacement"`` or ``"load"`` (along the face normal axis); ``direction`` ±1 is the
         sign of the motion / force along that axis; ``value`` the final displacement [mm] or force [N] if given
@@ -65,6 +68,9 @@ class Fixture:
     at: float | None = None
     width: float | None = None
     hold: str = "roller"
+    height: float | None = None
+    E: float = 200000.0
+    nu: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -165,7 +171,7 @@ TOP_KEYS = ("scene", "body", "faces", "zone", "mix", "material", "fixture", "gau
 PRIMITIVE_KEYS = {"box": ("lo", "hi", "size", "origin"), "cylinder": ("center", "axis", "radius", "length"),
                   "prism": ("polygon", "axis", "lo", "hi")}
 FIXTURE_KEYS = ("name", "type", "face", "control", "direction", "value", "rate", "lateral", "mu", "rotation", "within",
-                "along", "at", "width", "hold")
+                "along", "at", "width", "hold", "height", "E", "nu")
 MIX_KEYS = ("d_a", "d_0", "sizes", "fractions", "fuller_exponent", "cement_content", "water_cement_ratio",
             "aggregate_cement_ratio", "aggregate_density", "air_content")
 MATERIAL_KEYS = ("E_m", "E_a", "alpha", "sigma_t", "sigma_s", "G_t", "G_s", "lambda0", "sigma_c", "K_c", "beta", "mu",
@@ -250,7 +256,7 @@ def _fixture(i, d, where) -> Fixture:
             raise InputError(f"{w}: missing key '{key}'")
     name = d["name"]
     w = f"fixture '{name}'"
-    kind = choice(f"{w}: type", d["type"], ["platen", "line"])
+    kind = choice(f"{w}: type", d["type"], ["platen", "line", "pad"])
     control = choice(f"{w}: control", d.get("control", "fixed"), ["fixed", "displacement", "load"])
     kw = dict(name=str(name), kind=kind, face=str(d["face"]), control=control)
     if "direction" in d:
@@ -277,7 +283,24 @@ def _fixture(i, d, where) -> Fixture:
         if not (isinstance(v, list) and len(v) == 2):
             raise InputError(f"{w}: within = {v!r} is invalid: [[x0, y0, z0], [x1, y1, z1]]")
         kw["within"] = (_vec(f"{w}: within[0]", v[0]), _vec(f"{w}: within[1]", v[1]))
-    if kind == "line":
+    if kind == "pad":
+        for key in ("along", "at", "width"):
+            if key not in d:
+                raise InputError(f"{w}: a pad needs '{key}' (along: the apex line's direction; at: its position [mm] "
+                                 "along the face's other in-plane axis; width: the base width [mm])")
+        for key in ("lateral", "mu", "rotation", "within"):
+            if key in d:
+                raise InputError(f"{w}: '{key}' does not apply to a pad (it is glued and turns about its apex)")
+        if control == "load":
+            raise InputError(f"{w}: a pad is displacement-controlled or fixed (load control: use a platen)")
+        kw["along"] = choice(f"{w}: along", d["along"], list(AXES))
+        kw["at"] = number(f"{w}: at", d["at"], unit="mm")
+        kw["width"] = positive(f"{w}: width", d["width"], "mm")
+        kw["height"] = positive(f"{w}: height", d.get("height", 0.6 * kw["width"]), "mm")
+        kw["E"] = positive(f"{w}: E", d.get("E", 200000.0), "MPa")
+        kw["nu"] = number(f"{w}: nu", d.get("nu", 0.3), lo=-1, hi=0.5, lo_open=True, hi_open=True)
+        kw["hold"] = choice(f"{w}: hold", d.get("hold", "roller"), ["roller", "pin"])
+    elif kind == "line":
         for key in ("along", "at"):
             if key not in d:
                 raise InputError(f"{w}: a line fixture needs '{key}' (along: the line's direction x/y/z; at: its "
@@ -290,9 +313,9 @@ def _fixture(i, d, where) -> Fixture:
         if "rotation" in d:
             raise InputError(f"{w}: rotation does not apply to a line (a knife edge turns freely)")
     else:
-        for key in ("along", "at", "width", "hold"):
+        for key in ("along", "at", "width", "hold", "height", "E", "nu"):
             if key in d:
-                raise InputError(f"{w}: '{key}' applies to type = 'line' only")
+                raise InputError(f"{w}: '{key}' does not apply to type = 'platen'")
     return Fixture(**kw)
 
 
