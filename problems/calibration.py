@@ -39,7 +39,6 @@ Run from the repository root, e.g.::
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time
@@ -48,10 +47,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from csl_fem.geometry.shapes import Box, NotchedCylinder  # noqa: E402
 from csl_fem.lattice.material import CSLMaterial  # noqa: E402
-from csl_fem.solver.explicit import ExplicitSolver  # noqa: E402
-from csl_fem.solver.loading import PiecewiseLinear  # noqa: E402
 
 import _setup as su  # noqa: E402
 
@@ -65,240 +61,11 @@ PAPER = {
     "fracture": {"key": "G_F_N_per_m", "lattice": 91.5, "experiment": 93.0, "unit": "N/m"},
 }
 
-# Specimens and loading programmes. Rates are platen speeds (mm/s) at mass_scale = 1.
-FULL = {
-    "elastic": dict(size=(100.0, 100.0, 100.0), strain=1e-6, ramp_transits=10.0, hold_transits=30.0),
-    "compression": dict(size=(100.0, 100.0, 100.0), rate=40.0, d_max=0.28, ramp_transits=10.0),
-    "tension": dict(size=(100.0, 100.0, 200.0), rate=4.0, d_max=0.035, ramp_transits=5.0),
-    "fracture": dict(diameter=100.0, height=200.0, notch_depth=10.0, notch_width=3.0, rate=8.0,
-                     d_slow=0.04, tail_factor=4.0, ramp_transits=5.0, d_max=0.30),
-}
-SMOKE = {
-    "elastic": dict(size=(40.0, 40.0, 40.0), strain=1e-6, ramp_transits=8.0, hold_transits=16.0),
-    "compression": dict(size=(40.0, 40.0, 40.0), rate=150.0, d_max=0.20, ramp_transits=5.0),
-    "tension": dict(size=(40.0, 40.0, 60.0), rate=20.0, d_max=0.03, ramp_transits=3.0),
-    "fracture": dict(diameter=40.0, height=60.0, notch_depth=5.0, notch_width=3.0, rate=20.0,
-                     d_slow=0.012, tail_factor=4.0, ramp_transits=3.0, d_max=0.05),
-}
-HIST_KEYS = ("time", "bot_disp", "top_disp", "bot_force", "top_force", "W_ext", "E_kin", "W_int", "W_diss_N",
-             "W_diss_T", "energy_error")
-
-
-def velocity_programme(levels, transit, ramp_transits, knots_per_transit=8):
-    """Displacement history δ(t) (PiecewiseLinear) of a platen whose speed changes smoothly.
-
-    levels : [(v_1, d_1), (v_2, d_2), ...] — speed v_k (mm/s, signed) until the displacement reaches d_k.
-    The speed starts from 0 and every change (0 → v_1, v_1 → v_2, ...) is a half-cosine ramp lasting
-    ramp_transits wave transit times, sampled with knots_per_transit knots per transit: a sudden speed
-    change Δv would send a stress wave ρcΔv through the specimen (0.05 MPa for 5 mm/s, i.e. ±4 % of the
-    peak force of the notched cylinder) that rings undamped; a ramp over n transits reduces it ~n-fold.
-    The history continues at the last speed for 10 % beyond t_end, so the solver's last record does not
-    carry the reaction impulse of a platen stopping after t_end (eq. 15 uses the speed of the half step
-    after t_n). Returns (PiecewiseLinear, t_end).
-    """
-    T_r = ramp_transits * transit
-    ts, ds = [0.0], [0.0]
-    v_prev = 0.0
-    for v, d_until in levels:
-        # ramp v_prev → v over T_r: δ(τ) = v_prev τ + (v − v_prev)/2 (τ − T_r/π sin(πτ/T_r))
-        n = max(2, int(math.ceil(ramp_transits * knots_per_transit)))
-        t0, d0 = ts[-1], ds[-1]
-        for k in range(1, n + 1):
-            tau = T_r * k / n
-            ts.append(t0 + tau)
-            ds.append(d0 + v_prev * tau + 0.5 * (v - v_prev) * (tau - T_r / math.pi * math.sin(math.pi * tau / T_r)))
-        if (d_until - ds[-1]) * v <= 0:
-            raise ValueError(f"velocity programme: the ramp to {v} mm/s already passes d = {d_until} mm; "
-                             "use a longer phase or a shorter ramp")
-        ts.append(ts[-1] + (d_until - ds[-1]) / v)
-        ds.append(float(d_until))
-        v_prev = v
-    t_end = ts[-1]
-    ts.append(t_end + 0.1 * t_end)
-    ds.append(ds[-1] + v_prev * 0.1 * t_end)
-    return PiecewiseLinear(tuple(ts), tuple(ds)), t_end
-
-
-# =================================================================================================
-# the four tests (one seed each); every function returns (summary dict, curve dict for plots/CSV)
-# =================================================================================================
-def _common(res, model, meso, wall_build):
-    return {"n_struts": int(model.n_struts), "n_nodes": int(model.n_nodes), "n_particles": int(meso.n_particles),
-            "n_steps": int(res.n_steps), "dt_s": float(res.dt), "dt_critical_s": float(res.dt_critical),
-            "energy_balance_error": float(res.energy_balance_error), "wall_s": float(res.wall_s),
-            "build_s": float(wall_build)}
-
-
-def _quasi_static(hist, k, t_peak, transit):
-    Ek = float(hist["E_kin"][k])
-    Wi = float(hist["W_int"][k])
-    return {"Ek_over_Wint_at_peak": Ek / Wi if Wi > 0 else None, "time_to_peak_s": float(t_peak),
-            "transits_to_peak": float(t_peak / transit)}
-
-
-def run_elastic(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True, solver_dir=None, **_):
-    Lx, Ly, Lz = cfg["size"]
-    shape = Box((Lx, Ly, Lz))
-    meso, model, tb = su.build(shape, seed, material, mass_scale, confinement)
-    c = su.wave_speed(material, mass_scale)
-    transit = Lz / c
-    t_ramp = cfg["ramp_transits"] * transit
-    t_end = t_ramp + cfg["hold_transits"] * transit
-    d = -cfg["strain"] * Lz  # compression
-    # smooth ramp δ(t) = d (1 − cos(π t/t_ramp))/2 (zero speed at both ends: no start/stop impulse, no
-    # ringing), then hold; 8 knots per transit time
-    nk = max(8, int(8 * cfg["ramp_transits"]))
-    tk = np.linspace(0.0, t_ramp, nk + 1)
-    hist_top = PiecewiseLinear(tuple(tk) + (t_end,), tuple(d * 0.5 * (1 - np.cos(np.pi * tk / t_ramp))) + (d,))
-    bcs = su.platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral="free")
-    # mass-proportional damping ≈ half-critical for the fundamental axial mode (ω_1 = π c / L):
-    # the hold phase relaxes to the static solution (damping does no work at rest).
-    damping = math.pi * c / Lz
-    solver = ExplicitSolver(model, bcs, t_end, damping=damping, output_every=50, out_dir=solver_dir)
-    res = solver.run()
-    h = res.history
-    delta, F = su.platen_curve(h)
-    A = Lx * Ly
-    sigma = -F[-1] / A                    # compressive stress > 0
-    eps_pl = -delta[-1] / Lz
-    U = res.U
-    x = model.x
-    lo, hi = np.zeros(3), np.array(cfg["size"])
-    margin = 0.2 * hi
-    inner = np.all((x > lo + margin) & (x < hi - margin), axis=1)
-    eps = su.affine_fit(x[inner], U[inner, :3])
-    ezz = -eps[2, 2]
-    E_int = sigma / ezz
-    nu_int = float(0.5 * (eps[0, 0] + eps[1, 1]) / ezz)
-    # two node layers at z = L/4 and 3L/4 (± d_a/2), interior in x and y
-    da = 10.0
-    lat = np.all((x[:, :2] > margin[:2]) & (x[:, :2] < hi[:2] - margin[:2]), axis=1)
-    z1, z2 = 0.25 * Lz, 0.75 * Lz
-    s1 = lat & (np.abs(x[:, 2] - z1) < da / 2)
-    s2 = lat & (np.abs(x[:, 2] - z2) < da / 2)
-    eps_layers = -(U[s2, 2].mean() - U[s1, 2].mean()) / (x[s2, 2].mean() - x[s1, 2].mean())
-    E_aff, nu_aff = su.affine_elastic(model, meso.specimen_volume)
-    unbalance = abs(h["top_force"][-1] + h["bot_force"][-1]) / abs(h["top_force"][-1])
-    out = {
-        "seed": seed,
-        "E_GPa": E_int / 1e3,
-        "nu": nu_int,
-        "E_layers_GPa": sigma / eps_layers / 1e3,
-        "E_platen_GPa": sigma / eps_pl / 1e3,
-        "E_affine_GPa": float(E_aff[2]) / 1e3,
-        "nu_affine": nu_aff,
-        "stress_MPa": sigma,
-        "strain_platen": eps_pl,
-        "strain_interior": ezz,
-        "n_interior_nodes": int(inner.sum()),
-        "interior_margin_mm": float(margin[2]),
-        "force_unbalance_top_bottom": float(unbalance),
-        "E_kin_over_W_int_end": float(h["E_kin"][-1] / h["W_int"][-1]),
-        "damping_per_s": damping,
-        "transit_time_s": transit,
-        **_common(res, model, meso, tb),
-    }
-    # displacement profile u_z(z) (bins of d_a/2 over the whole cross-section): steeper near the platens
-    bins = np.linspace(0.0, Lz, max(4, int(round(Lz / (da / 2)))) + 1)
-    idx = np.clip(np.digitize(x[:, 2], bins) - 1, 0, len(bins) - 2)
-    zc = np.array([x[idx == b, 2].mean() if np.any(idx == b) else np.nan for b in range(len(bins) - 1)])
-    uz = np.array([U[idx == b, 2].mean() if np.any(idx == b) else np.nan for b in range(len(bins) - 1)])
-    curve = {"x": -delta / Lz, "y": -F / A, "xlabel": "platen strain δ/L [-]", "ylabel": "σ = F/A [MPa]",
-             "hist": h, "profile": (zc, uz / cfg["strain"] / Lz, eps[2, 2] / cfg["strain"], Lz),
-             "final": (eps_pl, ezz, sigma)}
-    return out, curve
-
-
-def run_compression(seed, cfg, material, mass_scale=1.0, rate=None, lateral="fixed", confinement=True,
-                    solver_dir=None, mu=None, **_):
-    Lx, Ly, Lz = cfg["size"]
-    meso, model, tb = su.build(Box((Lx, Ly, Lz)), seed, material, mass_scale, confinement)
-    v = float(rate if rate is not None else cfg["rate"])
-    transit = Lz / su.wave_speed(material, mass_scale)
-    hist_top, t_end = velocity_programme([(-v, -cfg["d_max"])], transit, cfg["ramp_transits"])
-    bcs = su.platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral=lateral,
-                         mu=mu if lateral == "friction" else None)
-    res = ExplicitSolver(model, bcs, t_end, output_every=100, out_dir=solver_dir).run()
-    h = res.history
-    delta, F = su.platen_curve(h)
-    A = Lx * Ly
-    k, Fp, dp = su.peak(delta, F, sign=-1.0)
-    fric = {}
-    if lateral == "friction":
-        fric = {"mu": float(mu), "friction_work_Nmm": float(h["bot_friction_work"][-1] + h["top_friction_work"][-1])}
-    out = {"seed": seed, "lateral": lateral, **fric, "f_c_MPa": Fp / A, **su.peak_flags(F, sign=-1.0),
-           "peak_force_N": Fp, "peak_disp_mm": dp,
-           "peak_strain": dp / Lz, "rate_mm_per_s": v, "strain_rate_per_s": v / Lz,
-           "F_end_over_peak": float(-F[-1] / Fp), "d_max_mm": cfg["d_max"],
-           **_quasi_static(h, k, h["time"][k], transit), **_common(res, model, meso, tb)}
-    curve = {"x": -delta / Lz, "y": -F / A, "xlabel": "platen strain δ/L [-]", "ylabel": "σ = F/A [MPa]",
-             "hist": h, "peak": (dp / Lz, Fp / A)}
-    return out, curve
-
-
-def run_tension(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True, solver_dir=None, **_):
-    Lx, Ly, Lz = cfg["size"]
-    meso, model, tb = su.build(Box((Lx, Ly, Lz)), seed, material, mass_scale, confinement)
-    v = float(rate if rate is not None else cfg["rate"])
-    transit = Lz / su.wave_speed(material, mass_scale)
-    hist_top, t_end = velocity_programme([(v, cfg["d_max"])], transit, cfg["ramp_transits"])
-    bcs = su.platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral="fixed")
-    res = ExplicitSolver(model, bcs, t_end, output_every=50, out_dir=solver_dir).run()
-    h = res.history
-    delta, F = su.platen_curve(h)
-    A = Lx * Ly
-    k, Fp, dp = su.peak(delta, F)
-    # initial (platen) modulus from the first 40 % of the peak force, and the post-peak drop
-    pre = (F > 0.05 * Fp) & (F < 0.4 * Fp) & (np.arange(len(F)) < k)
-    E_init = float(np.polyfit(delta[pre] / Lz, F[pre] / A, 1)[0]) if pre.sum() >= 3 else None
-    out = {"seed": seed, "length_mm": Lz, "f_t_MPa": Fp / A, **su.peak_flags(F), "peak_force_N": Fp,
-           "peak_disp_mm": dp,
-           "rate_mm_per_s": v, "strain_rate_per_s": v / Lz, "F_end_over_peak": float(F[-1] / Fp),
-           "d_max_mm": cfg["d_max"], "softening": bool(F[-1] < 0.7 * Fp), "E_platen_initial_GPa": None if E_init is None else E_init / 1e3,
-           "W_diss_end_Nmm": float(h["W_diss_N"][-1] + h["W_diss_T"][-1]),
-           **_quasi_static(h, k, h["time"][k], transit), **_common(res, model, meso, tb)}
-    curve = {"x": delta, "y": F / 1e3, "xlabel": "platen displacement δ [mm]", "ylabel": "F [kN]", "hist": h,
-             "peak": (dp, Fp / 1e3)}
-    return out, curve
-
-
-def run_fracture(seed, cfg, material, mass_scale=1.0, rate=None, drop=0.02, confinement=True, solver_dir=None,
-                 **_):
-    shape = NotchedCylinder(diameter=cfg["diameter"], height=cfg["height"], notch_depth=cfg["notch_depth"],
-                            notch_width=cfg["notch_width"])
-    meso, model, tb = su.build(shape, seed, material, mass_scale, confinement)
-    H = cfg["height"]
-    transit = H / su.wave_speed(material, mass_scale)
-    v0 = float(rate if rate is not None else cfg["rate"])
-    # v0 through the peak and the steep part of the softening (to d_slow), then tail_factor·v0 in the tail
-    hist_top, t_end = velocity_programme([(v0, cfg["d_slow"]), (v0 * cfg["tail_factor"], cfg["d_max"])],
-                                         transit, cfg["ramp_transits"])
-    bcs = su.platen_pair(model, meso.nodes_on("bottom"), meso.nodes_on("top"), 2, hist_top, lateral="fixed")
-    res = ExplicitSolver(model, bcs, t_end, output_every=50, out_dir=solver_dir).run()
-    h = res.history
-    delta, F = su.platen_curve(h)
-    R = cfg["diameter"] / 2
-    A_lig = math.pi * (R - cfg["notch_depth"]) ** 2
-    k, Fp, dp = su.peak(delta, F)
-    W, d_end, reached, f_end = su.work_until_drop(delta, F, frac=drop)
-    W_all = float(np.trapz(F, delta))
-    D_end = float(h["W_diss_N"][-1] + h["W_diss_T"][-1])
-    out = {"seed": seed, "G_F_N_per_m": W / A_lig * 1e3, **su.peak_flags(F), "ligament_area_mm2": A_lig,
-           "work_to_drop_Nmm": W, "d_end_mm": d_end, "drop_fraction": drop, "drop_reached": reached,
-           "F_end_over_peak": f_end, "G_F_whole_record_N_per_m": W_all / A_lig * 1e3,
-           "G_F_dissipated_N_per_m": D_end / A_lig * 1e3,
-           "dissipated_normal_fraction": float(h["W_diss_N"][-1] / D_end) if D_end > 0 else None,
-           "peak_force_N": Fp, "peak_disp_mm": dp, "f_t_net_MPa": Fp / A_lig,
-           "rate_mm_per_s": v0, "tail_rate_mm_per_s": v0 * cfg["tail_factor"], "d_slow_mm": cfg["d_slow"],
-           "d_max_mm": cfg["d_max"], "notch_depth_mm": cfg["notch_depth"], "notch_width_mm": cfg["notch_width"],
-           **_quasi_static(h, k, h["time"][k], transit), **_common(res, model, meso, tb)}
-    curve = {"x": delta, "y": F / 1e3, "xlabel": "platen displacement δ [mm]", "ylabel": "F [kN]", "hist": h,
-             "peak": (dp, Fp / 1e3), "d_end": d_end, "drop": drop}
-    return out, curve
-
-
-RUNNERS = {"elastic": run_elastic, "compression": run_compression, "tension": run_tension,
-           "fracture": run_fracture}
+# The specimens and loading programmes (FULL, SMOKE) and the four tests live in the library
+# (csl_fem.experiments.material_tests); this script is the command line over them.
+from csl_fem.experiments.material_tests import (FULL, HIST_KEYS, RUNNERS, SMOKE,  # noqa: E402,F401
+                                                run_compression, run_elastic, run_fracture, run_tension,
+                                                velocity_programme)
 
 
 # =================================================================================================

@@ -33,7 +33,7 @@ from scipy.optimize import brentq
 
 __all__ = [
     "CSLMaterial", "strut_constants", "global_constants", "snapback_report", "series_modulus",
-    "STRENGTH_FUNCTIONS", "DEFAULT_LCR_RATIO_MIN",
+    "STRENGTH_FUNCTIONS", "DEFAULT_LCR_RATIO_MIN", "LINKS", "INDEPENDENT",
     "P_E", "P_INV_E", "P_LEN", "P_KT", "P_KS", "P_NT", "P_SCALE", "P_ST", "P_SS", "NP", "NPK",
     "G_ALPHA", "G_INV_ALPHA", "G_SIGT", "G_SIGS", "G_SIGS2", "G_HB", "G_MU2", "G_SIGC", "G_CAPA",
     "G_BETA", "G_MU", "G_KC", "G_NC", "G_LAM0", "G_INV_LAM0", "G_W0", "G_SW0", "G_IW0T", "G_IW0C",
@@ -53,6 +53,26 @@ SLOPE_PLANES = ("euclidean", "effective")
 
 #: Snap-back guard: every strut is given ℓ^cr ≥ DEFAULT_LCR_RATIO_MIN · ℓ (tension and shear).
 DEFAULT_LCR_RATIO_MIN = 2.0
+
+#: The linked parameters of Section 6: ``linked field → (source field, factor)``; the defaults are
+#: ``linked = factor × source`` (E_a = 3 E_m, σ_s = 3 σ_t, σ_c = 40 σ_t, G_s = 16 G_t, K_c = 0.26 E_m; the paper
+#: writes E_c for E_m). ``CSLMaterial.scaled``/``for_targets``/``replace(rederive=True)`` re-derive them from
+#: their sources unless they are given (docs/constitutive.md §4).
+LINKS = {
+    "E_a": ("E_m", 3.0),
+    "K_c": ("E_m", 0.26),
+    "sigma_s": ("sigma_t", 3.0),
+    "sigma_c": ("sigma_t", 40.0),
+    "G_s": ("G_t", 16.0),
+}
+
+#: The fields no other field is derived from and that are not derived themselves, besides the sources of LINKS.
+INDEPENDENT = ("E_m", "alpha", "sigma_t", "G_t", "lambda0", "beta", "mu", "n_c", "density")
+
+#: Measured macroscopic properties of the Section 6 parameters and mix on the standard specimens
+#: (docs/validation.md §1, three seeds; E in MPa, f_t and f_c in MPa, G_F in N/mm): the reference of
+#: ``CSLMaterial.for_targets``.
+SECTION6_PROPERTIES = {"E": 38200.0, "nu": 0.193, "f_t": 1.979, "G_F": 0.0851, "f_c": 54.89}
 
 # ---------------------------------------------------------------------------------------------
 # Column indices of the per-strut constants array P (shape (n_struts, NP), float64, C order)
@@ -148,6 +168,12 @@ class CSLMaterial:
         "euclidean": K is a slope in the (ε_N, ε_T) plane, K_eff = K(sin²ω + cos²ω/α); pure shear then
         dissipates exactly G_s, as §4's text says, but G_F comes out at half of Table 1 (47 N/m).
         See docs/constitutive.md §2.1.
+
+    Linked parameters (``LINKS``): E_a = 3 E_m, K_c = 0.26 E_m, σ_s = 3 σ_t, σ_c = 40 σ_t, G_s = 16 G_t are
+    the Section 6 defaults. ``CSLMaterial(...)`` and ``replace(...)`` take every field literally (a changed
+    source does not move its linked fields; ``replace`` warns when it leaves a link broken);
+    ``replace(..., rederive=True)``, ``scaled(...)`` and ``for_targets(...)`` re-derive the linked fields from
+    their sources unless they are given.
     """
 
     E_m: float = 37000.0
@@ -173,10 +199,92 @@ class CSLMaterial:
         """The parameter set of the paper's Section 6 (Ballatore concrete); the dataclass defaults."""
         return cls()
 
-    def replace(self, **kw) -> "CSLMaterial":
-        """A copy with some fields changed (validated again). Derived defaults such as σ_s = 3σ_t are
-        NOT re-derived: pass every field you want changed."""
+    def replace(self, rederive=None, **kw) -> "CSLMaterial":
+        """A copy with some fields changed (validated again).
+
+        rederive : None (default), True or False
+            What happens to the linked fields (``LINKS``: E_a, K_c ← E_m; σ_s, σ_c ← σ_t; G_s ← G_t) of a changed
+            source that are not given themselves. ``True``: re-derived (see :meth:`rederived`). ``None``: kept
+            as they are, with a ``UserWarning`` naming them if they followed their link before (the behaviour
+            of every earlier call, bit for bit). ``False``: kept, silently.
+        """
+        if rederive:
+            return self.rederived(**kw)
+        if rederive is None:
+            broken = self._links_left_behind(kw)
+            if broken:
+                import warnings
+                warnings.warn("CSLMaterial.replace: " + "; ".join(broken) + " kept (not re-derived): pass "
+                              "rederive=True (or use scaled()/for_targets()) to re-derive them, or give them, or "
+                              "rederive=False to keep them silently", UserWarning, stacklevel=2)
         return dataclasses.replace(self, **kw)
+
+    def _links_left_behind(self, kw) -> list:
+        out = []
+        for lk, (src, f) in LINKS.items():
+            if src in kw and lk not in kw and float(kw[src]) != getattr(self, src) \
+                    and getattr(self, lk) == f * getattr(self, src):
+                out.append(f"{lk} = {getattr(self, lk)!r} (= {f:g} {src} before; {src} changed to {kw[src]!r})")
+        return out
+
+    def rederived(self, **kw) -> "CSLMaterial":
+        """A copy with the fields ``kw`` changed and every linked field (``LINKS``) whose source changed and which
+        is not in ``kw`` re-derived: exactly ``factor × new source`` where the link held before (so
+        ``CSLMaterial().rederived(sigma_t=2.5)`` equals ``CSLMaterial(sigma_t=2.5, sigma_s=3 * 2.5,
+        sigma_c=40 * 2.5)`` bit for bit), otherwise the old ratio linked/source is kept."""
+        new = dict(kw)
+        for lk, (src, f) in LINKS.items():
+            if src in kw and lk not in kw:
+                old_src, old_lk = getattr(self, src), getattr(self, lk)
+                v = float(kw[src])
+                new[lk] = f * v if old_lk == f * old_src else old_lk * (v / old_src)
+        return dataclasses.replace(self, **new)
+
+    def scaled(self, **factors) -> "CSLMaterial":
+        """A copy with fields multiplied by the given factors, e.g. ``scaled(E_m=1.1, sigma_t=0.9, G_t=1.3)``;
+        the linked fields (``LINKS``) follow their source's factor unless a factor is given for them too.
+        Only numeric fields; a factor must be a finite number > 0 (``ValueError`` naming the field otherwise)."""
+        names = {f.name for f in dataclasses.fields(self)}
+        new = {}
+        for k, f in factors.items():
+            if k not in names or k in ("strength_function", "slope_plane"):
+                raise ValueError(f"CSLMaterial.scaled: {k!r} is not a numeric CSLMaterial field; valid: "
+                                 f"{sorted(names - {'strength_function', 'slope_plane'})}")
+            if isinstance(f, bool) or not isinstance(f, (int, float, np.integer, np.floating)) \
+                    or not (math.isfinite(float(f)) and float(f) > 0):
+                raise ValueError(f"CSLMaterial.scaled: the factor of {k} = {f!r} is invalid; valid: a finite "
+                                 "number > 0")
+            new[k] = getattr(self, k) * float(f)
+        return self.rederived(**new)
+
+    @classmethod
+    def for_targets(cls, E=None, f_t=None, G_F=None, f_c=None, reference=None, base=None, **fields) -> "CSLMaterial":
+        """A first estimate of the meso parameters for macroscopic targets, by the scalings the model obeys
+        (no simulation): E ∝ E_m, f_t ≈ ∝ σ_t, G_F ≈ ∝ G_t, f_c ≈ ∝ σ_c, each relative to ``reference``
+        (default ``SECTION6_PROPERTIES``: what ``base`` = the Section 6 parameters give on the standard
+        specimens with the Section 6 mix). Units: E, f_t, f_c in MPa, G_F in N/mm. The linked fields follow
+        (``scaled``); ``f_c`` then sets σ_c on its own. ``fields`` are set literally afterwards. Use
+        ``csl_fem.calibrate`` to identify the parameters by the model's own tests.
+        """
+        ref = dict(SECTION6_PROPERTIES if reference is None else reference)
+        base = cls() if base is None else base
+        fac = {}
+        for name, v, field in (("E", E, "E_m"), ("f_t", f_t, "sigma_t"), ("G_F", G_F, "G_t")):
+            if v is not None:
+                if not (isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v) and v > 0):
+                    raise ValueError(f"CSLMaterial.for_targets: {name} = {v!r} is invalid; valid: a finite number > 0")
+                fac[field] = float(v) / ref[name]
+        m = base.scaled(**fac) if fac else base
+        if f_c is not None:
+            if not (isinstance(f_c, (int, float, np.integer, np.floating)) and math.isfinite(f_c) and f_c > 0):
+                raise ValueError(f"CSLMaterial.for_targets: f_c = {f_c!r} is invalid; valid: a finite number > 0")
+            m = dataclasses.replace(m, sigma_c=base.sigma_c * float(f_c) / ref["f_c"])
+        return dataclasses.replace(m, **fields) if fields else m
+
+    def links(self) -> dict:
+        """``{linked field: {"source", "factor" (Section 6), "ratio" (this material's linked/source), "follows"}}``."""
+        return {lk: {"source": src, "factor": f, "ratio": getattr(self, lk) / getattr(self, src),
+                     "follows": getattr(self, lk) == f * getattr(self, src)} for lk, (src, f) in LINKS.items()}
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self):
