@@ -23,7 +23,7 @@ beam_notched       the same beam with a notch 25 × 3 mm from the bottom at mid-
 mor                unnotched beam 150 × 50 × 50 mm (x; thickness y; depth z), three-point bending, span 125 mm,
                    supports: rigid platens glued to bottom strips 15 mm wide, free to rotate (rockers; the left
                    one's lateral DOFs held, the right one's free), load: a rigid platen on a top strip 15 mm wide
-                   at mid-span (rotation and lateral DOFs free): f_r = 3FS/(2bD²)
+                   at mid-span (lateral DOFs free, rotation locked): f_r = 3FS/(2bD²)
 =================  =====================================================================================
 
 Cohesive predictions (csl_fem.reference.cohesive, dolfinx): a Hillerborg crack on each test's symmetry plane
@@ -215,10 +215,11 @@ def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
     hist, t_end = _history(levels, transit)
     if test in ("mor", "beam_notched"):
         # rocker supports: rigid platens free to rotate (a glued strip held in u_z would clamp the beam's ends),
-        # the left one pinned (lateral DOFs glued), the right one a roller (lateral DOFs free)
+        # the left one pinned (lateral DOFs glued), the right one a roller (lateral DOFs free); the load platen's
+        # rotation is locked (by symmetry it would not rotate about y; free, the beam could roll about x)
         bcs = [Platen.displacement(left, axis, 0.0, rotation="free", lateral="fixed", name="left"),
                Platen.displacement(right, axis, 0.0, rotation="free", lateral="free", name="right"),
-               Platen.displacement(top, axis, hist, rotation="free", lateral="free", name="top")]
+               Platen.displacement(top, axis, hist, rotation="locked", lateral="free", name="top")]
     else:
         bcs = [Platen.displacement(bot, axis, 0.0, lateral="fixed", rotation=rot, name="bot"),
                Platen.displacement(top, axis, hist, lateral="fixed", rotation=rot, name="top")]
@@ -232,12 +233,27 @@ def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
         F = 0.5 * (F - sign * np.asarray(h["bot_force"], float))
     F[0] = 0.0  # the t = 0 record holds the start-up impulse of the platen, not a static force
     k = 1 + int(np.argmax(F[1:]))
+    # where it cracked: work of the damaged struts (κ > 0) binned along the loading axis (5 mm bins)
+    from csl_fem.lattice.constitutive import S_KAP, S_WN, S_WT
+    dam = res.S[:, S_KAP] > 0
+    wrk = (res.S[:, S_WN] + res.S[:, S_WT]) * model.area * model.length * dam
+    bax = 0 if test in ("mor", "beam_notched", "splitting") else axis  # beams, disc: across the span / diameter
+    zc = np.asarray(meso.mid_point)[:, bax]
+    lo, hi = float(meso.x[:, bax].min()), float(meso.x[:, bax].max())
+    bins = np.arange(lo, hi + 5.0, 5.0)
+    hw, _ = np.histogram(zc, bins=bins, weights=wrk)
+    jb = int(np.argmax(hw))
+    crack = {"axis": int(bax), "band_center_mm": float(0.5 * (bins[jb] + bins[jb + 1])),
+             "band_work_fraction": float(hw[jb] / max(wrk.sum(), 1e-300)),
+             "work_within_10mm_of_ends_fraction": float(wrk[(zc < lo + 10) | (zc > hi - 10)].sum() /
+                                                       max(wrk.sum(), 1e-300)),
+             "damaged_struts": int(dam.sum()), "work_by_5mm_bin_Nmm": hw.tolist(), "bins_mm": bins.tolist()}
     return {"test": test, "seed": int(seed), "knob": knob, "strength_MPa": float(F[k] * factor), "peak_force_N": float(F[k]),
             "peak_disp_mm": float(d[k]), "net_area_mm2": area, "strength_factor_per_N": factor,
             "specimen": cfg, "rotation": rot, "time_to_peak_transits": float(h["time"][k] / transit),
             "stopped_by": res.stopped_by, "n_steps": int(res.n_steps), "n_struts": int(model.n_struts),
             "energy_balance_error": float(res.energy_balance_error), "wall_s": float(res.wall_s),
-            "build_s": build_s, "curve": {"disp_mm": d.tolist(), "force_N": F.tolist()}}
+            "build_s": build_s, "crack": crack, "curve": {"disp_mm": d.tolist(), "force_N": F.tolist()}}
 
 
 # ================================================================================================ σ(w)
@@ -475,7 +491,23 @@ def make_table(smoke=False, json_path=None):
         md.append(f"| {t} [{u}] | {', '.join(fmt(v) for v in vals)} | {fmt(m)} ± {fmt(sd)} | {fmt(c1['strength'])} | "
                   f"{c1['ratio_lattice_over_cohesive']:.3f} | " +
                   (f"{fmt(c2['strength'])} | {c2['ratio_lattice_over_cohesive']:.3f} |" if c2 else "– | – |"))
-    out = {"smoke": bool(smoke), "E_MPa": E_LATTICE, "nu": NU_LATTICE, "rows": rows,
+    # notched beams D = 50, 100, 200 (a0/D = 0.5, S = 2.5 D, b = 50, pads 0.3 D): the cohesive side of the
+    # issue's size series (the lattice side is not run here)
+    from csl_fem.reference import cohesive as co
+    series = []
+    for Dd in ((50.0,) if smoke else (50.0, 100.0, 200.0)):
+        eb = co.notched_beam_elastic(Dd, 0.5, 2.5 * Dd, 50.0, E_LATTICE, NU_LATTICE, load_pad=0.3 * Dd,
+                                     support_pad=0.3 * Dd, mesh_size=Dd / 2 / (16 if smoke else 60))
+        for nm, lw in variants.items():
+            c = co.notched_beam_curve(Dd, 0.5, 2.5 * Dd, 50.0, E_LATTICE, NU_LATTICE, lw, beam=eb,
+                                      n_steps=50 if smoke else 150)
+            Fp, cp = c.peak()
+            series.append({"D_mm": Dd, "law": nm, "F_peak_N": Fp, "cmod_at_peak_mm": cp,
+                           "sigma_N_MPa": 1.5 * Fp * 2.5 * Dd / (50.0 * Dd * Dd)})
+    md += ["", "| notched beam D [mm] (a0/D 0.5, S 2.5 D, b 50) | law | cohesive F_peak [N] | CMOD at peak [mm] |",
+           "|---|---|---|---|"]
+    md += [f"| {r['D_mm']:.0f} | {r['law']} | {r['F_peak_N']:.0f} | {r['cmod_at_peak_mm']:.4f} |" for r in series]
+    out = {"smoke": bool(smoke), "E_MPa": E_LATTICE, "nu": NU_LATTICE, "rows": rows, "beam_series": series,
            "laws": {nm: {"name": lw.name, "f_t_MPa": lw.f_t, "G_F_N_per_m": lw.G_F * 1e3, "w_c_mm": lw.w_c,
                          "w_mm": list(lw.w), "sigma_MPa": list(lw.sigma)} for nm, lw in variants.items()},
            "laws_per_seed": linfo, "markdown": "\n".join(md), "environment": _env(),
