@@ -324,6 +324,24 @@ def cmd_measure(a):
     print(json.dumps(out["speedup"], indent=1))
 
 
+def cmd_markdown(a):
+    """Tables for docs/distributed.md from partition JSONs."""
+    for path in a.files:
+        with open(path) as f:
+            d = json.load(f)
+        for c in d["cases"]:
+            print(f"\n{c['case']} — {c['n_nodes']:,} nodes, {c['n_struts']:,} struts ({c['kind']})\n")
+            print("| P | struts/rank | method | edge cut | imbalance | ghost nodes max (mean) | neighbours max | "
+                  "bytes in/step/rank max | partition s | E elastic | E damaged |")
+            print("|---|---|---|---|---|---|---|---|---|---|---|")
+            for r in c["partitions"]:
+                pr = r["projection"]
+                print(f"| {r['ranks']} | {r['n_struts'] / r['ranks']:,.0f} | {r['method']} | {r['edge_cut_fraction']:.1%} | "
+                      f"{r['imbalance']:.3f} | {r['ghost_nodes_max']:,} ({r['ghost_nodes_mean']:,.0f}) | "
+                      f"{r['neighbours_max']} | {r['bytes_per_step_per_rank_max'] / 1e3:,.1f} kB | "
+                      f"{r['partition_s']:.1f} | {pr['elastic']['efficiency']:.0%} | {pr['damaged']['efficiency']:.0%} |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -338,6 +356,8 @@ def main():
                                                        "step_20261213_lowmem.json"))
     p.add_argument("--cache-dir", default="/tmp/csl_fem_bench")
     p.add_argument("--json", required=True)
+    md = sub.add_parser("markdown")
+    md.add_argument("files", nargs="+")
     for name in ("measure", "worker"):
         q = sub.add_parser(name)
         q.add_argument("--case", default="cube100", choices=sorted(CASES))
@@ -356,6 +376,8 @@ def main():
         if a.latency <= 0 or a.bandwidth <= 0:
             raise SystemExit(f"--latency {a.latency} / --bandwidth {a.bandwidth}: both must be > 0")
         cmd_partition(a)
+    elif a.cmd == "markdown":
+        cmd_markdown(a)
     elif a.cmd == "measure":
         cmd_measure(a)
     else:
