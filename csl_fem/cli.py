@@ -262,6 +262,8 @@ SUBCOMMANDS = [add_generate_parser, add_demo_parser]
 
 from .scene.cli import add_run_parser  # noqa: E402  (the scene layer's command)
 SUBCOMMANDS.append(add_run_parser)
+from .calibrate_cli import add_calibrate_parser  # noqa: E402  (csl-fem calibrate, docs/calibration.md)
+SUBCOMMANDS.append(add_calibrate_parser)
 
 
 def build_parser():

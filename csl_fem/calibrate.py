@@ -1,0 +1,574 @@
+"""Calibrate the meso parameters of the CSL model to a concrete's E, f_t, G_F (and f_c, ν): ``csl-fem calibrate``.
+
+Units: N, mm, s, tonne — E, f_t, f_c in MPa, G_F in N/mm (the JSON and the material file say so per key).
+
+The macroscopic properties are measured by the model's own material tests (:mod:`csl_fem.experiments.
+material_tests`, the set-ups of the paper's Table 1 / docs/validation.md §1): E and ν on the elastic cube,
+f_t on the tension prism between glued platens (``f_t_test="prism"``, today's definition) or as the net-section
+stress at the peak of the notched cylinder (``f_t_test="notched-cylinder"``; which one is "the material's tensile
+strength" is issue 15's question, so it is an option and recorded in the material file), G_F on the notched
+cylinder (area under F–δ to 2 % of the peak over the ligament area), f_c on the cube between glued platens.
+Every failure test runs until softening is established (``SOFTEN``: the load has dropped to the stated fraction
+of its peak; the final displacement grows until it has, ``material_tests.run_*(soften_to=…)``).
+
+The knobs are the independent meso parameters, the linked ones following them (``CSLMaterial.rederived``,
+``LINKS``): E ← E_m (E_a = 3 E_m, K_c = 0.26 E_m follow), f_t ← σ_t (σ_s = 3 σ_t and, without an f_c target,
+σ_c = 40 σ_t follow), G_F ← G_t (G_s = 16 G_t follows), f_c ← σ_c (or K_c, ``f_c_knob``), ν ← α.
+The model obeys E ∝ E_m exactly and f_t ≈ ∝ σ_t, G_F ≈ ∝ G_t, f_c ≈ ∝ σ_c; the iteration is a Newton/secant
+(Broyden) iteration in log space starting from that diagonal Jacobian (ν/α and E/α from the affine estimate
+ν = (1 − α)/(4 + α), E ∝ (2 + 3α)/(4 + α)), each step limited to a factor 3. Phase 1 iterates on the first
+seed until every property is within 2 × its tolerance; phase 2 iterates on the mean over all seeds (three by
+default) until every mean is within its tolerance (``TOL``: 3 %, f_c 5 %) — the last phase-2 evaluation is the
+confirmation reported in ``achieved`` (mean ± sd over the seeds).
+
+Targets that cannot be reached stop with a :class:`CalibrationError` naming the target and why: a G_F so small
+(for the f_t asked) that the snap-back guard would have to weaken more than ``SNAPBACK_MAX_FRACTION`` of the
+struts (ℓ_t^cr = 2 E G_t/σ_t² below 2 × their length; the message gives the smallest reachable G_F), a ν outside
+what α ∈ (0, 1] allows, a parameter pushed out of its valid range. A calibration that runs out of iterations
+or of its time budget returns ``converged = False`` with the properties still off.
+
+Python::
+
+    from csl_fem.calibrate import calibrate
+    res = calibrate(E=36530.0, f_t=2.18, G_F=0.093, seeds=(1, 2, 3), out="material.toml", json_path="cal.json")
+    res["parameters"], res["achieved"]["f_t"]["mean"], res["converged"]
+
+(``import csl_fem.calibrate`` also makes the module itself callable: ``csl_fem.calibrate(E=…, f_t=…, G_F=…)``.)
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+import time
+import types
+
+import numpy as np
+
+from .experiments import material_tests as mt
+from .geometry.sieve import MixDesign
+from .lattice.material import LINKS, CSLMaterial, strut_constants
+from .validate import InputError
+
+__all__ = ["calibrate", "measure", "write_material_file", "read_material_file", "CalibrationError",
+           "PROPERTIES", "F_T_TESTS", "SOFTEN", "D_MAX_CEILING", "TOL", "KNOBS", "SNAPBACK_MAX_FRACTION", "mix_table", "check_targets", "snapback_check"]
+
+#: property → (unit, meaning)
+PROPERTIES = {
+    "E": ("MPa", "Young's modulus: stress over the interior strain of the elastic cube (run_elastic)"),
+    "nu": ("-", "Poisson's ratio: lateral contraction of the interior of the elastic cube (run_elastic)"),
+    "f_t": ("MPa", "tensile strength (see f_t_test)"),
+    "G_F": ("N/mm", "total fracture energy of the notched cylinder: area under F–δ to 2 % of the peak / "
+                    "ligament area (run_fracture)"),
+    "f_c": ("MPa", "compressive strength of the cube between glued platens (run_compression, lateral='fixed')"),
+}
+
+#: f_t_test → (test, key of its summary, definition recorded in the material file)
+F_T_TESTS = {
+    "prism": ("tension", "f_t_MPa", "peak force / cross-section of the prism between glued rigid platens with "
+                                    "locked rotation (docs/validation.md §1; standard 100 × 100 × 200 mm)"),
+    "notched-cylinder": ("fracture", "f_t_net_MPa", "net-section stress F_peak / π(R − a)² of the notched "
+                                                    "cylinder of the G_F test (docs/validation.md §1)"),
+}
+
+#: test → load fraction of the peak down to which a failure test runs (softening established)
+SOFTEN = {"tension": 0.8, "compression": 0.8, "fracture": 0.02}
+
+#: test → factor on the specimen table's d_max: the first ceiling of a run that stops at SOFTEN (a run ends at
+#: the drop, so a generous ceiling costs nothing and saves reruns)
+D_MAX_CEILING = {"tension": 2.0, "compression": 2.0, "fracture": 3.0}
+
+#: property → relative tolerance of the calibration (the confirmation mean must be within it)
+TOL = {"E": 0.03, "nu": 0.03, "f_t": 0.03, "G_F": 0.03, "f_c": 0.05}
+
+#: property → the meso parameter that controls it (f_c: "sigma_c" or "K_c", see calibrate(f_c_knob=…))
+KNOBS = {"E": "E_m", "nu": "alpha", "f_t": "sigma_t", "G_F": "G_t", "f_c": "sigma_c"}
+
+#: a candidate material whose snap-back guard would weaken more than this fraction of the struts is refused
+SNAPBACK_MAX_FRACTION = 0.01
+
+#: the largest step of one parameter per iteration (factor)
+MAX_STEP = 3.0
+
+#: the [mix] keys a scene accepts (docs/scenes.md) that a MixDesign carries
+_MIX_FIELDS = ("sizes", "fractions", "fuller_exponent", "cement_content", "water_cement_ratio",
+               "aggregate_cement_ratio", "aggregate_density", "air_content")
+
+
+class CalibrationError(InputError):
+    """A target the calibration cannot reach (the message names the target and why)."""
+
+
+# =================================================================================================
+# measuring a material
+# =================================================================================================
+def _tests_for(props, f_t_test):
+    tests = []
+    for p in props:
+        t = {"E": "elastic", "nu": "elastic", "f_t": F_T_TESTS[f_t_test][0], "G_F": "fracture",
+             "f_c": "compression"}[p]
+        if t not in tests:
+            tests.append(t)
+    return [t for t in mt.TESTS if t in tests]
+
+
+def _value(prop, test_out, f_t_test):
+    if prop == "E":
+        return test_out["elastic"]["E_GPa"] * 1e3
+    if prop == "nu":
+        return test_out["elastic"]["nu"]
+    if prop == "f_t":
+        t, k, _ = F_T_TESTS[f_t_test]
+        return test_out[t][k]
+    if prop == "G_F":
+        return test_out["fracture"]["G_F_N_per_m"] * 1e-3
+    if prop == "f_c":
+        return test_out["compression"]["f_c_MPa"]
+    raise KeyError(prop)
+
+
+def measure(material: CSLMaterial, props=("E", "f_t", "G_F"), mix: MixDesign | None = None, seeds=(1,),
+            specimens: dict | None = None, f_t_test: str = "prism", bar=None) -> dict:
+    """Measure the macroscopic properties ``props`` (keys of PROPERTIES) of ``material`` with the model's own
+    tests on the given seeds. ``specimens``: ``material_tests.FULL`` (default, the standard specimens) or
+    ``SMOKE``. Every failure test runs until softening is established (``SOFTEN``).
+
+    Returns ``{"values": {prop: [per seed]}, "mean": {prop}, "sd": {prop}, "runs": [{seed, test, …}],
+    "wall_s"}``; E, f_t, f_c in MPa, G_F in N/mm.
+    """
+    specimens = mt.FULL if specimens is None else specimens
+    tests = _tests_for(props, f_t_test)
+    t0 = time.perf_counter()
+    values = {p: [] for p in props}
+    runs = []
+    for s in seeds:
+        outs = {}
+        for t in tests:
+            cfg = dict(specimens[t])
+            kw = {}
+            if t in SOFTEN:
+                kw["soften_to"] = SOFTEN[t]
+                cfg["d_max"] = cfg["d_max"] * D_MAX_CEILING[t]
+            if t == "compression":
+                kw["lateral"] = "fixed"
+            o, _ = mt.RUNNERS[t](int(s), cfg, material, mix=mix, **kw)
+            outs[t] = o
+            runs.append({"seed": int(s), "test": t, "wall_s": o["wall_s"], "n_steps": o["n_steps"],
+                         "n_struts": o["n_struts"], "energy_balance_error": o["energy_balance_error"],
+                         **{k: o[k] for k in ("softening_established", "d_final_mm", "n_extensions",
+                                              "soften_to", "F_end_over_peak", "peak_reached") if k in o}})
+            if bar is not None:
+                bar.update(1)
+        for p in props:
+            values[p].append(float(_value(p, outs, f_t_test)))
+    mean = {p: float(np.mean(v)) for p, v in values.items()}
+    sd = {p: (float(np.std(v, ddof=1)) if len(v) > 1 else 0.0) for p, v in values.items()}
+    return {"values": values, "mean": mean, "sd": sd, "runs": runs, "wall_s": time.perf_counter() - t0}
+
+
+# =================================================================================================
+# checks of targets and candidates
+# =================================================================================================
+def check_targets(targets):
+    """Refuse bad targets before computing ({prop: value}; E, f_t, f_c MPa > 0, G_F N/mm > 0, ν in (0, 0.25))."""
+    from .validate import number
+    for k, v in targets.items():
+        if k == "nu":
+            if not 0.0 < number("--nu", v) < 0.25:
+                raise _nu_error(float(v), "it lies outside (0, 0.25)")
+        else:
+            number(f"--{k.replace('_', '-')}", v, lo=0.0, lo_open=True, unit=PROPERTIES[k][0])
+
+
+def _nu_error(nu, what):
+    return CalibrationError(
+        f"--nu = {nu:g} cannot be reached: {what}. The lattice's Poisson ratio is set by α (E_T = αE) alone: "
+        "ν ≈ (1 − α)/(4 + α) (affine estimate; the relaxed lattice gives ≈ 10 % more), from ≈ 0 at α = 1 to below "
+        "0.25 as α → 0; valid α: (0, 1]")
+
+
+def snapback_check(material: CSLMaterial, meso, targets=None, G_F_per_G_t=None) -> dict:
+    """The snap-back guard on ``meso``'s struts for ``material`` (csl_fem.lattice.material.strut_constants): the
+    fraction of struts whose strengths it would scale down (ℓ^cr < 2ℓ). Raises CalibrationError naming G_F if it
+    exceeds SNAPBACK_MAX_FRACTION or if eq. (13) is undefined (K_s ≥ K_t), with the smallest G_t (and G_F, if the
+    measured ratio G_F/G_t is given) that keeps the guard below the limit."""
+    length, la, lm = meso.length, meso.l_a, meso.l_m
+    E = length / (la / material.E_a + lm / material.E_m)
+    # guarded ratio ℓ^cr/ℓ is proportional to G_t (with G_s/G_t fixed): the G_t at which a fraction q is guarded
+    r = np.minimum(material.lt_cr(E), material.ls_cr(E)) / length / material.G_t
+    G_t_min = 2.0 / float(np.quantile(r, SNAPBACK_MAX_FRACTION))
+    try:
+        _, rep = strut_constants(material, length, la, lm, return_report=True)
+        frac = rep["n_treated"] / rep["n_struts"]
+        err = None
+    except ValueError as e:
+        frac, err = 1.0, str(e)
+    info = {"guarded_fraction": float(frac), "G_t_min": G_t_min, "longest_strut_mm": float(length.max())}
+    if frac > SNAPBACK_MAX_FRACTION:
+        gf = "" if G_F_per_G_t is None else f" (G_F ≳ {G_t_min * G_F_per_G_t:.4g} N/mm = {G_t_min * G_F_per_G_t * 1e3:.3g} N/m)"
+        tgt = "" if not targets or "G_F" not in targets else f"--G-F = {targets['G_F']:g} N/mm with --f-t = {targets['f_t']:g} MPa"
+        raise CalibrationError(
+            f"{tgt or 'G_F'} cannot be reached: it needs G_t = {material.G_t:.4g} N/mm with σ_t = {material.sigma_t:.4g} "
+            f"MPa, whose characteristic length ℓ_t^cr = 2 E G_t/σ_t² = {material.lt_cr():.3g} mm (matrix E) is below "
+            f"twice the length of {100 * frac:.1f} % of the struts of this mix (longest {length.max():.3g} mm): the "
+            f"snap-back guard would weaken them (limit {100 * SNAPBACK_MAX_FRACTION:g} %), so f_t and G_F cannot both "
+            f"be met. The smallest reachable value with this f_t and mix is about G_t = {G_t_min:.4g} N/mm{gf}; a "
+            "finer mix (smaller d_a) allows a more brittle concrete" + (f" ({err})" if err else ""))
+    return info
+
+
+# =================================================================================================
+# material file
+# =================================================================================================
+def mix_table(mix: MixDesign | None) -> dict:
+    """The scene [mix] table (docs/scenes.md) of a MixDesign: sizes, fractions (if given), the mix fields."""
+    mix = MixDesign() if mix is None else mix
+    out = {}
+    for k in _MIX_FIELDS:
+        v = getattr(mix, k)
+        if v is None:
+            continue
+        out[k] = [float(x) for x in v] if isinstance(v, (tuple, list)) else float(v)
+    return out
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if not math.isfinite(v):
+            return '"nan"' if math.isnan(v) else ('"inf"' if v > 0 else '"-inf"')
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if v is None:
+        return '"none"'
+    raise TypeError(f"cannot write {v!r} to TOML")
+
+
+def _toml(doc: dict, comments: dict | None = None) -> str:
+    lines = []
+    comments = comments or {}
+
+    def table(name, d):
+        scal = {k: v for k, v in d.items() if not isinstance(v, dict)}
+        sub = {k: v for k, v in d.items() if isinstance(v, dict)}
+        if scal or not sub:
+            if name in comments:
+                lines.append(f"# {comments[name]}")
+            lines.append(f"[{name}]")
+            for k, v in scal.items():
+                lines.append(f"{k} = {_toml_value(v)}")
+            lines.append("")
+        for k, v in sub.items():
+            table(f"{name}.{k}", v)
+
+    top = {k: v for k, v in doc.items() if not isinstance(v, dict)}
+    for k, v in top.items():
+        lines.append(f"{k} = {_toml_value(v)}")
+    if top:
+        lines.append("")
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            table(k, v)
+    return "\n".join(lines)
+
+
+def write_material_file(path: str, summary: dict) -> str:
+    """Write the material file (TOML) of a calibration summary: ``[parameters]`` (every CSLMaterial field: what
+    a scene's ``[material] file = …`` reads), ``[mix]`` (the scene [mix] keys), ``[targets]``, ``[achieved.<prop>]``
+    (mean, sd over the confirmation seeds), ``[calibration]`` (f_t test and its definition, specimens, seeds,
+    converged, iterations, command, code version, date, wall time), ``[links]``, ``[units]``. Atomic."""
+    from .io import atomic
+    doc = {
+        "parameters": dict(summary["parameters"]),
+        "mix": dict(summary["mix"]),
+        "targets": {k: v for k, v in summary["targets"].items()},
+        "achieved": {k: {"mean": v["mean"], "sd": v["sd"], "rel_error": v["rel_error"]}
+                     for k, v in summary["achieved"].items()},
+        "calibration": {k: summary[k] for k in ("f_t_test", "f_t_definition", "specimens", "seeds", "converged",
+                                                 "command", "code_version", "date", "wall_s") if k in summary},
+        "links": {k: {"source": v[0], "factor": v[1]} for k, v in LINKS.items()},
+        "units": {"stress": "MPa", "modulus": "MPa", "fracture_energy": "N/mm", "density": "tonne/mm^3",
+                  "length": "mm"},
+    }
+    doc["calibration"]["iterations"] = len(summary["iterations"])
+    doc["calibration"]["messages"] = list(summary.get("messages", []))
+    doc["calibration"]["soften_to"] = dict(SOFTEN)
+    head = ("# csl-fem material file, written by csl-fem calibrate (docs/calibration.md).\n"
+            "# Units: N, mm, s, tonne (stresses and moduli MPa, fracture energies N/mm, density tonne/mm^3).\n"
+            "# A scene reads [parameters] with  [material] file = \"<this file>\"  (docs/scenes.md); the mix the\n"
+            "# parameters were calibrated for is [mix] (paste it into the scene's [mix]).\n")
+    text = head + _toml(doc, comments={
+        "parameters": "CSLMaterial fields (csl_fem.lattice.material), every one written out",
+        "mix": "MixDesign (csl_fem.geometry.sieve) the parameters belong to; the scene [mix] keys",
+        "targets": "the targets asked for (E, f_t, f_c MPa; G_F N/mm; nu -)",
+        "calibration": "how the parameters were identified"})
+    with atomic.atomic_open(path, "w") as f:
+        f.write(text)
+    return path
+
+
+def read_material_file(path: str) -> CSLMaterial:
+    """The CSLMaterial of a material file's ``[parameters]`` table."""
+    import tomllib
+    with open(path, "rb") as f:
+        doc = tomllib.load(f)
+    if "parameters" not in doc:
+        raise InputError(f"{path!r} has no [parameters] table: not a csl-fem material file")
+    return CSLMaterial(**doc["parameters"])
+
+
+# =================================================================================================
+# the calibration
+# =================================================================================================
+def _git_version():
+    import subprocess
+    try:
+        here = os.path.dirname(os.path.abspath(__file__))
+        r = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=here, capture_output=True, text=True,
+                           timeout=10)
+        return r.stdout.strip() or None
+    except Exception:  # noqa: BLE001 - informational only
+        return None
+
+
+def _initial_jacobian(props, knobs, alpha):
+    J = np.zeros((len(props), len(knobs)))
+    for i, p in enumerate(props):
+        for j, k in enumerate(knobs):
+            if KNOBS.get(p) == k or (p == "f_c" and k == "K_c"):
+                J[i, j] = 1.0 if k != "K_c" else 0.5
+    if "alpha" in knobs:
+        j = knobs.index("alpha")
+        a = alpha
+        if "nu" in props:
+            J[props.index("nu"), j] = a * (-1.0 / (1.0 - a) - 1.0 / (4.0 + a)) if a < 1 else -1.0
+        if "E" in props:
+            J[props.index("E"), j] = a * (3.0 / (2.0 + 3.0 * a) - 1.0 / (4.0 + a))
+    return J
+
+
+def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seeds=(1, 2, 3), smoke=False,
+              specimens: dict | None = None, f_t_test="prism", start: CSLMaterial | None = None,
+              f_c_knob="sigma_c", time_budget=None, max_iter=8, tol=None, out=None, json_path=None,
+              progress=True, command=None, verbose=False) -> dict:
+    """Identify the meso parameters for the targets E [MPa], f_t [MPa], G_F [N/mm] (and f_c [MPa], ν [-]).
+
+    mix : MixDesign (default: the Section 6 mix) — the parameters belong to it (a change of mix needs a new
+        calibration: moving to d_a = 8 mm lowered E by 19 % at the same parameters).
+    seeds : the confirmation seeds (phase 2); phase 1 iterates on ``seeds[0]``.
+    smoke : the tiny SMOKE specimens (seconds; for CI — the properties then belong to those specimens).
+    specimens : an explicit specimen table like ``material_tests.FULL`` (overrides ``smoke``).
+    f_t_test : "prism" (default; docs/validation.md) or "notched-cylinder" (``F_T_TESTS``), recorded in the file.
+    start : the starting parameters (default: the Section 6 set, ``CSLMaterial()``); its linked ratios are kept.
+    f_c_knob : "sigma_c" (default) or "K_c": the parameter that moves f_c.
+    time_budget : seconds; no new evaluation starts when the last one's cost would exceed it (converged False).
+    max_iter : evaluations at most (both phases together). tol : {prop: relative tolerance} (default ``TOL``).
+    out : path of the material file (TOML) to write; json_path : path of the summary JSON.
+
+    Returns the summary dict: ``targets``, ``achieved`` ({prop: {mean, sd, rel_error, values}}), ``parameters``
+    (every CSLMaterial field), ``iterations`` (per evaluation: phase, seeds, parameters of the knobs, measured,
+    relative errors, wall), ``converged``, ``wall_s``, ``f_t_test``, ``specimens``, ``mix``, ``messages``,
+    ``softening`` (per test: the fraction run to and whether every run reached it). Raises CalibrationError for a
+    target that cannot be reached (snap-back limit of G_F, ν outside what α allows, a parameter out of range).
+    """
+    t0 = time.perf_counter()
+    from .validate import choice, number
+    choice("--f-t-test", f_t_test, tuple(F_T_TESTS))
+    choice("f_c_knob", f_c_knob, ("sigma_c", "K_c"))
+    targets = {"E": E, "f_t": f_t, "G_F": G_F}
+    if f_c is not None:
+        targets["f_c"] = f_c
+    if nu is not None:
+        targets["nu"] = nu
+    check_targets(targets)
+    targets = {k: float(v) for k, v in targets.items()}
+    seeds = [number("--seeds", s, lo=0, integer=True) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise InputError(f"--seeds {seeds}: give one or more different seeds")
+    if time_budget is not None:
+        number("--time-budget", time_budget, lo=0.0, lo_open=True, unit="s")
+    max_iter = number("max_iter", max_iter, lo=1, integer=True)
+    tol = dict(TOL, **(tol or {}))
+    specimens = specimens if specimens is not None else (mt.SMOKE if smoke else mt.FULL)
+    spec_name = "smoke" if specimens is mt.SMOKE else ("standard" if specimens is mt.FULL else "custom")
+    mix = MixDesign() if mix is None else mix
+    start = CSLMaterial() if start is None else start
+    props = [p for p in ("E", "nu", "f_t", "G_F", "f_c") if p in targets]
+    knobs = [KNOBS[p] if p != "f_c" else f_c_knob for p in props]
+    y_star = np.log([targets[p] for p in props])
+    J = _initial_jacobian(props, knobs, start.alpha)
+
+    # a lattice of this mix for the snap-back check (a cube of 5 d_a, seed 1; seconds)
+    from .geometry.mesostructure import GenerationOptions, generate
+    from .geometry.shapes import Box
+    L = float(min(50.0, 5.0 * mix.da)) if spec_name == "smoke" else 5.0 * mix.da
+    meso_chk = generate(Box((L, L, L)), mix=mix, options=GenerationOptions(seed=int(seeds[0])))
+
+    def material_of(x):
+        kw = {k: float(math.exp(v)) for k, v in zip(knobs, x)}
+        if "alpha" in kw and not (0.0 < kw["alpha"] <= 1.0):
+            raise _nu_error(targets["nu"], f"it needs α = {kw['alpha']:.3g}, outside (0, 1]")
+        try:
+            return start.rederived(**kw)
+        except ValueError as e:
+            raise CalibrationError(f"the targets {targets} lead to meso parameters {kw} that the CSL law refuses: "
+                                   f"{e}") from None
+
+    memo = {}   # (parameters, seed) → one seed's measurement (the phase-2 confirmation reuses seed 1's)
+
+    def evaluate(x, mat, use):
+        vals, runs, wall, n_new = {p: [] for p in props}, [], 0.0, 0
+        for s in use:
+            key = (tuple(float(v) for v in x), int(s))
+            if key not in memo:
+                memo[key] = measure(mat, props, mix=mix, seeds=(s,), specimens=specimens, f_t_test=f_t_test,
+                                    bar=bar)
+                wall += memo[key]["wall_s"]
+                n_new += 1
+            r = memo[key]
+            for p in props:
+                vals[p] += r["values"][p]
+            runs += r["runs"]
+        mean = {p: float(np.mean(v)) for p, v in vals.items()}
+        sd = {p: (float(np.std(v, ddof=1)) if len(v) > 1 else 0.0) for p, v in vals.items()}
+        return {"values": vals, "mean": mean, "sd": sd, "runs": runs, "wall_s": wall, "n_new": n_new}
+
+    x = np.log([getattr(start, k) for k in knobs])
+    iterations, messages = [], []
+    ratio_GF = None
+    n_tests1 = len(_tests_for(props, f_t_test))
+    from tqdm import tqdm
+    bar = tqdm(total=n_tests1 * (2 + len(seeds)), desc="csl-fem calibrate", unit="test", disable=not progress,
+               dynamic_ncols=True, file=sys.stderr)
+    phase, converged, last_cost_per_seed = 1, False, None
+    x_prev = y_prev = None
+    achieved = None
+    try:
+        for it in range(max_iter):
+            mat = material_of(x)
+            chk = snapback_check(mat, meso_chk, targets, ratio_GF)
+            use = seeds[:1] if phase == 1 else seeds
+            if time_budget is not None and last_cost_per_seed is not None and \
+                    time.perf_counter() - t0 + last_cost_per_seed * len(use) > time_budget:
+                messages.append(f"time budget {time_budget:g} s reached before evaluation {it + 1} "
+                                f"({last_cost_per_seed * len(use):.0f} s more needed): not converged")
+                break
+            if bar.total < bar.n + n_tests1 * len(use):
+                bar.total = bar.n + n_tests1 * len(use)
+                bar.refresh()
+            m = evaluate(x, mat, use)
+            if m["n_new"]:
+                last_cost_per_seed = m["wall_s"] / m["n_new"]
+            y = np.log([m["mean"][p] for p in props])
+            rel = {p: float(m["mean"][p] / targets[p] - 1.0) for p in props}
+            ratio_GF = m["mean"]["G_F"] / mat.G_t
+            soft = [r for r in m["runs"] if r.get("softening_established") is False]
+            rec = {"iteration": it + 1, "phase": phase, "seeds": [int(s) for s in use],
+                   "parameters": {k: getattr(mat, k) for k in sorted(set(knobs) | {lk for lk in LINKS})},
+                   "measured": m["mean"], "sd": m["sd"], "values": m["values"], "rel_error": rel,
+                   "snapback_guarded_fraction": chk["guarded_fraction"], "wall_s": m["wall_s"],
+                   "runs": m["runs"]}
+            iterations.append(rec)
+            bar.set_postfix_str(f"it {it + 1} (phase {phase}): " +
+                                " ".join(f"{p} {100 * rel[p]:+.1f}%" for p in props))
+            if verbose:
+                print(f"[calibrate] evaluation {it + 1} (phase {phase}, seeds {use}): " +
+                      ", ".join(f"{p} = {m['mean'][p]:.5g} ({100 * rel[p]:+.2f} %)" for p in props) +
+                      f"; {m['wall_s']:.1f} s", file=sys.stderr, flush=True)
+            if soft:
+                messages.append(f"evaluation {it + 1}: softening not established in {len(soft)} run(s) "
+                                f"({[(r['seed'], r['test']) for r in soft]}): those strengths are lower bounds")
+            within = all(abs(rel[p]) <= (tol[p] if phase == 2 or len(seeds) == 1 else 2 * tol[p]) for p in props)
+            if x_prev is not None:
+                dx, dy = x - x_prev, y - y_prev
+                if float(dx @ dx) > 0:
+                    J = J + np.outer(dy - J @ dx, dx) / float(dx @ dx)
+            if within:
+                if phase == 2 or len(seeds) == 1:
+                    converged, achieved = not soft, (m, mat)
+                    break
+                phase = 2   # confirm on all seeds at the same parameters (seed 1 rerun: bit-identical)
+                x_prev, y_prev = None, None
+                continue
+            achieved = (m, mat)
+            try:
+                step = np.linalg.solve(J, y_star - y)
+            except np.linalg.LinAlgError:
+                step = (y_star - y) / np.maximum(np.abs(np.diag(J)), 1e-3)
+            step = np.clip(step, -math.log(MAX_STEP), math.log(MAX_STEP))
+            if "alpha" in knobs:
+                j = knobs.index("alpha")
+                a_new = math.exp(x[j] + step[j])
+                if a_new > 1.0:
+                    if math.exp(x[j]) >= 1.0 - 1e-12:
+                        raise _nu_error(targets["nu"], f"α = 1 (the largest) already gives ν = "
+                                        f"{m['mean']['nu']:.4g}")
+                    step[j] = -x[j]   # α = 1
+                elif a_new < 0.02:
+                    raise _nu_error(targets["nu"], f"it needs α ≈ {a_new:.3g} (ν = {m['mean']['nu']:.4g} at "
+                                    f"α = {math.exp(x[j]):.3g})")
+            x_prev, y_prev = x.copy(), y.copy()
+            x = x + step
+        else:
+            messages.append(f"not converged after {max_iter} evaluations")
+    finally:
+        bar.close()
+    if achieved is None:
+        raise CalibrationError(f"no evaluation ran within --time-budget = {time_budget} s")
+    m, mat = achieved
+    if not converged:
+        off = {p: round(100 * (m["mean"][p] / targets[p] - 1), 2) for p in props
+               if abs(m["mean"][p] / targets[p] - 1) > tol[p]}
+        messages.append(f"not converged: properties off (per cent) {off}; achieved = the last evaluation "
+                        f"(seeds {iterations[-1]['seeds']})")
+    summary = {
+        "targets": targets,
+        "units": {p: PROPERTIES[p][0] for p in props},
+        "achieved": {p: {"mean": m["mean"][p], "sd": m["sd"][p], "rel_error": m["mean"][p] / targets[p] - 1.0,
+                         "values": m["values"][p], "tolerance": tol[p]} for p in props},
+        "parameters": {f.name: getattr(mat, f.name) for f in dataclasses.fields(mat)},
+        "start": {f.name: getattr(start, f.name) for f in dataclasses.fields(start)},
+        "knobs": dict(zip(props, knobs)),
+        "iterations": iterations,
+        "converged": bool(converged),
+        "confirmation_seeds": iterations[-1]["seeds"] if iterations else [],
+        "seeds": [int(s) for s in seeds],
+        "f_t_test": f_t_test,
+        "f_t_definition": F_T_TESTS[f_t_test][2],
+        "specimens": spec_name,
+        "specimen_table": specimens,
+        "mix": mix_table(mix),
+        "softening": {"soften_to": dict(SOFTEN), "d_max_ceiling_factor": dict(D_MAX_CEILING),
+                      "established_in_every_run": all(r.get("softening_established", True)
+                                                      for r in iterations[-1]["runs"]) if iterations else None},
+        "messages": messages,
+        "command": command,
+        "code_version": _git_version(),
+        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "wall_s": time.perf_counter() - t0,
+    }
+    if out:
+        write_material_file(out, summary)
+        summary["material_file"] = os.path.abspath(out)
+    if json_path:
+        from .io import atomic
+        atomic.write_json(json_path, summary)
+    return summary
+
+
+class _CallableModule(types.ModuleType):
+    """``csl_fem.calibrate(...)`` calls :func:`calibrate` (the module is callable once imported)."""
+
+    def __call__(self, *args, **kw):
+        return calibrate(*args, **kw)
+
+
+sys.modules[__name__].__class__ = _CallableModule
