@@ -210,3 +210,50 @@ def test_l_panel_smoke_serial_equals_mpi_and_base_carries_the_load(tmp_path):
     assert m[0] == pytest.approx(s[0], rel=1e-6)           # FE condensed over 2 ranks: round-off only
     assert -s[1] == pytest.approx(s[0], rel=0.05)           # the glued base pulls the panel down: it reacts the load
     assert s[3] < 1e-5
+
+
+# ------------------------------------------------------------------------------------------------ automatic zone
+def _tpb_doc(zone, **stop):
+    d = {"scene": {"name": "3PB zone test"},
+         "body": {"add": [{"box": {"lo": [0, 0, 0], "hi": [150, 50, 40]}}],
+                  "cut": [{"name": "notch", "box": {"lo": [73.5, -1, -1], "hi": [76.5, 25, 41]}}]},
+         "zone": zone,
+         "fixture": [{"name": "load", "type": "pad", "face": "y1", "along": "z", "at": 75.0, "width": 10.0,
+                      "control": "displacement"},
+                     {"name": "left", "type": "line", "face": "y0", "along": "z", "at": 12.5, "hold": "pin"},
+                     {"name": "right", "type": "line", "face": "y0", "along": "z", "at": 137.5}]}
+    if stop:
+        d["stop"] = stop
+    return d
+
+
+def test_auto_zone_of_a_notched_beam_holds_the_notch_tip_and_not_the_ends():
+    from csl_fem.scene.auto import AutoZoneOptions, auto_zone
+    from csl_fem.scene.build import mix_of
+    sc = scene_from_dict(_tpb_doc({"lattice": "auto"}))
+    zone, info = auto_zone(sc, mix_of({"d_0": 8.0}), AutoZoneOptions())
+    lo, hi = zone.bounds()
+    tip = np.array([75.0, 25.0, 20.0])
+    assert np.all(lo < tip - 10) and np.all(hi > tip + 10)          # the notch tip and a margin around it
+    assert lo[0] > 12.5 + 5 and hi[0] < 137.5 - 5                  # not the supports at the ends
+    assert 0.2 < info["zone_volume_fraction_estimate"] < 0.8
+
+
+def test_guard_stops_a_run_whose_zone_is_too_small():
+    sc = scene_from_dict(_tpb_doc({"lattice": "region", "add": [{"box": {"lo": [62, -1, -1], "hi": [88, 51, 41]}}],
+                                   "E": 35000.0, "guard": "stop"}))
+    res = run(sc, smoke=True)
+    assert res.stopped_by.startswith("guard"), res.stopped_by
+    assert "interface" in res.stopped_by and res.info["guard"]["tripped"]
+
+
+def test_guard_grow_ends_with_a_zone_that_matches_the_full_lattice():
+    """guard = 'grow' from the too-small zone: the zone grows until the crack stays away from the interface; the peak
+    then agrees with the full-lattice smoke beam (752 N measured) within 10 %."""
+    sc = scene_from_dict(_tpb_doc({"lattice": "region", "add": [{"box": {"lo": [62, -1, -1], "hi": [88, 51, 41]}}],
+                                   "E": 35000.0, "guard": "grow"}))
+    res = run(sc, smoke=True, log=lambda *a: None)
+    tried = res.info["guard"]["zones_tried"]
+    assert len(tried) >= 2 and tried[0]["tripped"] and not tried[-1]["tripped"]
+    assert tried[-1]["zone_box"][1][0] - tried[-1]["zone_box"][0][0] > 26.0
+    assert res.peak("load.F")["value"] == pytest.approx(752.2, rel=0.10)

@@ -111,6 +111,7 @@ class Built:
     fe_info: dict = field(default_factory=dict)
     gauges: dict = field(default_factory=dict)
     timing: dict = field(default_factory=dict)
+    auto_info: dict | None = None
 
     @property
     def n_fe_nodes(self) -> int:
@@ -170,12 +171,20 @@ def interface_skin(meso, depth):
     return d <= depth
 
 
-def build(scene: Scene, seed: int | None = None, progress=None, log=print) -> Built:
-    """Generate and assemble ``scene`` for ``seed`` (default: the scene's)."""
+def build(scene: Scene, seed: int | None = None, progress=None, log=print, auto_figure=None) -> Built:
+    """Generate and assemble ``scene`` for ``seed`` (default: the scene's). ``lattice = "auto"`` zones are chosen
+    here (csl_fem.scene.auto; ``auto_figure``: a PNG of σ_1 and the zone); ``Built.scene`` holds the chosen zone."""
     seed = scene.seed if seed is None else int(seed)
     t0 = time.perf_counter()
     mix = mix_of(scene.mix)
     material = material_of(scene.material)
+    auto_info = None
+    if scene.zone.auto is not None:
+        from dataclasses import replace
+        from .auto import auto_zone
+        E = scene.zone.E if scene.zone.E is not None else 35000.0
+        region, auto_info = auto_zone(scene, mix, scene.zone.auto, E=E, nu=scene.zone.nu, figure=auto_figure)
+        scene = replace(scene, zone=replace(scene.zone, region=region, auto=None))
     shape = BodyShape(scene.body, scene.faces, scene.zone.region, name=scene.name)
     meso = generate(shape, mix, GenerationOptions(seed=seed))
     t1 = time.perf_counter()
@@ -195,6 +204,7 @@ def build(scene: Scene, seed: int | None = None, progress=None, log=print) -> Bu
         fixtures[fx.name] = FixtureDofs(fx, axis, inward, sign, nodes)
     built = Built(scene, seed, shape, meso, model, material, mix, fixtures,
                   timing={"generation_s": t1 - t0, "model_s": t2 - t1})
+    built.auto_info = auto_info
     if scene.zone.region is not None:
         _build_fe(built, log)
     for nm, fd in fixtures.items():

@@ -63,20 +63,22 @@ def build_fe_part(body, zone, faces=(), fixtures=(), lc=None, lc_interface=None,
     lci = float(lc_interface) if lc_interface else lc / 2.0
     gb.set_common_options(lc, min(lci, lc) / 4.0)
     a = body.occ(occ)
-    b = zone.occ(occ)
-    vols, _ = occ.cut(a, b)
-    vols = [t for t in vols if t[0] == 3]
+    if zone is None:        # the whole body (the elastic analysis of an automatic zone, csl_fem.scene.auto)
+        vols = a
+    else:
+        vols, _ = occ.cut(a, zone.occ(occ))
+        vols = [t for t in vols if t[0] == 3]
     occ.synchronize()
     if not vols:
         raise ValueError("the lattice zone covers the whole body: use lattice = 'all'")
     # line fixtures on the FE part become embedded mesh lines
     lines = {}
     for fx in fixtures:
-        if fx.kind != "line":
-            continue
+        if fx.kind not in ("line", "pad") or (fx.kind == "pad" and zone is not None):
+            continue        # (pads sit on the lattice; in the whole-body analysis they act as their apex line)
         p0, p1 = fixture_line(fx, body, faces)
         pts = np.linspace(p0, p1, 3)
-        if np.all(zone.sdf(pts) > 1e-9 * diag):
+        if zone is not None and np.all(zone.sdf(pts) > 1e-9 * diag):
             continue                          # entirely inside the lattice zone
         lines[fx.name] = (p0, p1)
     tol = 1e-6 * diag + 1e-9
@@ -107,13 +109,14 @@ def build_fe_part(body, zone, faces=(), fixtures=(), lc=None, lc_interface=None,
         surf_name[s] = face_names[k]
     groups = {}
     iface = [s for s, n in surf_name.items() if n == "interface"]
-    if not iface:
-        raise ValueError("the lattice zone does not touch the FE part: no interface")
-    groups["interface"] = (2, g.model.addPhysicalGroup(2, iface))
-    g.model.setPhysicalName(2, groups["interface"][1], "interface")
-    gb.set_size_on([(2, s) for s in iface], lci)
+    if zone is not None:
+        if not iface:
+            raise ValueError("the lattice zone does not touch the FE part: no interface")
+        groups["interface"] = (2, g.model.addPhysicalGroup(2, iface))
+        g.model.setPhysicalName(2, groups["interface"][1], "interface")
+        gb.set_size_on([(2, s) for s in iface], lci)
     for fx in fixtures:
-        if fx.kind == "line" and fx.name in embedded:
+        if fx.kind in ("line", "pad") and fx.name in embedded:
             tag = g.model.addPhysicalGroup(1, embedded[fx.name])
             g.model.setPhysicalName(1, tag, f"fx:{fx.name}")
             groups[f"fx:{fx.name}"] = (1, tag)

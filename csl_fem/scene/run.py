@@ -255,7 +255,7 @@ class _StopCriterion:
 
 
 def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, field_every=None,
-        checkpoint_every=None, resume=False) -> SceneResult:
+        checkpoint_every=None, resume=False, _tried=None) -> SceneResult:
     """Build (if needed) and run a scene; write its outputs to ``out`` (rank 0) when given. Returns a SceneResult."""
     from .. import parallel
     from ..solver.explicit import ExplicitSolver
@@ -266,7 +266,12 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
     else:
         if smoke:
             scene = scene.for_smoke()
-        built = build(scene, seed, log=log)
+        fig = os.path.join(out, "auto_zone.png") if (out and scene.zone.auto is not None and parallel.is_root()) \
+            else None
+        if fig:
+            os.makedirs(out, exist_ok=True)
+        built = build(scene, seed, log=log, auto_figure=fig)
+        scene = built.scene
     seed = built.seed
     model = built.model
     ctl = scene.control
@@ -376,6 +381,12 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
     gauge_fn = fns[ctl.stop.max_gauge[0]] if ctl.stop.max_gauge else None
     crit = _StopCriterion(ctl.stop, fns[f"{drv.name}.F"], fns[f"{drv.name}.u"], gauge_fn,
                           u_min=el.delta_crack if drv.control == "displacement" else 0.0)
+    holder = {}
+    guard = None
+    if any(r[0] == "fe" for r in regions) and scene.zone.guard != "off":
+        guard = _Guard(built, scene.zone, holder)
+        monitors["guard_W_band"] = guard.band_dissipation
+        crit = _Chain(crit, guard)
     out_dir = parallel.root_only(out)
     probe = ExplicitSolver(model, bcs, t_end, dt_factor=ctl.dt_factor, providers=providers, monitors=monitors)
     n_steps = probe.n_steps
@@ -388,6 +399,7 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
                             providers=providers, monitors=monitors, output_every=oe, field_every=fe_every,
                             out_dir=out_dir, progress=progress and parallel.is_root(), stop_when=crit,
                             checkpoint_every=checkpoint_every if ck else None, checkpoint_path=ck)
+    holder["solver"] = solver
     res = solver.run(resume_from=ck if (resume and ck and os.path.exists(ck)) else None)
     h = res.history
     n = len(h["time"])
@@ -401,11 +413,106 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
             2.0 * ctl.damping_ratio * el.omega_1, "strut_steps": ns * int(h["step"][-1]),
             "fe": {k: v for k, v in built.fe_info.items() if k != "kinematic_groups"},
             "timing_s": dict(built.timing, total=time.perf_counter() - t_wall)}
+    if built.auto_info is not None:
+        info["auto_zone"] = built.auto_info
+    if guard is not None:
+        info["guard"] = guard.report(res.stopped_by)
     sr = SceneResult(scene=scene, seed=seed, history=h, channels=channels, values=values, elastic=el, info=info,
                      stopped_by=res.stopped_by, energy_balance_error=res.energy_balance_error,
                      n_steps=int(h["step"][-1]), wall_s=time.perf_counter() - t_wall, out_dir=out_dir,
                      U=res.U, S=res.S, built=built)
+    if guard is not None and res.stopped_by.startswith("guard") and scene.zone.guard == "grow":
+        tried = list(_tried or []) + [dict(info["guard"], zone_box=_box_of(scene.zone.region))]
+        if len(tried) > scene.zone.max_grow:
+            log(f"[csl-fem] guard: the crack still reaches the lattice–FE interface after {len(tried) - 1} "
+                f"enlargements of the zone; stopping (max_grow = {scene.zone.max_grow})")
+        else:
+            from dataclasses import replace
+            grown = _grow(scene, built)
+            log(f"[csl-fem] guard: {res.stopped_by}; the zone grows to {_box_of(grown)} and the run starts again")
+            sc2 = replace(scene, zone=replace(scene.zone, region=grown))
+            return run(sc2, seed=seed, out=out, smoke=False, progress=progress, log=log, field_every=field_every,
+                       checkpoint_every=checkpoint_every, resume=False, _tried=tried)
+        sr.info["guard"]["zones_tried"] = tried
+    elif _tried:
+        sr.info["guard"]["zones_tried"] = list(_tried) + [dict(info["guard"], zone_box=_box_of(scene.zone.region))]
     if out_dir:
         from .output import write_outputs
         write_outputs(sr, out_dir)
     return sr
+
+
+def _box_of(region):
+    lo, hi = region.bounds()
+    return [np.round(np.asarray(lo, float), 3).tolist(), np.round(np.asarray(hi, float), 3).tolist()]
+
+
+def _grow(scene, built):
+    """The zone's bounding box grown by 2 d_a on every side (clipped 1 mm beyond the body)."""
+    from .csg import Box
+    lo, hi = (np.asarray(v, float) for v in scene.zone.region.bounds())
+    blo, bhi = (np.asarray(v, float) for v in scene.body.bounds())
+    m = 2.0 * built.mix.da
+    return Box(tuple(np.maximum(lo - m, blo - 1.0)), tuple(np.minimum(hi + m, bhi + 1.0)))
+
+
+class _Chain:
+    """The first non-empty message of several stop criteria."""
+
+    def __init__(self, *crits):
+        self.crits = crits
+
+    def __call__(self, row):
+        for c in self.crits:
+            m = c(row)
+            if m:
+                return m
+        return None
+
+
+class _Guard:
+    """Watches the dissipated energy in a band beside the lattice–FE interface (the lattice side; the skin, which
+    stays elastic, excluded): a crack that reaches the interface would go on in the elastic FE part, where it cannot
+    form — the result is then no longer the full-lattice one. Trips when the band holds more than ``guard_fraction``
+    of the dissipated energy and at least ½ G_t d_a² (one facet's worth)."""
+
+    def __init__(self, built, zone, holder):
+        from .build import interface_skin
+        da = built.mix.da
+        self.band = zone.guard_band if zone.guard_band is not None else 1.5 * da
+        inner = interface_skin(built.meso, zone.skin) if zone.skin > 0 else np.zeros(len(built.meso.struts), bool)
+        self.mask = interface_skin(built.meso, zone.skin + self.band) & ~inner
+        self.model = built.model
+        self.vol = built.model.volume[self.mask]
+        self.frac = zone.guard_fraction
+        self.floor = 0.5 * built.material.G_t * da * da
+        self.holder = holder
+        self.C = built.meso.contact_point[self.mask]
+        self.tripped_at = None
+        self.last = 0.0
+
+    def band_dissipation(self, U):
+        from ..lattice.constitutive import state_fields
+        S = self.holder["solver"].S
+        f = state_fields(S[self.mask], self.model.P[self.mask], self.model.g)
+        d = (f["DN"] + f["DT"]) * self.vol
+        self.last = float(d.sum())
+        self._d = d
+        return self.last
+
+    def __call__(self, row):
+        wb = row.get("guard_W_band", 0.0)
+        wt = row["W_diss_N"] + row["W_diss_T"]
+        if wb > self.floor and wb > self.frac * max(wt, 1e-300):
+            w = np.maximum(self._d, 0.0)
+            c = (self.C * w[:, None]).sum(axis=0) / max(w.sum(), 1e-300)
+            self.tripped_at = c
+            return (f"guard: {wb:.3g} N·mm ({100 * wb / wt:.0f} % of the dissipated energy) dissipated within "
+                    f"{self.band:g} mm of the lattice–FE interface, centred at ({c[0]:.1f}, {c[1]:.1f}, {c[2]:.1f}) mm: "
+                    "the crack reaches the elastic FE part — enlarge the lattice zone (or guard = 'grow')")
+        return None
+
+    def report(self, stopped_by):
+        return {"band_mm": self.band, "fraction": self.frac, "struts_in_band": int(self.mask.sum()),
+                "tripped": bool(stopped_by.startswith("guard")), "W_band_end": self.last,
+                "at": None if self.tripped_at is None else self.tripped_at.tolist()}

@@ -32,6 +32,15 @@ class Zone:
     mesh_size: float | None = None
     interface_mesh_size: float | None = None
     skin: float = 0.0
+    #: ``lattice = "auto"``: options of the automatic zone (csl_fem.scene.auto), None otherwise
+    auto: object = None
+    #: what the run does when a crack reaches the lattice–FE interface: "stop", "grow" (enlarge the zone by
+    #: ``margin`` and start again) or "off"; ``guard_band`` [mm] the band beside the interface that is watched
+    #: (default 1.5 d_a), ``guard_fraction`` the share of the dissipated energy in it that trips the guard
+    guard: str = "stop"
+    guard_band: float | None = None
+    guard_fraction: float = 0.1
+    max_grow: int = 3
 
 
 @dataclass(frozen=True)
@@ -348,17 +357,40 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
         faces.append(FaceSelector(nm, choice(f"{w}.axis", f["axis"], list(AXES)),
                                   number(f"{w}.value", f["value"], unit="mm"), within))
     z = d.get("zone", {})
-    check_keys(z, ("lattice", "add", "cut", "E", "nu", "density", "mesh_size", "interface_mesh_size", "skin"),
+    check_keys(z, ("lattice", "add", "cut", "E", "nu", "density", "mesh_size", "interface_mesh_size", "skin",
+                   "threshold", "margin", "max_fraction", "guard", "guard_band", "guard_fraction", "max_grow"),
                "[zone]")
-    lat = choice("[zone] lattice", z.get("lattice", "all"), ["all", "region"])
+    lat = choice("[zone] lattice", z.get("lattice", "all"), ["all", "region", "auto"])
+    if lat != "auto":
+        bad = [k for k in ("threshold", "margin", "max_fraction") if k in z]
+        if bad:
+            raise InputError(f"[zone]: {bad} apply to lattice = 'auto' only")
+    if lat == "region" and not z.get("add"):
+        raise InputError("[zone] lattice = 'region' needs the region: add = [{ box = { lo = […], hi = […] } }]")
+    if lat == "auto" and ("add" in z or "cut" in z):
+        raise InputError("[zone] lattice = 'auto' chooses the region itself: remove add/cut (or use 'region')")
     if lat == "all":
         extra = [k for k in z if k not in ("lattice",)]
         if extra:
             raise InputError(f"[zone]: {extra} apply to lattice = 'region' only (the whole body is lattice)")
         zone = Zone()
     else:
-        region = _solid("[zone]", {k: z[k] for k in ("add", "cut") if k in z})
-        zone = Zone(region=region,
+        region = None
+        auto = None
+        if lat == "region":
+            region = _solid("[zone]", {k: z[k] for k in ("add", "cut") if k in z})
+        else:
+            from .auto import AutoZoneOptions
+            auto = AutoZoneOptions(
+                threshold=number("[zone] threshold", z.get("threshold", 0.3), lo=0, hi=1, lo_open=True, hi_open=True),
+                margin=positive("[zone] margin", z["margin"], "mm") if "margin" in z else None,
+                max_fraction=number("[zone] max_fraction", z.get("max_fraction", 0.8), lo=0, hi=1, lo_open=True))
+        zone = Zone(region=region, auto=auto,
+                    guard=choice("[zone] guard", z.get("guard", "stop"), ["stop", "grow", "off"]),
+                    guard_band=positive("[zone] guard_band", z["guard_band"], "mm") if "guard_band" in z else None,
+                    guard_fraction=number("[zone] guard_fraction", z.get("guard_fraction", 0.1), lo=0, hi=1,
+                                          lo_open=True, hi_open=True),
+                    max_grow=number("[zone] max_grow", z.get("max_grow", 3), lo=0, integer=True),
                     E=positive("[zone] E", z["E"], "MPa") if "E" in z else None,
                     nu=number("[zone] nu", z.get("nu", 0.19), lo=-1, hi=0.5, lo_open=True, hi_open=True),
                     density=non_negative("[zone] density", z.get("density", 2.4e-9), "t/mm³"),
