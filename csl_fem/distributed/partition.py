@@ -14,7 +14,10 @@ Two partitioners:
   positions (``csl_fem/geometry/ordering.py``), cut so that each chunk holds the same number of strut ends
   (Σ degree). No graph work at all: O(n).
 * ``"ptscotch"`` — PETSc ``MatPartitioning`` of type ``ptscotch`` (Debian's PETSc 3.18) on the node adjacency
-  graph (one edge per strut), vertex weights = node degree.
+  graph (one edge per strut), vertex weights = node degree. Not reproducible from call to call (Debian's Scotch 7
+  gives slightly different parts for the same graph, edge cut within ≈ 1–2 %, also after SCOTCH_randomSeed/Reset):
+  the distributed solver computes it once on rank 0 and broadcasts it, and its results are bit-identical for any
+  partition, so only the statistics vary.
 
 :class:`Partition` holds the owner of every node and the statistics the issue asks for: edge cut (struts crossing
 parts), imbalance (max / mean of the struts evaluated per part), ghost nodes per part and the bytes of U received per
