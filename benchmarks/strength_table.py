@@ -130,7 +130,7 @@ def _stopper(key, frac, sign=1.0):
     return stop
 
 
-KNOBS = ("euclidean", "no_confinement", "half_rate", "short")
+KNOBS = ("euclidean", "no_confinement", "half_rate", "short", "elastic_ends")
 
 
 def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
@@ -138,7 +138,9 @@ def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
 
     ``knob`` (issue item 3, one at a time): "euclidean" — K(ω) slope in the Euclidean plane
     (``CSLMaterial(slope_plane="euclidean")``); "no_confinement" — f(λ) off (``build_model(use_confinement=False)``);
-    "half_rate" — half the platen speed; "short" — prisms 100 mm long instead of 200 mm."""
+    "half_rate" — half the platen speed; "short" — prisms 100 mm long instead of 200 mm; "elastic_ends" — the
+    struts within 10 mm of the two platens kept elastic (``build_model(elastic_struts=…)``: the glued surface
+    layer cannot crack, the specimen must fail in its interior — a numerical dogbone)."""
     from csl_fem.geometry.mesostructure import GenerationOptions, generate
     from csl_fem.geometry.shapes import Box, Cylinder, Notch, NotchedCylinder, NotchedPrism
     from csl_fem.lattice.material import CSLMaterial
@@ -155,6 +157,8 @@ def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
         if "size" not in cfg:
             raise ValueError(f"knob 'short' applies to the prisms only, not to '{test}'")
         cfg["size"] = (cfg["size"][0], cfg["size"][1], cfg["size"][2] / 2)
+    if knob == "elastic_ends":
+        cfg["d_max"] = 2.0 * cfg["d_max"]  # the interior fails later (no early localisation at a platen)
     mat = CSLMaterial(slope_plane="euclidean") if knob == "euclidean" else CSLMaterial()
     c = math.sqrt(mat.E_m / mat.density)
     t0 = time.perf_counter()
@@ -210,7 +214,13 @@ def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
         area = None
     else:
         raise ValueError(f"test '{test}' is unknown: use one of {TESTS}")
-    model = build_model(meso, mat, use_confinement=(knob != "no_confinement"))
+    elastic = None
+    if knob == "elastic_ends":
+        if test not in ("prism_glued", "prism_rotating", "prism_notched", "cylinder_notched"):
+            raise ValueError(f"knob 'elastic_ends' applies to the direct-tension tests, not to '{test}'")
+        zm = np.asarray(meso.mid_point)[:, axis]
+        elastic = (zm < meso.x[:, axis].min() + 10.0) | (zm > meso.x[:, axis].max() - 10.0)
+    model = build_model(meso, mat, use_confinement=(knob != "no_confinement"), elastic_struts=elastic)
     transit = L / c
     hist, t_end = _history(levels, transit)
     if test in ("mor", "beam_notched"):
