@@ -186,7 +186,7 @@ def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
         levels = [(cfg["rate"], cfg["d_slow"]), (cfg["rate"] * cfg["tail_factor"], cfg["d_max"])]
         area = math.pi * (cfg["diameter"] / 2 - cfg["notch_depth"]) ** 2
         sign, factor = 1.0, 1.0 / area
-        frac = 0.02
+        frac = 0.02 if knob is None else frac  # the base run gives σ(w); a knob run needs only the peak
     elif test == "splitting":
         Dd, Lt, s = cfg["diameter"], cfg["length"], cfg["strip"]
         meso = generate(Cylinder(Dd, Lt), options=GenerationOptions(seed=int(seed)))
