@@ -2,7 +2,9 @@
 
 Two models, independent of the lattice and of each other, of a beam of depth ``D``, notch ``a0`` (zero width, at
 mid-span, from the tension face), span ``S`` and thickness ``b``, loaded at mid-span on the face opposite the
-notch (plane stress, 2-D):
+notch (plane stress, 2-D) — and the same FE cohesive crack for direct-tension specimens between glued platens
+(:func:`tension_specimen_elastic`: notched/unnotched cylinder, axisymmetric; edge-notched prism, plane stress) and
+the Brazilian disc (:func:`splitting_disc_elastic`), solved by :func:`cohesive_curve`:
 
 1. :func:`notched_beam_curve` — Hillerborg's fictitious crack (Hillerborg, Modéer & Petersson 1976) on the
    ligament above the notch, in a dolfinx FE model of the half beam (symmetry plane x = 0). The bulk is linear
