@@ -186,12 +186,13 @@ def test_splitting_cylinder_smoke_equilibrium_and_strength(cylinder_run):
     assert res.energy_balance_error < 1e-5
 
 
-def _l_panel_peak(out, mpi=False):
+def _l_panel_peak(out, mpi=False, example="l_panel.toml", fixtures=("load", "base")):
     code = ("import sys, json; from csl_fem.scene import load_scene, run; "
-            f"r = run(load_scene({os.path.join(EXAMPLES, 'l_panel.toml')!r}), smoke=True); "
+            f"r = run(load_scene({os.path.join(EXAMPLES, example)!r}), smoke=True); "
             "from csl_fem import parallel; "
-            "print('RESULT', json.dumps([r.peak('load.F')['value'], float(r.series('base.F')[r.peak('load.F')['index']]), r.n_steps, "
-            "r.energy_balance_error])) if parallel.is_root() else None")
+            f"a, b = {fixtures!r}; "
+            "print('RESULT', json.dumps([r.peak(a + '.F')['value'], float(r.series(b + '.F')[r.peak(a + '.F')['index']]), "
+            "r.n_steps, r.energy_balance_error])) if parallel.is_root() else None")
     cmd = [sys.executable, "-c", code]
     if mpi:
         cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", "2"] + cmd
@@ -257,3 +258,12 @@ def test_guard_grow_ends_with_a_zone_that_matches_the_full_lattice():
     assert len(tried) >= 2 and tried[0]["tripped"] and not tried[-1]["tripped"]
     assert tried[-1]["zone_box"][1][0] - tried[-1]["zone_box"][0][0] > 26.0
     assert res.peak("load.F")["value"] == pytest.approx(752.2, rel=0.10)
+
+
+@pytest.mark.mpi
+def test_lattice_only_scene_under_mpi_is_bit_identical(tmp_path):
+    """The splitting cylinder (lattice only): the lattice loop is replicated on every rank, so mpirun -n 2 gives the
+    serial numbers bit for bit."""
+    s = _l_panel_peak(tmp_path, example="splitting_cylinder.toml", fixtures=("top", "bottom"))
+    m = _l_panel_peak(tmp_path, mpi=True, example="splitting_cylinder.toml", fixtures=("top", "bottom"))
+    assert s == m
