@@ -17,16 +17,15 @@ __all__ = ["DistributedForceEvaluator", "make_partition", "gather_owned"]
 def make_partition(model, comm, partition="ptscotch") -> Partition:
     """The node partition of ``model`` into ``comm.size`` parts, the same on every rank: computed on rank 0 (method
     name "morton"/"ptscotch") and broadcast, or taken as given (a :class:`Partition` or an (n,) owner array, checked
-    equal on all ranks)."""
+    equal on all ranks). Its ghost counts are those of the strut ends (cheap; on generated lattices the tetrahedra's
+    vertices add none — docs/distributed.md); each rank's exact ghost set is its ``LocalLattice``'s."""
     if isinstance(partition, str):
         if partition == "ptscotch":
             from petsc4py import PETSc  # noqa: F401  PetscInitialize is collective on COMM_WORLD: all ranks import
         p = partition_nodes(model, comm.size, partition) if comm.rank == 0 else None
         part = comm.bcast(p.part if p is not None else None, root=0)
         wall = comm.bcast(p.wall_s if p is not None else None, root=0)
-        tets = (model.tets, model.st_ptr, model.st_idx) if model.use_confinement else (None, None, None)
-        return partition_stats(part, model.struts, model.n_nodes, comm.size, method=partition, wall_s=wall,
-                               tets=tets[0], st_ptr=tets[1], st_idx=tets[2])
+        return partition_stats(part, model.struts, model.n_nodes, comm.size, method=partition, wall_s=wall)
     part = np.asarray(getattr(partition, "part", partition), dtype=np.int32)
     if part.shape != (model.n_nodes,) or part.min() < 0 or part.max() >= comm.size:
         raise ValueError(f"partition: expected ({model.n_nodes},) owner ranks in 0 … {comm.size - 1}, got shape "
@@ -36,8 +35,7 @@ def make_partition(model, comm, partition="ptscotch") -> Partition:
         raise ValueError("partition: the ranks were given different partitions")
     if isinstance(partition, Partition):
         return partition
-    tets = (model.tets, model.st_ptr, model.st_idx) if model.use_confinement else (None, None, None)
-    return partition_stats(part, model.struts, model.n_nodes, comm.size, tets=tets[0], st_ptr=tets[1], st_idx=tets[2])
+    return partition_stats(part, model.struts, model.n_nodes, comm.size)
 
 
 def _min():
