@@ -113,3 +113,15 @@ def test_under_mpirun(P):
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env, cwd=ROOT)
     assert out.returncode == 0, f"{' '.join(cmd)} failed:\n{out.stdout[-4000:]}\n{out.stderr[-3000:]}"
     assert out.stdout.count(" passed") == P and "failed" not in out.stdout
+
+
+def test_local_parts_hold_a_share_of_the_lattice(cube):
+    """At P = 4 each rank's arrays are about a quarter of the whole part (P = 1), plus its ghosts and cut struts."""
+    meso, model = cube
+    full = local_part(model, np.zeros(model.n_nodes, dtype=np.int32), 0)
+    assert full.n_ghosts == 0 and full.n_struts == model.n_struts and len(full.tet_ids) == len(model.tets)
+    p = partition_nodes(model, 4, "ptscotch")
+    parts = [local_part(model, p, r) for r in range(4)]
+    assert sum(L.n_struts for L in parts) == model.n_struts + p.edge_cut
+    for L in parts:
+        assert L.bytes_held() < 0.4 * full.bytes_held(), (L.bytes_held(), full.bytes_held())

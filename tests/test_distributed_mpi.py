@@ -104,7 +104,8 @@ def _scene(meso, variant):
     side = side[~np.isin(side, np.r_[bot, top])][:6]
     left = meso.nodes_on("x0")
     left = left[~np.isin(left, np.r_[bot, top])][:4]
-    return [Prescribed(left, (0,), PiecewiseLinear((0.0, 1e-4), (0.0, -2e-3)), name="pull"),Platen.displacement(bot, 2, 0.0, lateral="friction", mu=0.3, name="bot"),
+    return [Prescribed(left, (0,), PiecewiseLinear((0.0, 1e-4), (0.0, -2e-3)), name="pull"),
+            Platen.displacement(bot, 2, 0.0, lateral="friction", mu=0.3, name="bot"),
             Platen.displacement(top, 2, hist, rotation="free", lateral="free", name="top"),
             Fixed(top[:1], (0, 1), name="pin"), Load(side, 1, PiecewiseLinear((0.0, 1e-4), (0.0, 2.0)), name="push")]
 

@@ -80,7 +80,8 @@ class Partition:
         g = self.ghost_nodes_per_part
         return {"method": self.method, "ranks": int(self.n_parts), "edge_cut": int(self.edge_cut),
                 "edge_cut_fraction": self.edge_cut / max(self.n_struts, 1), "imbalance": float(self.imbalance),
-                "nodes_per_rank": self.nodes_per_part.tolist() if self.n_parts <= 64 else _minmeanmax(self.nodes_per_part),
+                "nodes_per_rank": (self.nodes_per_part.tolist() if self.n_parts <= 64
+                                   else _minmeanmax(self.nodes_per_part)),
                 "struts_per_rank": (self.struts_per_part.tolist() if self.n_parts <= 64
                                     else _minmeanmax(self.struts_per_part)),
                 "ghost_nodes_per_rank": g.tolist() if self.n_parts <= 64 else _minmeanmax(g),

@@ -40,7 +40,6 @@ Not supported here (clear errors): force providers (FE regions), monitors, strut
 """
 from __future__ import annotations
 
-import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -151,8 +150,9 @@ class DistributedExplicitSolver:
         self.dfe = DistributedForceEvaluator(model, comm, partition=partition, exchange=exchange)
         L = self.local = self.dfe.local
         self.partition = self.dfe.partition
-        no = L.n_owned
-        # ---- global critical step from the owned nodes (Gershgorin, as LatticeModel.omega_max_bound)
+        # ---- global critical step from the owned nodes (Gershgorin, as LatticeModel.omega_max_bound; equal to the
+        # serial bound bit for bit — tested). Δt itself is chosen as the serial solver chooses it (dt_crit above,
+        # which with dt_estimate="power" is the replicated power-iteration estimate).
         self.dt_crit_distributed = self._critical_step(model, L)
         # ---- node arrays (owned rows; U also has the ghost rows)
         self.U = np.zeros((L.n_local, 6))
@@ -485,15 +485,19 @@ class DistributedExplicitSolver:
         if self.progress and self.root:
             from tqdm import tqdm
             bar = tqdm(total=self.n_steps, unit="step", mininterval=1.0)
-        fe_time = 0.0
+        fe_time = fe_cpu = 0.0
+        c0 = time.process_time()
         t0 = time.perf_counter()
         t = 0.0
         try:
             for step in range(0, self.n_steps + 1):
                 t = step * dt
+                self.dfe.exchange.exchange(U)                    # ghost rows of U from their owners
                 t1 = time.perf_counter()
-                F = self.dfe(U, S)
+                c1 = time.process_time()
+                F = self.dfe.fe(U, S)
                 fe_time += time.perf_counter() - t1
+                fe_cpu += time.process_time() - c1
                 if self.loads:
                     self._external(t, Fext)
                 if step == 0:
@@ -587,7 +591,8 @@ class DistributedExplicitSolver:
             if self.root:
                 hist.close(os.path.join(self.out_dir, "history.npz") if self.out_dir else None)
         wall = time.perf_counter() - t0
-        self.timing.update({"wall_s": wall, "force_s": fe_time, "exchange_s": self.dfe.exchange.time_s,
+        self.timing.update({"wall_s": wall, "cpu_s": time.process_time() - c0, "force_s": fe_time,
+                            "force_cpu_s": fe_cpu, "exchange_s": self.dfe.exchange.time_s,
                             "exchanges": self.dfe.exchange.count})
         history = comm.bcast(hist.arrays() if self.root else None, root=0)
         return Result(history=history, U=Uo, V=self.V, S=S, dt=dt, dt_critical=self.dt_crit, n_steps=self.n_steps,
