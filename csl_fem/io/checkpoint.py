@@ -308,9 +308,11 @@ def _read(path) -> dict:
         raise _Corrupt(f"unreadable ({type(e).__name__}: {e})") from None
     for k in ("U", "V", "S", "dU_prev", "Vold", "W_ext", "W_damp", "e_scale", "E0"):
         _finite(k, raw[k])
-    for i, p in enumerate(raw["platens"]):
-        for k, v in p.items():
-            _finite(f"platen{i}/{k}", v)
+    for grp in ("platens", "providers"):
+        for i, p in enumerate(raw[grp]):
+            for k, v in p.items():
+                if v is not None:
+                    _finite(f"{grp[:-1]}{i}/{k}", v)
     return raw
 
 
