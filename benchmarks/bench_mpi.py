@@ -221,7 +221,7 @@ def cmd_worker(a):
                Platen.displacement(top, 2, PiecewiseLinear((0.0, 2 * T), (0.0, 2 * 0.1 * L * T)), name="top")]
         U0 = np.zeros((model.n_nodes, 6))
         U0[:, 2] = eps * (z - z.min())
-        walls = []
+        walls, cpus = [], []
         for rep in range(a.repeat + 1):                     # first run: warm-up
             kw = dict(t_end=T, dt=dt, output_every=100, blowup_tol=np.inf)
             if comm is None:
@@ -235,18 +235,23 @@ def cmd_worker(a):
                 sol.dfe.fe(sol.U, sol.S)
                 comm.Barrier()
             t0 = time.perf_counter()
+            c0 = time.process_time()
             r = sol.run()
             w = time.perf_counter() - t0
+            cpu = time.process_time() - c0
             if comm is not None:
                 w = comm.allreduce(w, op=MPI.MAX)
             if rep:
                 walls.append(w / (r.n_steps + 1))
-        st = {"prestrain": eps, "step_s": min(walls), "step_all_s": walls, "steps": r.n_steps,
+                cpus.append(cpu / (r.n_steps + 1))
+        st = {"prestrain": eps, "step_s": min(walls), "step_all_s": walls, "cpu_step_s": min(cpus),
+              "cpu_step_all_s": cpus, "steps": r.n_steps,
               "strut_steps_per_s": model.n_struts / min(walls), "fraction_softening_end": float(np.mean(r.S[:, S_KAP] > 0))}
         if comm is not None:
             tm = sol.timing
             n1 = r.n_steps + 1
-            per = {"force_s": tm["force_s"] / n1, "exchange_s": tm["exchange_s"] / n1,
+            per = {"force_s": tm["force_s"] / n1, "force_cpu_s": tm["force_cpu_s"] / n1,
+                   "cpu_s": tm["cpu_s"] / n1, "exchange_s": tm["exchange_s"] / n1,
                    "platen_allgather_s": tm.get("platen_allgather_s", 0.0) / n1}
             allp = comm.gather(per, root=0)
             if comm.rank == 0:
