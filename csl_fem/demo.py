@@ -58,13 +58,15 @@ def run_demo_four_point_shear(out="out/demo", seed=1, progress=True):
     os.makedirs(out, exist_ok=True)
     s, _ = fps.run_one(D=fps.SMOKE["D"], c_over_D=0.2, lattice="full", seed=seed, thickness=fps.SMOKE["thickness"],
                        field_every=2000, out=out, progress=progress, verbose=False)
-    shutil.copyfile(os.path.join(out, "F_delta.png"), os.path.join(out, "load_displacement.png"))
+    from .io.atomic import atomic_path
+    with atomic_path(os.path.join(out, "load_displacement.png")) as tmp:
+        shutil.copyfile(os.path.join(out, "F_delta.png"), tmp)
     meso = fps.build_scene(fps.SMOKE["D"], 0.2, "full", seed, fps.SMOKE["thickness"], None)["meso"]
     write_mesostructure(meso, out)
     s = dict(s)
     s.update({"scene": "four-point-shear", "wall_s": time.perf_counter() - t0})
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(s, f, indent=1, default=float)
+    from .io.atomic import write_text
+    write_text(os.path.join(out, "summary.json"), json.dumps(s, indent=1, default=float))
     return s
 
 
@@ -115,12 +117,13 @@ def run_demo_tension(out="out/demo", size=50.0, seed=1, strain=6e-4, duration=1.
     ax[1].grid(alpha=0.3)
     fig.tight_layout()
     png = os.path.join(out, "load_displacement.png")
-    fig.savefig(png, dpi=120)
+    from .io.atomic import atomic_path, write_text
+    with atomic_path(png) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
     s = meso.summary()
     s.update({"scene": "tension", "tension_strength_MPa": float(stress.max()), "n_steps": int(res.n_steps), "dt_s": res.dt,
               "dt_critical_s": res.dt_critical, "energy_balance_error": res.energy_balance_error,
               "wall_s": time.perf_counter() - t0})
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(s, f, indent=2)
+    write_text(os.path.join(out, "summary.json"), json.dumps(s, indent=2))
     return s
