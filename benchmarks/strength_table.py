@@ -475,9 +475,15 @@ def make_table(smoke=False, json_path=None):
     variants = {"lattice": law}
     if f_prism:
         variants["lattice@f_t"] = scaled_law(law, f_prism, name=f"lattice σ(w) scaled to f_t = {f_prism:.3f}")
+    inner = load_runs(smoke, knob="elastic_ends").get("prism_glued")
+    f_inner = _mean_sd([r["strength_MPa"] for r in inner])[0] if inner else None
+    if f_inner:
+        variants["lattice@interior"] = scaled_law(law, f_inner, name=f"lattice σ(w) scaled to the interior f_t = "
+                                                                      f"{f_inner:.3f} (prism, elastic ends)")
     rows, md = [], []
-    hdr = "| test | lattice (seeds) | mean ± sd | cohesive, σ(w) as measured | ratio | cohesive, σ(w) at prism f_t | ratio |"
-    md += [hdr, "|" + "---|" * 7]
+    hdr = ("| test | lattice (seeds) | mean ± sd | cohesive, σ(w) as measured | ratio | cohesive, σ(w) at prism f_t | "
+           "ratio | cohesive, σ(w) at interior f_t | ratio |")
+    md += [hdr, "|" + "---|" * 9]
     for t in TESTS:
         if t not in runs:
             continue
@@ -494,13 +500,13 @@ def make_table(smoke=False, json_path=None):
             det["wall_s"] = time.perf_counter() - t0
             row["cohesive"][nm] = {"strength": sN, "ratio_lattice_over_cohesive": m / sN, **det}
         rows.append(row)
-        c1 = row["cohesive"]["lattice"]
-        c2 = row["cohesive"].get("lattice@f_t")
         u = UNITS[t]
         fmt = (lambda x: f"{x:.0f}") if u == "N" else (lambda x: f"{x:.3f}")
-        md.append(f"| {t} [{u}] | {', '.join(fmt(v) for v in vals)} | {fmt(m)} ± {fmt(sd)} | {fmt(c1['strength'])} | "
-                  f"{c1['ratio_lattice_over_cohesive']:.3f} | " +
-                  (f"{fmt(c2['strength'])} | {c2['ratio_lattice_over_cohesive']:.3f} |" if c2 else "– | – |"))
+        cells = []
+        for nm in ("lattice", "lattice@f_t", "lattice@interior"):
+            cc = row["cohesive"].get(nm)
+            cells.append(f"{fmt(cc['strength'])} | {cc['ratio_lattice_over_cohesive']:.3f}" if cc else "– | –")
+        md.append(f"| {t} [{u}] | {', '.join(fmt(v) for v in vals)} | {fmt(m)} ± {fmt(sd)} | " + " | ".join(cells) + " |")
     # notched beams D = 50, 100, 200 (a0/D = 0.5, S = 2.5 D, b = 50, pads 0.3 D): the cohesive side of the
     # issue's size series (the lattice side is not run here)
     from csl_fem.reference import cohesive as co
