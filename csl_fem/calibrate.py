@@ -48,7 +48,7 @@ import numpy as np
 
 from .experiments import material_tests as mt
 from .geometry.sieve import MixDesign
-from .lattice.material import LINKS, CSLMaterial, strut_constants
+from .lattice.material import LINKS, SECTION6_PROPERTIES, CSLMaterial, strut_constants
 from .validate import InputError
 
 __all__ = ["calibrate", "measure", "write_material_file", "read_material_file", "CalibrationError",
@@ -129,7 +129,7 @@ def _value(prop, test_out, f_t_test):
 
 
 def measure(material: CSLMaterial, props=("E", "f_t", "G_F"), mix: MixDesign | None = None, seeds=(1,),
-            specimens: dict | None = None, f_t_test: str = "prism", bar=None) -> dict:
+            specimens: dict | None = None, f_t_test: str = "prism", bar=None, keep_results=False) -> dict:
     """Measure the macroscopic properties ``props`` (keys of PROPERTIES) of ``material`` with the model's own
     tests on the given seeds. ``specimens``: ``material_tests.FULL`` (default, the standard specimens) or
     ``SMOKE``. Every failure test runs until softening is established (``SOFTEN``).
@@ -158,6 +158,8 @@ def measure(material: CSLMaterial, props=("E", "f_t", "G_F"), mix: MixDesign | N
                          "n_struts": o["n_struts"], "energy_balance_error": o["energy_balance_error"],
                          **{k: o[k] for k in ("softening_established", "d_final_mm", "n_extensions",
                                               "soften_to", "F_end_over_peak", "peak_reached") if k in o}})
+            if keep_results:
+                runs[-1]["result"] = o
             if bar is not None:
                 bar.update(1)
         for p in props:
@@ -188,11 +190,12 @@ def _nu_error(nu, what):
         "0.25 as α → 0; valid α: (0, 1]")
 
 
-def snapback_check(material: CSLMaterial, meso, targets=None, G_F_per_G_t=None) -> dict:
+def snapback_check(material: CSLMaterial, meso, targets=None, G_F_per_G_t=None, limit=None) -> dict:
     """The snap-back guard on ``meso``'s struts for ``material`` (csl_fem.lattice.material.strut_constants): the
     fraction of struts whose strengths it would scale down (ℓ^cr < 2ℓ). Raises CalibrationError naming G_F if it
-    exceeds SNAPBACK_MAX_FRACTION or if eq. (13) is undefined (K_s ≥ K_t), with the smallest G_t (and G_F, if the
-    measured ratio G_F/G_t is given) that keeps the guard below the limit."""
+    exceeds ``limit`` (default SNAPBACK_MAX_FRACTION) or if eq. (13) is undefined (K_s ≥ K_t), with the smallest
+    G_t (and G_F, if the ratio G_F/G_t is given) that keeps the guard below SNAPBACK_MAX_FRACTION."""
+    limit = SNAPBACK_MAX_FRACTION if limit is None else limit
     length, la, lm = meso.length, meso.l_a, meso.l_m
     E = length / (la / material.E_a + lm / material.E_m)
     # guarded ratio ℓ^cr/ℓ is proportional to G_t (with G_s/G_t fixed): the G_t at which a fraction q is guarded
@@ -205,14 +208,14 @@ def snapback_check(material: CSLMaterial, meso, targets=None, G_F_per_G_t=None) 
     except ValueError as e:
         frac, err = 1.0, str(e)
     info = {"guarded_fraction": float(frac), "G_t_min": G_t_min, "longest_strut_mm": float(length.max())}
-    if frac > SNAPBACK_MAX_FRACTION:
+    if frac > limit:
         gf = "" if G_F_per_G_t is None else f" (G_F ≳ {G_t_min * G_F_per_G_t:.4g} N/mm = {G_t_min * G_F_per_G_t * 1e3:.3g} N/m)"
         tgt = "" if not targets or "G_F" not in targets else f"--G-F = {targets['G_F']:g} N/mm with --f-t = {targets['f_t']:g} MPa"
         raise CalibrationError(
             f"{tgt or 'G_F'} cannot be reached: it needs G_t = {material.G_t:.4g} N/mm with σ_t = {material.sigma_t:.4g} "
             f"MPa, whose characteristic length ℓ_t^cr = 2 E G_t/σ_t² = {material.lt_cr():.3g} mm (matrix E) is below "
             f"twice the length of {100 * frac:.1f} % of the struts of this mix (longest {length.max():.3g} mm): the "
-            f"snap-back guard would weaken them (limit {100 * SNAPBACK_MAX_FRACTION:g} %), so f_t and G_F cannot both "
+            f"snap-back guard would weaken them (limit {100 * limit:g} %), so f_t and G_F cannot both "
             f"be met. The smallest reachable value with this f_t and mix is about G_t = {G_t_min:.4g} N/mm{gf}; a "
             "finer mix (smaller d_a) allows a more brittle concrete" + (f" ({err})" if err else ""))
     return info
@@ -412,7 +415,20 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
     L = float(min(50.0, 5.0 * mix.da)) if spec_name == "smoke" else 5.0 * mix.da
     meso_chk = generate(Box((L, L, L)), mix=mix, options=GenerationOptions(seed=int(seeds[0])))
 
+    # before any simulation: the first estimate by the scalings (CSLMaterial.for_targets) must not be far inside
+    # the snap-back limit (10 × the limit of the iterations, which check every candidate with the measured G_F/G_t)
+    est = CSLMaterial.for_targets(f_t=targets["f_t"], G_F=targets["G_F"], base=start)
+    try:
+        snapback_check(est, meso_chk, targets, SECTION6_PROPERTIES["G_F"] / CSLMaterial().G_t,
+                       limit=10 * SNAPBACK_MAX_FRACTION)
+    except CalibrationError as e:
+        raise CalibrationError(f"(first estimate, before any simulation) {e}") from None
+
+    x0 = np.log([getattr(start, k) for k in knobs])
+
     def material_of(x):
+        if np.array_equal(x, x0):
+            return start                  # exactly the start (exp(log(v)) need not be v)
         kw = {k: float(math.exp(v)) for k, v in zip(knobs, x)}
         if "alpha" in kw and not (0.0 < kw["alpha"] <= 1.0):
             raise _nu_error(targets["nu"], f"it needs α = {kw['alpha']:.3g}, outside (0, 1]")
@@ -441,7 +457,7 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
         sd = {p: (float(np.std(v, ddof=1)) if len(v) > 1 else 0.0) for p, v in vals.items()}
         return {"values": vals, "mean": mean, "sd": sd, "runs": runs, "wall_s": wall, "n_new": n_new}
 
-    x = np.log([getattr(start, k) for k in knobs])
+    x = x0.copy()
     iterations, messages = [], []
     ratio_GF = None
     n_tests1 = len(_tests_for(props, f_t_test))

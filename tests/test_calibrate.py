@@ -1,0 +1,231 @@
+"""csl-fem calibrate (csl_fem.calibrate), the linked parameters of CSLMaterial and the library material tests.
+
+Units: N, mm, s, tonne (E, f_t, f_c, σ in MPa; G_F, G_t in N/mm).
+
+The round trip runs the --smoke specimens (40 mm cube, 40 × 40 × 60 prism, Ø40 × 60 notched cylinder) on one
+seed: a parameter set away from Section 6 (E_m × 1.15, σ_t × 1.2, G_t × 1.3, the linked ones following) is
+measured, then calibrated back from Section 6; every target must be recovered within 3 % and E_m, σ_t, G_t within
+5 % (about a minute on one thread).
+"""
+import dataclasses
+import json
+import math
+import tomllib
+import warnings
+
+import pytest
+
+from csl_fem import calibrate as cal_mod
+from csl_fem.calibrate import CalibrationError, calibrate, measure, read_material_file
+from csl_fem.calibrate_cli import parse_mix
+from csl_fem.experiments import material_tests as mt
+from csl_fem.lattice.material import LINKS, SECTION6_PROPERTIES, CSLMaterial
+from csl_fem.validate import InputError
+
+
+# ------------------------------------------------------------------------------------------------ linked parameters
+def test_links_are_the_section6_defaults_exactly():
+    d = CSLMaterial()
+    assert set(LINKS) == {"E_a", "K_c", "sigma_s", "sigma_c", "G_s"}
+    for lk, (src, f) in LINKS.items():
+        assert getattr(d, lk) == f * getattr(d, src), lk
+    assert all(v["follows"] for v in d.links().values())
+    assert d.links()["sigma_c"]["ratio"] == pytest.approx(40.0)
+
+
+def test_rederived_equals_the_explicit_construction_bit_for_bit():
+    a = CSLMaterial().rederived(sigma_t=2.5, E_m=30000.0, G_t=0.05)
+    b = CSLMaterial(sigma_t=2.5, sigma_s=3.0 * 2.5, sigma_c=40.0 * 2.5, E_m=30000.0, E_a=3.0 * 30000.0,
+                    K_c=0.26 * 30000.0, G_t=0.05, G_s=16.0 * 0.05)
+    assert a == b
+    # a linked field that is given is taken literally
+    c = CSLMaterial().rederived(sigma_t=2.5, sigma_c=70.0)
+    assert c.sigma_c == 70.0 and c.sigma_s == 7.5
+
+
+def test_rederived_keeps_a_custom_ratio():
+    m = CSLMaterial(sigma_s=2.5 * 2.2)          # σ_s/σ_t = 2.5, not the Section 6 link
+    n = m.rederived(sigma_t=3.0)
+    assert n.sigma_s == pytest.approx(7.5, rel=1e-14)     # ratio 2.5 kept
+    assert n.sigma_c == 120.0                              # link held: exactly 40 σ_t
+    assert not n.links()["sigma_s"]["follows"] and n.links()["sigma_c"]["follows"]
+
+
+def test_replace_is_unchanged_and_warns_on_a_broken_link():
+    d = CSLMaterial()
+    with pytest.warns(UserWarning, match=r"sigma_c = 88\.0 .*40 sigma_t"):
+        m = d.replace(sigma_t=3.0, sigma_s=9.0)
+    assert m == dataclasses.replace(d, sigma_t=3.0, sigma_s=9.0)     # the old behaviour, bit for bit
+    assert m.sigma_c == 88.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        d.replace(strength_function="ldpm_parabola")                  # no source changed: no warning
+        d.replace(sigma_t=3.0, rederive=False)                        # silenced
+        d.replace(G_t=0.04, G_s=0.5)                                  # the linked field given
+    assert d.replace(sigma_t=3.0, rederive=True) == d.rederived(sigma_t=3.0)
+    with pytest.warns(UserWarning, match="E_a.*K_c"):
+        d.replace(E_m=30000.0)
+
+
+def test_scaled_follows_the_links_and_checks_the_factors():
+    d = CSLMaterial()
+    m = d.scaled(E_m=1.2, sigma_t=0.9, G_t=1.5)
+    assert m.E_m == 37000.0 * 1.2 and m.E_a == 3.0 * m.E_m and m.K_c == 0.26 * m.E_m
+    assert m.sigma_s == 3.0 * m.sigma_t and m.sigma_c == 40.0 * m.sigma_t and m.G_s == 16.0 * m.G_t
+    assert m.alpha == d.alpha and m.lambda0 == d.lambda0
+    # a factor of a linked field overrides the link
+    n = d.scaled(sigma_t=2.0, sigma_c=1.5)
+    assert n.sigma_c == pytest.approx(88.0 * 1.5) and n.sigma_s == 3.0 * n.sigma_t
+    with pytest.raises(ValueError, match=r"factor of G_t = -1"):
+        d.scaled(G_t=-1)
+    with pytest.raises(ValueError, match="'sigma_x' is not a numeric CSLMaterial field"):
+        d.scaled(sigma_x=2.0)
+
+
+def test_for_targets_uses_the_scalings():
+    m = CSLMaterial.for_targets(E=SECTION6_PROPERTIES["E"] * 1.1, f_t=SECTION6_PROPERTIES["f_t"] * 0.8,
+                                G_F=SECTION6_PROPERTIES["G_F"] * 2.0, f_c=SECTION6_PROPERTIES["f_c"] * 1.25)
+    assert m.E_m == pytest.approx(37000 * 1.1, rel=1e-13) and m.E_a == pytest.approx(3 * m.E_m, rel=1e-13)
+    assert m.sigma_t == pytest.approx(2.2 * 0.8, rel=1e-13) and m.sigma_s == pytest.approx(3 * m.sigma_t, rel=1e-13)
+    assert m.G_t == pytest.approx(0.06, rel=1e-13) and m.G_s == pytest.approx(16 * m.G_t, rel=1e-13)
+    assert m.sigma_c == pytest.approx(88.0 * 1.25, rel=1e-13)     # f_c sets σ_c on its own
+    assert CSLMaterial.for_targets() == CSLMaterial()
+    with pytest.raises(ValueError, match="G_F = 0"):
+        CSLMaterial.for_targets(G_F=0)
+
+
+# ------------------------------------------------------------------------------------------------ bad targets
+@pytest.mark.parametrize("kw,match", [
+    (dict(E=-3.0), r"--E = -3.0 is invalid: it must be > 0 MPa"),
+    (dict(f_t=float("nan")), r"--f-t = nan is invalid"),
+    (dict(G_F=0.0), r"--G-F = 0.0 is invalid: it must be > 0 N/mm"),
+    (dict(f_c=-1.0), r"--f-c = -1.0 is invalid"),
+    (dict(nu=0.3), r"--nu = 0.3 cannot be reached.*α"),
+    (dict(nu=-0.1), r"--nu = -0.1 cannot be reached.*α"),
+    (dict(f_t_test="beam"), r"--f-t-test"),
+    (dict(seeds=(1, 1)), r"seeds"),
+])
+def test_bad_targets_refused_before_computing(kw, match):
+    args = dict(E=38000.0, f_t=2.0, G_F=0.085, smoke=True, seeds=(1,), progress=False)
+    args.update(kw)
+    with pytest.raises(InputError, match=match):
+        calibrate(**args)
+
+
+def test_snapback_limit_of_G_F_is_named():
+    # 3 N/m with f_t = 2 MPa: ℓ_t^cr ≈ 16 mm, below twice most strut lengths of the Section 6 mix
+    with pytest.raises(CalibrationError, match=r"--G-F = 0.003 N/mm .* cannot be reached.*snap-back.*smallest "
+                                               r"reachable"):
+        calibrate(E=38000.0, f_t=2.0, G_F=0.003, smoke=True, seeds=(1,), progress=False)
+
+
+def test_mix_option():
+    assert parse_mix([]) is None
+    m = parse_mix(["d_a=8", "d_0=4.75"])
+    assert m.sizes == (4.75, 8.0) and m.da == 8.0
+    m = parse_mix(["sizes=4.75,6.35,10", "water_cement_ratio=0.5"])
+    assert m.sizes == (4.75, 6.35, 10.0) and m.water_cement_ratio == 0.5
+    with pytest.raises(InputError, match="did you mean 'd_a'"):
+        parse_mix(["d_x=8"])
+    with pytest.raises(InputError, match="KEY=VALUE"):
+        parse_mix(["d_a"])
+
+
+# ------------------------------------------------------------------------------------------------ library tests
+def test_tension_runs_until_softening_is_established():
+    """A final displacement far too short (the peak is at ≈ 0.0055 mm): the test grows it until the load has
+    dropped below 80 % of its peak, and the peak equals that of a run programmed long enough from the start."""
+    mat = CSLMaterial()
+    cfg = dict(mt.SMOKE["tension"], d_max=0.003)
+    o, cv = mt.run_tension(1, cfg, mat, soften_to=0.8)
+    assert o["softening_established"] and o["n_extensions"] >= 1
+    assert o["d_max_mm"] == pytest.approx(0.003 * mt.SOFTEN_GROWTH ** o["n_extensions"])
+    assert o["F_end_over_peak"] < 0.8 and o["peak_reached"]
+    ref, _ = mt.run_tension(1, dict(mt.SMOKE["tension"]), mat)
+    assert ref["peak_reached"]
+    assert o["f_t_MPa"] == pytest.approx(ref["f_t_MPa"], rel=1e-6)
+    assert o["d_final_mm"] < ref["d_max_mm"]          # stopped at the drop, before the fixed programme's end
+    # without soften_to the fixed programme runs and reports no softening keys
+    short, _ = mt.run_tension(1, cfg, mat)
+    assert "softening_established" not in short and not short["peak_reached"]
+    with pytest.raises(ValueError, match="soften_to = 1.5"):
+        mt.run_tension(1, cfg, mat, soften_to=1.5)
+
+
+def test_notched_cylinder_as_the_f_t_test():
+    m = measure(CSLMaterial(), ("f_t", "G_F"), seeds=(1,), specimens=mt.SMOKE, f_t_test="notched-cylinder",
+                keep_results=True)
+    assert [r["test"] for r in m["runs"]] == ["fracture"]             # one run gives both
+    o = m["runs"][0]["result"]
+    assert m["values"]["f_t"][0] == o["f_t_net_MPa"] == o["peak_force_N"] / (math.pi * (20.0 - 5.0) ** 2)
+    assert m["values"]["G_F"][0] == pytest.approx(o["G_F_N_per_m"] * 1e-3, rel=1e-15)
+    # run until the force stayed below 2 % of the peak: the G_F integral is complete
+    assert o["drop_reached"] and o["softening_established"] and o["soften_to"] == 0.02
+
+
+# ------------------------------------------------------------------------------------------------ round trip
+TRUE_FACTORS = dict(E_m=1.15, sigma_t=1.2, G_t=1.3)
+
+
+@pytest.fixture(scope="module")
+def round_trip(tmp_path_factory):
+    d = tmp_path_factory.mktemp("calibrate")
+    true = CSLMaterial().scaled(**TRUE_FACTORS)
+    m = measure(true, ("E", "f_t", "G_F"), seeds=(1,), specimens=mt.SMOKE)
+    res = calibrate(E=m["mean"]["E"], f_t=m["mean"]["f_t"], G_F=m["mean"]["G_F"], smoke=True, seeds=(1,),
+                    out=str(d / "material.toml"), json_path=str(d / "summary.json"), progress=False)
+    return {"true": true, "measured": m, "res": res, "dir": d}
+
+
+def test_round_trip_recovers_targets_and_parameters(round_trip):
+    res, true = round_trip["res"], round_trip["true"]
+    assert res["converged"]
+    for p in ("E", "f_t", "G_F"):
+        assert abs(res["achieved"][p]["rel_error"]) <= 0.03, p
+    for k in ("E_m", "sigma_t", "G_t"):
+        assert res["parameters"][k] == pytest.approx(getattr(true, k), rel=0.05), k
+    # the linked parameters followed their sources
+    mat = CSLMaterial(**res["parameters"])
+    assert all(v["follows"] for v in mat.links().values())
+    # E ∝ E_m exactly: one secant step is enough for E
+    assert abs(res["iterations"][1]["rel_error"]["E"]) < 1e-9
+    assert len(res["iterations"]) <= 4
+    # the start was Section 6, 13–23 % off
+    it0 = res["iterations"][0]
+    assert it0["parameters"]["E_m"] == 37000.0 and min(abs(v) for v in it0["rel_error"].values()) > 0.1
+
+
+def test_round_trip_files(round_trip):
+    d, res = round_trip["dir"], round_trip["res"]
+    js = json.loads((d / "summary.json").read_text())
+    for k in ("targets", "achieved", "parameters", "iterations", "converged", "wall_s"):
+        assert k in js, k
+    assert set(js["achieved"]["f_t"]) >= {"mean", "sd"}
+    assert js["f_t_test"] == "prism" and js["specimens"] == "smoke"
+    doc = tomllib.loads((d / "material.toml").read_text())
+    assert doc["calibration"]["f_t_test"] == "prism"
+    assert "glued" in doc["calibration"]["f_t_definition"]
+    assert doc["targets"]["G_F"] == res["targets"]["G_F"]
+    assert doc["achieved"]["E"]["mean"] == res["achieved"]["E"]["mean"]
+    assert doc["mix"]["sizes"] == [4.75, 6.35, 10.0]
+    # what the scenes read ([material] file = …) is exactly the calibrated material
+    from csl_fem.scene.build import material_of
+    mat = material_of({"file": str(d / "material.toml")})
+    assert mat == read_material_file(str(d / "material.toml")) == CSLMaterial(**res["parameters"])
+
+
+def test_module_is_callable():
+    assert callable(cal_mod)
+    with pytest.raises(InputError, match="--E"):
+        cal_mod(E=0.0, f_t=2.0, G_F=0.08, smoke=True, seeds=(1,), progress=False)
+
+
+def test_cli_refuses_bad_target_before_writing(tmp_path):
+    from csl_fem.cli import main
+    out = tmp_path / "m.toml"
+    assert main(["calibrate", "--E", "38000", "--f-t", "2", "--G-F", "0.08", "--nu", "0.4", "--out", str(out),
+                 "--smoke"]) == 2
+    assert not out.exists()
+    assert main(["calibrate", "--E", "38000", "--f-t", "2", "--G-F", "0.08", "--mix", "d_x=3", "--out", str(out),
+                 "--smoke"]) == 2
+    assert not out.exists()
