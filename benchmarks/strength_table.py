@@ -233,8 +233,19 @@ def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
     else:
         bcs = [Platen.displacement(bot, axis, 0.0, lateral="fixed", rotation=rot, name="bot"),
                Platen.displacement(top, axis, hist, lateral="fixed", rotation=rot, name="top")]
+    monitors = {}
+    if test == "beam_notched":
+        # CMOD: mean u_x of the nodes on the notch's two faces within 5 mm of the bottom face, right − left
+        xb = meso.x
+        c0, hw = Lb / 2, cfg["notch_width"] / 2
+        low = xb[:, 2] < 5.0
+        left = np.nonzero(low & (np.abs(xb[:, 0] - (c0 - hw)) < 1e-6 * Lb + 0.5))[0]
+        right = np.nonzero(low & (np.abs(xb[:, 0] - (c0 + hw)) < 1e-6 * Lb + 0.5))[0]
+        if len(left) and len(right):
+            monitors["cmod"] = lambda U, l=left, r=right: float(U[r, 0].mean() - U[l, 0].mean())
     build_s = time.perf_counter() - t0
-    res = ExplicitSolver(model, bcs, t_end, output_every=50, stop_when=_stopper("top_force", frac, sign)).run()
+    res = ExplicitSolver(model, bcs, t_end, output_every=50, monitors=monitors,
+                         stop_when=_stopper("top_force", frac, sign)).run()
     h = res.history
     d = sign * np.asarray(h["top_disp"], float)
     F = sign * np.asarray(h["top_force"], float)
@@ -263,6 +274,7 @@ def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
             "specimen": cfg, "rotation": rot, "time_to_peak_transits": float(h["time"][k] / transit),
             "stopped_by": res.stopped_by, "n_steps": int(res.n_steps), "n_struts": int(model.n_struts),
             "energy_balance_error": float(res.energy_balance_error), "wall_s": float(res.wall_s),
+            "cmod_at_peak_mm": (float(h["cmod"][k]) if "cmod" in h else None),
             "build_s": build_s, "crack": crack, "curve": {"disp_mm": d.tolist(), "force_N": F.tolist()}}
 
 
@@ -492,7 +504,11 @@ def make_table(smoke=False, json_path=None):
         row = {"test": t, "unit": UNITS[t], "lattice_per_seed": vals, "seeds": [r["seed"] for r in runs[t]],
                "lattice_mean": m, "lattice_sd": sd,
                "lattice_peak_disp_mm": [r["peak_disp_mm"] for r in runs[t]],
-               "lattice_wall_s": [r["wall_s"] for r in runs[t]], "cohesive": {}}
+               "lattice_wall_s": [r["wall_s"] for r in runs[t]],
+               "lattice_cmod_at_peak_mm": [r.get("cmod_at_peak_mm") for r in runs[t]],
+               "lattice_crack": [{k: r["crack"][k] for k in ("band_center_mm", "band_work_fraction",
+                                                            "work_within_10mm_of_ends_fraction")}
+                                 if r.get("crack") else None for r in runs[t]], "cohesive": {}}
         for nm, lw in variants.items():
             t0 = time.perf_counter()
             sN, Fp, det = cohesive_prediction(t, cfgs[t], lw, n_steps=50 if smoke else 150,
