@@ -52,7 +52,7 @@ from .lattice.material import LINKS, SECTION6_PROPERTIES, CSLMaterial, strut_con
 from .validate import InputError
 
 __all__ = ["calibrate", "measure", "write_material_file", "read_material_file", "CalibrationError",
-           "PROPERTIES", "F_T_TESTS", "SOFTEN", "D_MAX_CEILING", "TOL", "KNOBS", "SNAPBACK_MAX_FRACTION", "mix_table", "check_targets", "snapback_check"]
+           "round_trip", "PROPERTIES", "F_T_TESTS", "SOFTEN", "D_MAX_CEILING", "TOL", "KNOBS", "SNAPBACK_MAX_FRACTION", "mix_table", "check_targets", "snapback_check"]
 
 #: property → (unit, meaning)
 PROPERTIES = {
@@ -588,3 +588,36 @@ class _CallableModule(types.ModuleType):
 
 
 sys.modules[__name__].__class__ = _CallableModule
+
+
+def round_trip(factors=None, seeds=(1, 2, 3), smoke=False, json_path=None, out=None, progress=True,
+               verbose=False, **kw) -> dict:
+    """The round-trip check of docs/validation.md: a parameter set away from Section 6 (``CSLMaterial().scaled(
+    **factors)``, default E_m × 1.15, σ_t × 1.2, G_t × 1.3, the linked ones following) is measured on ``seeds``
+    (the targets: the means), then calibrated back starting from Section 6. Returns ``{"true_parameters",
+    "factors", "measured" (the truth's mean, sd per property), "calibration" (the calibrate summary),
+    "parameter_error" ({knob: calibrated/true − 1}), "target_error", "wall_s"}``; ``kw`` go to :func:`calibrate`
+    (e.g. ``f_c``-free or ``nu`` targets are not added here). Units as in :func:`calibrate`."""
+    t0 = time.perf_counter()
+    factors = dict(E_m=1.15, sigma_t=1.2, G_t=1.3) if factors is None else dict(factors)
+    true = CSLMaterial().scaled(**factors)
+    props = ("E", "f_t", "G_F") + (("f_c",) if kw.pop("with_f_c", False) else ())
+    specimens = mt.SMOKE if smoke else mt.FULL
+    m = measure(true, props, mix=kw.get("mix"), seeds=seeds, specimens=specimens,
+                f_t_test=kw.get("f_t_test", "prism"))
+    if verbose:
+        print(f"[round trip] truth {factors}: " + ", ".join(f"{p} = {m['mean'][p]:.5g} ± {m['sd'][p]:.2g}"
+                                                           for p in props) + f" ({m['wall_s']:.0f} s)",
+              file=sys.stderr, flush=True)
+    res = calibrate(**{p: m["mean"][p] for p in props}, seeds=seeds, smoke=smoke, out=out, progress=progress,
+                    verbose=verbose, **kw)
+    perr = {k: res["parameters"][k] / getattr(true, k) - 1.0 for k in res["knobs"].values()}
+    doc = {"factors": factors, "true_parameters": {f.name: getattr(true, f.name) for f in dataclasses.fields(true)},
+           "measured": {p: {"mean": m["mean"][p], "sd": m["sd"][p], "values": m["values"][p]} for p in props},
+           "measure_wall_s": m["wall_s"], "calibration": res, "parameter_error": perr,
+           "target_error": {p: v["rel_error"] for p, v in res["achieved"].items()},
+           "wall_s": time.perf_counter() - t0}
+    if json_path:
+        from .io import atomic
+        atomic.write_json(json_path, doc)
+    return doc

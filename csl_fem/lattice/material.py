@@ -57,7 +57,7 @@ DEFAULT_LCR_RATIO_MIN = 2.0
 #: The linked parameters of Section 6: ``linked field → (source field, factor)``; the defaults are
 #: ``linked = factor × source`` (E_a = 3 E_m, σ_s = 3 σ_t, σ_c = 40 σ_t, G_s = 16 G_t, K_c = 0.26 E_m; the paper
 #: writes E_c for E_m). ``CSLMaterial.scaled``/``for_targets``/``replace(rederive=True)`` re-derive them from
-#: their sources unless they are given (docs/constitutive.md §4).
+#: their sources unless they are given (docs/constitutive.md §8).
 LINKS = {
     "E_a": ("E_m", 3.0),
     "K_c": ("E_m", 0.26),
