@@ -21,6 +21,10 @@ fracture     notched cylinder Ø100 × 200 mm, circumferential notch 10 mm deep 
              (the paper does not give the notch; geometry defaults), glued platens, locked rotation, direct
              tension; G_F = ∫F dδ (to the point where the force stays below 2 % of the peak) / π(R − a)².
 
+The tests themselves are library functions (csl_fem.experiments.material_tests; this script is their command
+line); --mix KEY=VALUE … (the scene [mix] keys) changes the mix, --soften-to F runs each failure test until the
+load has dropped to F × its peak (the final displacement grows until it has; reported per seed).
+
 Each test: --smoke (tiny specimen, seconds), --seed N / --seeds 1 2 3, --json PATH, --out DIR (history CSV
 and load–displacement PNG per seed and a combined PNG), --mass-scale, --rate (platen speed, mm/s),
 --rate-check (rerun the first seed at half the rate and report the change of the peak).
@@ -216,8 +220,10 @@ def replot(json_path, out, figures=None, tag=None):
 
 def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both", mu=None, rate_check=False,
         strength_function=None, material_overrides=(), no_confinement=False, out=None, figures=None,
-        json_path=None, argv=None, verbose=True, tag=None, **cfg_overrides):
-    """Run one calibration test on the given seeds; returns the summary dict (also written to json_path)."""
+        json_path=None, argv=None, verbose=True, tag=None, mix=None, soften_to=None, **cfg_overrides):
+    """Run one calibration test on the given seeds; returns the summary dict (also written to json_path).
+    ``mix``: a MixDesign (default Section 6); ``soften_to``: run until the load has dropped to this fraction of
+    its peak (csl_fem.experiments.material_tests; default: the fixed programme of FULL/SMOKE)."""
     from csl_fem.validate import prepare_output_file
     if test not in TESTS:
         raise ValueError(f"test = {test!r} is unknown: use one of {TESTS}")
@@ -241,7 +247,7 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
             name = f"{test}_seed{s}" + (f"_{var}" if var else "")
             o, cv = runner(int(s), cfg, material, mass_scale=mass_scale, rate=rate, lateral=var or "fixed",
                            confinement=not no_confinement, mu=mu,
-                           solver_dir=os.path.join(out, "runs", name) if out else None)
+                           solver_dir=os.path.join(out, "runs", name) if out else None, mix=mix, soften_to=soften_to)
             per_seed.append(o)
             curves.append((label, cv))
             if verbose:
@@ -258,7 +264,8 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
             name = f"{test}_seed{seeds[0]}" + (f"_{var}" if var else "") + "_halfrate"
             o2, cv2 = runner(int(seeds[0]), cfg, material, mass_scale=mass_scale, rate=v / 2,
                              lateral=var or "fixed", confinement=not no_confinement, mu=mu,
-                             solver_dir=os.path.join(out, "runs", name) if out else None)
+                             solver_dir=os.path.join(out, "runs", name) if out else None, mix=mix,
+                             soften_to=soften_to)
             key = PAPER[test]["key"]
             o1 = next(p for p in per_seed if p["seed"] == int(seeds[0]) and p.get("lateral") == o2.get("lateral"))
             ch = (o2[key] - o1[key]) / o1[key] * 100
@@ -285,6 +292,11 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
     summary["command"] = su.command_line(argv) if argv is not None else None
     summary["no_confinement"] = bool(no_confinement)
     summary["tag"] = tag
+    if mix is not None:
+        from csl_fem.calibrate import mix_table
+        summary["mix"] = mix_table(mix)
+    if soften_to is not None:
+        summary["soften_to"] = soften_to
     summary["environment"] = su.environment()
     title = (f"{test}{' (smoke)' if smoke else ''}: " +
              ", ".join(f"{k} = {v:.3g}" + (f" ± {summary['std'][k]:.2g}" if len(seeds) > 1 else "")
@@ -408,6 +420,10 @@ def main(argv=None):
     ap.add_argument("--d-slow", type=float, help="fracture: displacement loaded at --rate before speeding up, mm")
     ap.add_argument("--length", type=float, help="tension: prism length along the load, mm (default 200)")
     ap.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
+    ap.add_argument("--mix", nargs="+", metavar="KEY=VALUE",
+                    help="the mix (scene [mix] keys, e.g. d_a=8 d_0=4.75); default: Section 6")
+    ap.add_argument("--soften-to", type=float, dest="soften_to",
+                    help="run until the load has dropped to this fraction of its peak (0-1), growing --d-max")
     a = ap.parse_args(argv)
     if a.replot:
         if not (a.json and a.out):
@@ -435,6 +451,11 @@ def main(argv=None):
     from csl_fem.validate import InputError, on_root, prepare_output_dir
     try:   # every option and the output paths checked before anything is computed
         make_material(a.strength_function, a.material)
+        from csl_fem.calibrate_cli import parse_mix
+        mix = parse_mix(a.mix)
+        if a.soften_to is not None:
+            from csl_fem.validate import number
+            number("--soften-to", a.soften_to, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
         cfg = dict((SMOKE if a.smoke else FULL)[a.test])
         cfg.update({k: v for k, v in over.items() if v is not None})
         check_options(a.test, cfg, seeds, a.mass_scale, a.rate)
@@ -449,7 +470,7 @@ def main(argv=None):
                     mu=a.mu, rate_check=a.rate_check, strength_function=a.strength_function,
                     material_overrides=a.material, no_confinement=a.no_confinement, out=root_only(out),
                     figures=root_only(a.figures), json_path=root_only(a.json), argv=argv, tag=a.tag,
-                    verbose=is_root(), **over)
+                    verbose=is_root(), mix=mix, soften_to=a.soften_to, **over)
         except InputError as e:
             raise SystemExit(f"calibration.py: error: {e}") from None
         man.update(**{s["key"]: s["mean"].get(s["key"]), "peak_reached": s.get("peak_reached"), "json": a.json})
