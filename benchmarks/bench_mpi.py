@@ -96,7 +96,8 @@ def synthetic_graph(n_struts, cache_dir, seed=0):
     key = key[rng.random(len(key)) < LATTICE_DEGREE * n / 2 / len(key)]
     struts = np.stack([key // n, key % n], axis=1).astype(np.int32)
     info = {"n_nodes": n, "delaunay_degree": deg_delaunay, "degree": 2 * len(struts) / n,
-            "build_s": time.perf_counter() - t0, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+            "build_s": time.perf_counter() - t0,
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
     os.makedirs(cache_dir, exist_ok=True)
     np.savez(path, struts=struts, n_nodes=n, info=json.dumps(info))
     return struts, n, info
@@ -163,7 +164,8 @@ def cmd_partition(a):
                 s = p.summary()
                 st = {"ranks": P, "method": method, "n_struts": ns, "edge_cut": p.edge_cut,
                       "edge_cut_fraction": p.edge_cut / ns, "imbalance": p.imbalance,
-                      "struts_per_rank_mean": float(p.struts_per_part.mean()), "struts_max": int(p.struts_per_part.max()),
+                      "struts_per_rank_mean": float(p.struts_per_part.mean()),
+                      "struts_max": int(p.struts_per_part.max()),
                       "redundant_struts_fraction": p.edge_cut / ns,
                       "ghost_nodes_max": s["ghost_nodes_max"], "ghost_nodes_mean": s["ghost_nodes_mean"],
                       "bytes_per_step_per_rank_max": s["bytes_received_per_step_max"],
@@ -246,7 +248,8 @@ def cmd_worker(a):
                 cpus.append(cpu / (r.n_steps + 1))
         st = {"prestrain": eps, "step_s": min(walls), "step_all_s": walls, "cpu_step_s": min(cpus),
               "cpu_step_all_s": cpus, "steps": r.n_steps,
-              "strut_steps_per_s": model.n_struts / min(walls), "fraction_softening_end": float(np.mean(r.S[:, S_KAP] > 0))}
+              "strut_steps_per_s": model.n_struts / min(walls),
+              "fraction_softening_end": float(np.mean(r.S[:, S_KAP] > 0))}
         if comm is not None:
             tm = sol.timing
             n1 = r.n_steps + 1
@@ -341,10 +344,12 @@ def cmd_markdown(a):
             print("|---|---|---|---|---|---|---|---|---|---|---|")
             for r in c["partitions"]:
                 pr = r["projection"]
-                print(f"| {r['ranks']} | {r['n_struts'] / r['ranks']:,.0f} | {r['method']} | {r['edge_cut_fraction']:.1%} | "
+                print(f"| {r['ranks']} | {r['n_struts'] / r['ranks']:,.0f} | {r['method']} | "
+                      f"{r['edge_cut_fraction']:.1%} | "
                       f"{r['imbalance']:.3f} | {r['ghost_nodes_max']:,} ({r['ghost_nodes_mean']:,.0f}) | "
                       f"{r['neighbours_max']} | {r['bytes_per_step_per_rank_max'] / 1e3:,.1f} kB | "
-                      f"{r['partition_s']:.1f} | {pr['elastic']['efficiency']:.0%} | {pr['damaged']['efficiency']:.0%} |")
+                      f"{r['partition_s']:.1f} | {pr['elastic']['efficiency']:.0%} | "
+                      f"{pr['damaged']['efficiency']:.0%} |")
 
 
 def main():

@@ -142,7 +142,8 @@ def local_part(model, part, rank) -> LocalLattice:
         raise ValueError(f"part has shape {p.shape}, expected ({n},) (one owner rank per node)")
     n_parts = int(p.max()) + 1
     if not (0 <= rank < n_parts) or p.min() < 0:
-        raise ValueError(f"rank = {rank!r} is invalid for a partition into {n_parts} parts (owners 0 … {n_parts - 1})")
+        raise ValueError(f"rank = {rank!r} is invalid for a partition into {n_parts} parts "
+                         f"(owners 0 … {n_parts - 1})")
     owned = np.flatnonzero(p == rank)
     if owned.size == 0:
         raise ValueError(f"rank {rank} owns no node in this partition: use fewer ranks than nodes")

@@ -110,7 +110,8 @@ def _check(struts, n_nodes, n_parts):
     if n_parts < 1:
         raise ValueError(f"n_parts = {n_parts!r} is invalid: it must be ≥ 1")
     if n_parts > n_nodes:
-        raise ValueError(f"n_parts = {n_parts} is invalid: the lattice has only {n_nodes} nodes (each part needs ≥ 1)")
+        raise ValueError(f"n_parts = {n_parts} is invalid: the lattice has only {n_nodes} nodes "
+                         "(each part needs ≥ 1)")
     if s.size and (s.min() < 0 or s.max() >= n_nodes):
         raise ValueError(f"struts reference node {int(s.max())} (or a negative one) outside 0 … {n_nodes - 1}")
     return s, n_parts

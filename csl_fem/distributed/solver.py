@@ -291,7 +291,8 @@ class DistributedExplicitSolver:
         return out
 
     def _platen_cj(self, F, Fext, a, b):
-        """This rank's c_J = F − F_ext − M a V/b of every platen's owned nodes → Allgatherv → full c_J per platen."""
+        """This rank's c_J = F − F_ext − M a V/b of every platen's owned nodes → Allgatherv → the full c_J of each
+        platen in its serial node order (``self._cj_full``)."""
         o = 0
         for ps in self.platens:
             J = ps.lnodes
