@@ -100,13 +100,14 @@ def test_bad_partition_input(cube):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("P", [1, 2, 3, 4])
-def test_under_mpirun(P):
+@pytest.mark.parametrize("P,threads", [(1, 1), (2, 1), (3, 1), (4, 1), (2, 2)])
+def test_under_mpirun(P, threads):
     """tests/test_distributed_mpi.py under mpirun -n P: the ghost exchange gives the serial forces, the distributed
-    explicit runs the serial history bit for bit, an instability on any rank stops all."""
+    explicit runs the serial history bit for bit, an instability on any rank stops all; (2, 2): hybrid, 2 ranks × 2
+    Numba threads each (the serial reference of this small lattice runs on 1 thread)."""
     if shutil.which("mpirun") is None:
         pytest.skip("mpirun not available")
-    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS=str(threads), OPENBLAS_NUM_THREADS="1",
                OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(P), sys.executable, "-m", "pytest", "-q",
            "-p", "no:cacheprovider", os.path.join("tests", "test_distributed_mpi.py")]
