@@ -186,7 +186,11 @@ def _ptscotch(struts, n_nodes, n_parts, vertex_weights=True):
     opts = PETSc.Options()
     opts[prefix + "mat_partitioning_nparts"] = n_parts
     try:
-        mp.setType("ptscotch")
+        try:
+            mp.setType("ptscotch")
+        except PETSc.Error as e:
+            raise RuntimeError("method='ptscotch': this PETSc has no PT-Scotch partitioner (MatPartitioning type "
+                               "'ptscotch'); use method='morton'") from e
         mp.setAdjacency(M)
         if vertex_weights:
             _set_vertex_weights(mp, np.maximum(np.diff(A.indptr), 1))
