@@ -52,7 +52,8 @@ from .lattice.material import LINKS, SECTION6_PROPERTIES, CSLMaterial, strut_con
 from .validate import InputError
 
 __all__ = ["calibrate", "measure", "write_material_file", "read_material_file", "CalibrationError",
-           "round_trip", "PROPERTIES", "F_T_TESTS", "SOFTEN", "D_MAX_CEILING", "TOL", "KNOBS", "SNAPBACK_MAX_FRACTION", "mix_table", "check_targets", "snapback_check"]
+           "round_trip", "PROPERTIES", "F_T_TESTS", "SOFTEN", "D_MAX_CEILING", "TOL", "KNOBS",
+           "SNAPBACK_MAX_FRACTION", "mix_table", "check_targets", "snapback_check"]
 
 #: property → (unit, meaning)
 PROPERTIES = {
@@ -209,11 +210,13 @@ def snapback_check(material: CSLMaterial, meso, targets=None, G_F_per_G_t=None, 
         frac, err = 1.0, str(e)
     info = {"guarded_fraction": float(frac), "G_t_min": G_t_min, "longest_strut_mm": float(length.max())}
     if frac > limit:
-        gf = "" if G_F_per_G_t is None else f" (G_F ≳ {G_t_min * G_F_per_G_t:.4g} N/mm = {G_t_min * G_F_per_G_t * 1e3:.3g} N/m)"
-        tgt = "" if not targets or "G_F" not in targets else f"--G-F = {targets['G_F']:g} N/mm with --f-t = {targets['f_t']:g} MPa"
+        gf = "" if G_F_per_G_t is None else \
+            f" (G_F ≳ {G_t_min * G_F_per_G_t:.4g} N/mm = {G_t_min * G_F_per_G_t * 1e3:.3g} N/m)"
+        tgt = "" if not targets or "G_F" not in targets else \
+            f"--G-F = {targets['G_F']:g} N/mm with --f-t = {targets['f_t']:g} MPa"
         raise CalibrationError(
-            f"{tgt or 'G_F'} cannot be reached: it needs G_t = {material.G_t:.4g} N/mm with σ_t = {material.sigma_t:.4g} "
-            f"MPa, whose characteristic length ℓ_t^cr = 2 E G_t/σ_t² = {material.lt_cr():.3g} mm (matrix E) is below "
+            f"{tgt or 'G_F'} cannot be reached: it needs G_t = {material.G_t:.4g} N/mm with "
+            f"σ_t = {material.sigma_t:.4g} MPa, whose characteristic length ℓ_t^cr = 2 E G_t/σ_t² = {material.lt_cr():.3g} mm (matrix E) is below "
             f"twice the length of {100 * frac:.1f} % of the struts of this mix (longest {length.max():.3g} mm): the "
             f"snap-back guard would weaken them (limit {100 * limit:g} %), so f_t and G_F cannot both "
             f"be met. The smallest reachable value with this f_t and mix is about G_t = {G_t_min:.4g} N/mm{gf}; a "
@@ -368,7 +371,9 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
         calibration: moving to d_a = 8 mm lowered E by 19 % at the same parameters).
     seeds : the confirmation seeds (phase 2); phase 1 iterates on ``seeds[0]``.
     smoke : the tiny SMOKE specimens (seconds; for CI — the properties then belong to those specimens).
-    specimens : an explicit specimen table like ``material_tests.FULL`` (overrides ``smoke``).
+    specimens : "standard" (``material_tests.FULL``, the default), "small" (``SMALL``: half size, ≈ 1/16 of the
+        cost; the properties are those of the small specimens), "smoke", or a table like ``FULL`` (overrides
+        ``smoke``).
     f_t_test : "prism" (default; docs/validation.md) or "notched-cylinder" (``F_T_TESTS``), recorded in the file.
     start : the starting parameters (default: the Section 6 set, ``CSLMaterial()``); its linked ratios are kept.
     f_c_knob : "sigma_c" (default) or "K_c": the parameter that moves f_c.
@@ -400,8 +405,11 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
         number("--time-budget", time_budget, lo=0.0, lo_open=True, unit="s")
     max_iter = number("max_iter", max_iter, lo=1, integer=True)
     tol = dict(TOL, **(tol or {}))
+    if isinstance(specimens, str):
+        choice("--specimens", specimens, tuple(mt.SPECIMEN_SETS))
+        specimens = mt.SPECIMEN_SETS[specimens]
     specimens = specimens if specimens is not None else (mt.SMOKE if smoke else mt.FULL)
-    spec_name = "smoke" if specimens is mt.SMOKE else ("standard" if specimens is mt.FULL else "custom")
+    spec_name = next((k for k, v in mt.SPECIMEN_SETS.items() if v is specimens), "custom")
     mix = MixDesign() if mix is None else mix
     start = CSLMaterial() if start is None else start
     props = [p for p in ("E", "nu", "f_t", "G_F", "f_c") if p in targets]
@@ -602,7 +610,9 @@ def round_trip(factors=None, seeds=(1, 2, 3), smoke=False, json_path=None, out=N
     factors = dict(E_m=1.15, sigma_t=1.2, G_t=1.3) if factors is None else dict(factors)
     true = CSLMaterial().scaled(**factors)
     props = ("E", "f_t", "G_F") + (("f_c",) if kw.pop("with_f_c", False) else ())
-    specimens = mt.SMOKE if smoke else mt.FULL
+    specimens = kw.get("specimens")
+    specimens = mt.SPECIMEN_SETS[specimens] if isinstance(specimens, str) else \
+        (specimens if specimens is not None else (mt.SMOKE if smoke else mt.FULL))
     m = measure(true, props, mix=kw.get("mix"), seeds=seeds, specimens=specimens,
                 f_t_test=kw.get("f_t_test", "prism"))
     if verbose:

@@ -47,7 +47,8 @@ def _argv_of(a):
         out += ["--mix", *a.mix]
     if a.seeds:
         out += ["--seeds", *map(str, a.seeds)]
-    for flag, k in (("--f-t-test", "f_t_test"), ("--f-c-knob", "f_c_knob"), ("--start", "start"),
+    for flag, k in (("--specimens", "specimens"), ("--f-t-test", "f_t_test"), ("--f-c-knob", "f_c_knob"),
+                    ("--start", "start"),
                     ("--time-budget", "time_budget"), ("--max-iter", "max_iter"), ("--out", "out"),
                     ("--json", "json")):
         if getattr(a, k) is not None:
@@ -70,7 +71,7 @@ def cmd_calibrate(a):
     cmd = "csl-fem calibrate " + " ".join(shlex.quote(x) for x in _argv_of(a))
     res = calibrate(E=a.E, f_t=a.f_t, G_F=a.G_F, f_c=a.f_c, nu=a.nu, mix=mix,
                     seeds=tuple(a.seeds) if a.seeds else ((1,) if a.smoke else (1, 2, 3)),
-                    smoke=a.smoke, f_t_test=a.f_t_test, start=start, f_c_knob=a.f_c_knob,
+                    smoke=a.smoke, specimens=a.specimens, f_t_test=a.f_t_test, start=start, f_c_knob=a.f_c_knob,
                     time_budget=a.time_budget, max_iter=a.max_iter, out=out, json_path=js,
                     progress=not a.quiet, command=cmd, verbose=not a.quiet)
     ach = ", ".join(f"{p} = {v['mean']:.5g} ± {v['sd']:.2g} ({100 * v['rel_error']:+.2f} %)"
@@ -96,6 +97,9 @@ def add_calibrate_parser(sub):
                    help="the mix (scene [mix] keys, e.g. d_a=8 d_0=4.75; sizes=4.75,6.35,10); default Section 6")
     c.add_argument("--seeds", type=int, nargs="+", help="confirmation seeds (default 1 2 3; 1 with --smoke)")
     c.add_argument("--smoke", action="store_true", help="tiny specimens (seconds per test; for CI, not a material)")
+    c.add_argument("--specimens", choices=("standard", "small", "smoke"),
+                   help="specimen set (default standard, docs/validation.md; small: half size, ≈ 1/16 of the cost, "
+                        "the properties of those specimens; smoke = --smoke)")
     c.add_argument("--f-t-test", dest="f_t_test", choices=("prism", "notched-cylinder"), default="prism",
                    help="which test defines f_t: the glued prism (default, docs/validation.md) or the notched "
                         "cylinder's net-section stress at the peak (issue 15)")

@@ -104,6 +104,7 @@ def test_for_targets_uses_the_scalings():
     (dict(nu=-0.1), r"--nu = -0.1 cannot be reached.*α"),
     (dict(f_t_test="beam"), r"--f-t-test"),
     (dict(seeds=(1, 1)), r"seeds"),
+    (dict(specimens="medium"), r"--specimens"),
 ])
 def test_bad_targets_refused_before_computing(kw, match):
     args = dict(E=38000.0, f_t=2.0, G_F=0.085, smoke=True, seeds=(1,), progress=False)

@@ -47,7 +47,8 @@ from ..solver.explicit import ExplicitSolver
 from ..solver.loading import PiecewiseLinear
 
 __all__ = [
-    "FULL", "SMOKE", "HIST_KEYS", "RUNNERS", "TESTS", "PEAK_DROP", "SOFTEN_GROWTH", "SOFTEN_MAX_EXTENSIONS",
+    "FULL", "SMALL", "SMOKE", "SPECIMEN_SETS", "HIST_KEYS", "RUNNERS", "TESTS", "PEAK_DROP", "SOFTEN_GROWTH",
+    "SOFTEN_MAX_EXTENSIONS",
     "run_elastic", "run_tension", "run_fracture", "run_compression",
     "velocity_programme", "wave_speed", "build", "pin_rigid_modes", "platen_pair",
     "platen_curve", "peak", "work_until_drop", "affine_elastic", "affine_fit", "stats", "peak_flags",
@@ -77,6 +78,16 @@ SMOKE = {
                      d_slow=0.012, tail_factor=4.0, ramp_transits=3.0, d_max=0.05),
 }
 
+#: half-size specimens (1/8 of the volume), the platen speeds of FULL — so the same number of wave transits to
+#: the peak (the same quasi-static quality) at about 1/16 of the cost of FULL: calibration iterations and round
+#: trips; their properties are those of these specimens (size effect), not of the standard ones
+SMALL = {
+    "elastic": dict(size=(50.0, 50.0, 50.0), strain=1e-6, ramp_transits=10.0, hold_transits=30.0),
+    "compression": dict(size=(50.0, 50.0, 50.0), rate=40.0, d_max=0.14, ramp_transits=10.0),
+    "tension": dict(size=(50.0, 50.0, 100.0), rate=4.0, d_max=0.0175, ramp_transits=5.0),
+    "fracture": dict(diameter=50.0, height=100.0, notch_depth=5.0, notch_width=3.0, rate=8.0,
+                     d_slow=0.02, tail_factor=4.0, ramp_transits=5.0, d_max=0.15),
+}
 HIST_KEYS = ("time", "bot_disp", "top_disp", "bot_force", "top_force", "W_ext", "E_kin", "W_int", "W_diss_N",
              "W_diss_T", "energy_error")
 
@@ -499,6 +510,9 @@ def run_fracture(seed, cfg, material, mass_scale=1.0, rate=None, drop=0.02, conf
              "peak": (dp, Fp / 1e3), "d_end": d_end, "drop": drop}
     return out, curve
 
+
+#: the specimen tables by name (``csl-fem calibrate --specimens``)
+SPECIMEN_SETS = {"standard": FULL, "small": SMALL, "smoke": SMOKE}
 
 RUNNERS = {"elastic": run_elastic, "compression": run_compression, "tension": run_tension,
            "fracture": run_fracture}
