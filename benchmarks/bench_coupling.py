@@ -32,10 +32,6 @@ import time
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "problems"))
-
 
 def _time_calls(fn, calls, repeats):
     fn()
@@ -111,7 +107,7 @@ def bench(model, providers, steps, calls, repeats):
 
 
 def case_steel(steps, calls, repeats):
-    import partial_notched_beam as nb
+    from csl_fem.experiments import partial_notched_beam as nb
     from csl_fem.fe.coupling import couple
     meso, model, ends, steel = nb.build_scene(**nb.FULL)
     pl = couple(meso, ends[0], "interface_x0", name="end_left")
@@ -124,7 +120,7 @@ def case_steel(steps, calls, repeats):
 
 
 def case_farfield(steps, calls, repeats, lcis):
-    import partial_prism as pp
+    from csl_fem.experiments import partial_prism as pp
     from csl_fem.fe.coupling import couple
     meso, model = pp.lattice_half(200.0, 100.0, 100.0, seed=1)
     out = {}

@@ -379,8 +379,7 @@ def worker(case, threads, steps, repeat, numpy_steps, verify_steps, cache_dir, n
            only_states=("elastic", "damaged")):
     import numba
     import numpy as np
-    sys.path.insert(0, HERE)
-    import numpy_step as nps
+    import numpy_step as nps        # benchmarks/numpy_step.py, beside this script
     from csl_fem.lattice import kinematics as kin
     from csl_fem.lattice.constitutive import S_KAP
     from csl_fem.lattice.model import ForceEvaluator, build_model

@@ -3,8 +3,9 @@
 Scene ``four-point-shear`` (default): the paper's Section 6 experiment at its smallest size — Ballatore's
 double-notched beam D = 50 mm, c/D = 0.2 (thickness 30 mm to keep it to about a minute), fully latticed, loaded
 through the steel lever beam (an elastic FE region, gmsh + dolfinx, statically condensed onto its bearing pads) under
-actuator displacement control, to well past the peak. ``problems/four_point_shear.py`` is the full script (all sizes,
-three seeds, partial lattice); this runs its ``run_one`` with the smoke-test scene. Writes into ``out``:
+actuator displacement control, to well past the peak. :mod:`csl_fem.experiments.four_point_shear` is the full
+experiment (all sizes, three seeds, partial lattice; script ``problems/four_point_shear.py``); this runs its
+``run_one`` with the smoke-test scene. Writes into ``out``:
 load_displacement.png (F–δ of the actuator and the sum of the supports), F1_delta1.png, F2_delta2.png, energies.png
 (internal, dissipated normal/tangential, kinetic), crack_map.png, curves.csv, history.csv/.npz, the ParaView files
 damage_peak/struts.pvd and damage_post_peak/struts.pvd (per-strut damage, crack opening, dissipated energy),
@@ -25,22 +26,6 @@ import numpy as np
 SCENES = ("four-point-shear", "tension")
 
 
-def _problem_module(name):
-    """Import problems/<name>.py of this repository (the package is installed editable from the clone)."""
-    import importlib.util
-    import sys
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    path = os.path.join(root, "problems", f"{name}.py")
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"{path} not found: the demo runs from a clone of the csl-fem repository")
-    if os.path.join(root, "problems") not in sys.path:
-        sys.path.insert(0, os.path.join(root, "problems"))
-    spec = importlib.util.spec_from_file_location(f"csl_fem_problem_{name}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def run_demo(out="out/demo", scene="four-point-shear", seed=1, progress=True):
     """Run the README's main job; returns the summary dict (also written to out/summary.json)."""
     if scene not in SCENES:
@@ -54,7 +39,7 @@ def run_demo_four_point_shear(out="out/demo", seed=1, progress=True):
     import shutil
     from .io.paraview import write_mesostructure
     t0 = time.perf_counter()
-    fps = _problem_module("four_point_shear")
+    from .experiments import four_point_shear as fps
     os.makedirs(out, exist_ok=True)
     s, _ = fps.run_one(D=fps.SMOKE["D"], c_over_D=0.2, lattice="full", seed=seed, thickness=fps.SMOKE["thickness"],
                        field_every=2000, out=out, progress=progress, verbose=False)

@@ -13,12 +13,8 @@ As a script (writes a .msh, MSH 4.1)::
 """
 import argparse
 import json
-import os
-import sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-
-from csl_fem.fe.gmsh_builders import FACES, build_elastic_block as build, write_msh  # noqa: E402
+from csl_fem.fe.gmsh_builders import FACES, build_elastic_block as build, write_msh
 
 __all__ = ["build", "main"]
 

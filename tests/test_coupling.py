@@ -19,17 +19,16 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "problems"))
 
-import partial_prism as pp  # noqa: E402
-from csl_fem.fe.coupling import (CondensedFERegion, InterfaceMismatchError, couple, frequency_range,  # noqa: E402
+from csl_fem.experiments import partial_prism as pp
+from csl_fem.fe.coupling import (CondensedFERegion, InterfaceMismatchError, couple, frequency_range,
                                  lattice_stiffness)
-from csl_fem.fe.gmsh_builders import build_elastic_block  # noqa: E402
-from csl_fem.fe.region import STEEL, ElasticRegionSpec  # noqa: E402
-from csl_fem.lattice.model import ForceEvaluator  # noqa: E402
-from csl_fem.solver.bcs import Platen  # noqa: E402
-from csl_fem.solver.explicit import ExplicitSolver, InstabilityError  # noqa: E402
-from csl_fem.solver.loading import PiecewiseLinear  # noqa: E402
+from csl_fem.fe.gmsh_builders import build_elastic_block
+from csl_fem.fe.region import STEEL, ElasticRegionSpec
+from csl_fem.lattice.model import ForceEvaluator
+from csl_fem.solver.bcs import Platen
+from csl_fem.solver.explicit import ExplicitSolver, InstabilityError
+from csl_fem.solver.loading import PiecewiseLinear
 
 PRISM = dict(L=100.0, W=50.0, H=50.0)      # lattice x ∈ [0, 50], FE x ∈ [50, 100]
 MPI_E, MPI_NU = 27000.0, 0.2               # fixed FE values of the MPI comparison
@@ -297,7 +296,7 @@ def test_coarse_fe_interface_on_fine_lattice(xi, tol):
 def test_notched_beam_with_steel_spreader_smoke():
     """Lattice central zone, FE ends on supports, steel spreader beam on the lattice's top face: the run ends
     in equilibrium (actuator = Σ supports, actuator = Σ bearings) at the static coupled solution."""
-    import partial_notched_beam as nb
+    from csl_fem.experiments import partial_notched_beam as nb
     r = nb.run(nb.SMOKE, seed=1)
     assert r["actuator_force_N"] > 0 and r["bearing_1_N"] > 0 and r["bearing_2_N"] > 0
     assert r["support_left_N"] > 0 and r["support_right_N"] > 0

@@ -11,25 +11,20 @@ rigid; the undamped energy balance closes with the FE DOFs' mass in it; stabilit
 step and instability above the exact limit of the reduced system; checkpoint/resume; the automatic tie choice and
 its guards.
 """
-import os
-import sys
 import warnings
 
 import numpy as np
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "problems"))
-
-import partial_prism as pp  # noqa: E402
-from csl_fem.fe.coupling import (LatticeSlaveFERegion, coupled_static_solution, couple,  # noqa: E402
+from csl_fem.experiments import partial_prism as pp
+from csl_fem.fe.coupling import (LatticeSlaveFERegion, coupled_static_solution, couple,
                                  frequency_range, lattice_stiffness)
-from csl_fem.fe.gmsh_builders import build_elastic_block  # noqa: E402
-from csl_fem.fe.region import STEEL, ElasticRegionSpec  # noqa: E402
-from csl_fem.lattice.model import ForceEvaluator  # noqa: E402
-from csl_fem.solver.bcs import Fixed, Platen  # noqa: E402
-from csl_fem.solver.explicit import ExplicitSolver, InstabilityError  # noqa: E402
-from csl_fem.solver.loading import PiecewiseLinear  # noqa: E402
+from csl_fem.fe.gmsh_builders import build_elastic_block
+from csl_fem.fe.region import STEEL, ElasticRegionSpec
+from csl_fem.lattice.model import ForceEvaluator
+from csl_fem.solver.bcs import Fixed, Platen
+from csl_fem.solver.explicit import ExplicitSolver, InstabilityError
+from csl_fem.solver.loading import PiecewiseLinear
 
 PRISM = dict(L=100.0, W=50.0, H=50.0)
 COARSE = dict(xi=0.2, lc=25.0, lc_interface=25.0)

@@ -6,14 +6,11 @@ the two bearings and the supports, a peak followed by softening with the damage 
 balance; and the JSON keys and output files.
 """
 import json
-import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "problems"))
-import four_point_shear as fps  # noqa: E402
+from csl_fem.experiments import four_point_shear as fps
 
 
 @pytest.fixture(scope="module")

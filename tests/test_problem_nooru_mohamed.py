@@ -1,13 +1,10 @@
 """Nooru-Mohamed problem script, smoke size (paper Section 7). Units: N, mm, s, tonne."""
 import json
-import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "problems"))
-import nooru_mohamed as nm  # noqa: E402
+from csl_fem.experiments import nooru_mohamed as nm
 
 
 @pytest.fixture(scope="module")

@@ -192,9 +192,8 @@ def test_case1_nm_resume_after_sigkill_is_bit_identical(nm_killed, tmp_path):
 def test_case6_every_rank_resumes_from_the_checkpoint(nm_killed, tmp_path, monkeypatch):
     """Case 6, in process: as rank 1 sees it (no output directory of its own, root_only → None), the script still
     resumes from the checkpoint that rank 0 wrote (before: rank 1 had no checkpoint path and recomputed from 0)."""
-    sys.path.insert(0, os.path.join(ROOT, "problems"))
     import csl_fem.parallel as par
-    import nooru_mohamed as nm
+    from csl_fem.experiments import nooru_mohamed as nm
     _, snap = nm_killed
     run = tmp_path / "r"
     shutil.copytree(snap, run)

@@ -17,14 +17,11 @@ solver's instability message:
 """
 import json
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "problems"))
-import four_point_shear as fps  # noqa: E402
+from csl_fem.experiments import four_point_shear as fps
 
 SMOKE = dict(D=fps.SMOKE["D"], c_over_D=0.2, seed=1, thickness=fps.SMOKE["thickness"], verbose=False)
 FAST = 2.5          # fastest --periods-to-peak of the table
@@ -158,7 +155,7 @@ def test_smallest_zone_stable():
 # Nooru-Mohamed (smoke plate, path 0): the extremes of its knobs
 # ---------------------------------------------------------------------------------------------------------------
 def _nm(tmp_path, *args):
-    import nooru_mohamed as nm
+    from csl_fem.experiments import nooru_mohamed as nm
     js = tmp_path / f"nm{abs(hash(args))}.json"
     assert nm.main(["--smoke", "--path", "0", "--json", str(js), *args]) == 0
     return json.loads(js.read_text())
@@ -170,7 +167,8 @@ def test_nm_knob_extremes_stay_stable_and_close(tmp_path):
     # ×16 mass at ¼ of the speed over a 4× longer time (at 1 ms it stopped 0.9 % after its maximum: no peak, issue 13)
     heavy = _nm(tmp_path, "--mass-scale", "16", "--rate", "10", "--t-end", "4e-3")
     coarse = _nm(tmp_path, "--d0", "8")
-    lo, _ = __import__("nooru_mohamed").band_range(100.0)
+    from csl_fem.experiments.nooru_mohamed import band_range
+    lo, _ = band_range(100.0)
     narrow = _nm(tmp_path, "--dt-estimate", "power", "--lattice", "partial", "--band", str(lo))   # smallest band
     rapid = _nm(tmp_path, "--dt-estimate", "power", "--rate", "80")           # twice the smoke rate (table: 2×)
     damped = _nm(tmp_path, "--dt-estimate", "power", "--damping", "8000")     # the table's heaviest damping
@@ -193,7 +191,7 @@ def test_nm_knob_extremes_stay_stable_and_close(tmp_path):
 @pytest.mark.parametrize("extra", [[], ["--lattice", "partial"]])
 def test_nm_dt_factor_above_one_is_refused(tmp_path, extra):
     """Refused in both lattice modes (the partial mode forms its Δt from the coupled ω_max itself)."""
-    import nooru_mohamed as nm
+    from csl_fem.experiments import nooru_mohamed as nm
     with pytest.raises(ValueError, match="dt_factor"):
         nm.main(["--smoke", "--path", "0", "--dt-estimate", "power", "--dt-factor", "1.2"] + extra)
     with pytest.raises(ValueError, match="dt_factor"):

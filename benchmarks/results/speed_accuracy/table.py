@@ -146,7 +146,6 @@ def validation_rows():
 
 
 def figure(path):
-    sys.path.insert(0, os.path.join(HERE, "..", "..", ".."))
     from csl_fem.io.plots import _plt
     plt = _plt()
     groups = {}
