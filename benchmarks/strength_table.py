@@ -65,7 +65,7 @@ FULL = {
     "prism_notched": dict(size=(100.0, 100.0, 200.0), notch_depth=10.0, notch_width=3.0, rate=4.0, d_max=0.035),
     "cylinder_notched": dict(diameter=100.0, height=200.0, notch_depth=10.0, notch_width=3.0, rate=8.0,
                              d_slow=0.04, tail_factor=4.0, d_max=0.30),
-    "splitting": dict(diameter=100.0, length=50.0, strip=15.0, rate=4.0, d_max=0.08),
+    "splitting": dict(diameter=100.0, length=50.0, strip=15.0, rate=4.0, d_max=0.12),
     "mor": dict(length=150.0, thickness=50.0, depth=50.0, span=125.0, strip=15.0, rate=4.0, d_max=0.08),
     "beam_notched": dict(length=150.0, thickness=50.0, depth=50.0, span=125.0, strip=15.0, notch_depth=25.0,
                          notch_width=3.0, rate=4.0, d_max=0.15),
