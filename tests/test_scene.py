@@ -267,3 +267,21 @@ def test_lattice_only_scene_under_mpi_is_bit_identical(tmp_path):
     s = _l_panel_peak(tmp_path, example="splitting_cylinder.toml", fixtures=("top", "bottom"))
     m = _l_panel_peak(tmp_path, mpi=True, example="splitting_cylinder.toml", fixtures=("top", "bottom"))
     assert s == m
+
+
+def test_nooru_mohamed_scene_frames_on_several_faces_with_grip():
+    """The paper's Nooru-Mohamed plate as a scene: L-frames glued to two faces each (a list of faces, an explicit
+    axis, a grip depth, per-axis lateral holds); a few steps run (no DOF claimed twice) and the frames' node sets are
+    the ones the problem script uses (top face + left side above the notch band, 5 mm deep)."""
+    import dataclasses
+    sc = load_scene(os.path.join(EXAMPLES, "paper", "nooru_mohamed_path0.toml"))
+    sc = dataclasses.replace(sc, control=dataclasses.replace(sc.control, t_end=2e-5)).for_smoke()
+    res = run(sc, log=lambda *a: None)
+    fx = res.built.fixtures
+    x = res.built.meso.x
+    T, S, low = fx["T"].nodes, fx["S"].nodes, fx["lower"].nodes
+    assert set(S) <= set(T) and not (set(T) & set(low))
+    assert np.all((x[T, 1] >= 200 - 5 - 1e-9) | ((x[T, 0] <= 5 + 1e-9) & (x[T, 1] >= 112.5 - 1e-9)))
+    assert np.any(x[T, 1] < 200 - 1e-6) and np.any(x[T, 1] > 200 - 1e-6)     # gripped below the face, and the face
+    assert fx["T"].axis == 1 and fx["S"].axis == 0 and fx["T"].sign == 1.0
+    assert res.n_steps > 10

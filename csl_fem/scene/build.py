@@ -140,21 +140,43 @@ def _inward(face, body, faces, axis, c):
     return 1.0 if body.sdf(p[None])[0] > 0 else -1.0
 
 
-def _select_nodes(meso, fx: Fixture, axis, c, spacing, body):
-    if fx.face not in meso.face_names:
+def _face_nodes(meso, face, fx: Fixture, spacing, scene, grip=0.0):
+    """Lattice nodes of one face of a fixture (+ those within ``grip`` of its plane, inside its extent)."""
+    if face not in meso.face_names:
         return np.zeros(0, np.int64)
-    nodes = meso.nodes_on(fx.face)
+    nodes = meso.nodes_on(face)
+    if grip > 0 and len(nodes):
+        a, c = face_plane(face, scene.body, scene.faces)
+        xf = meso.x[nodes]
+        others = [k for k in range(3) if k != a]
+        lo, hi = xf.min(axis=0), xf.max(axis=0)
+        x = meso.x
+        deep = np.flatnonzero((np.abs(x[:, a] - c) <= grip)
+                              & np.all((x[:, others] >= lo[others] - 1e-9) & (x[:, others] <= hi[others] + 1e-9), axis=1))
+        nodes = np.union1d(nodes, deep)
     x = meso.x[nodes]
     keep = np.ones(len(nodes), dtype=bool)
+    sel = next((f for f in scene.faces if f.name == face), None)
+    if sel is not None and sel.within is not None:      # node by node (a boundary triangle may reach past it)
+        lo, hi = (np.asarray(v) for v in sel.within)
+        a = axis_index(sel.axis)
+        inplane = [k for k in range(3) if k != a]
+        keep &= np.all((x[:, inplane] >= lo[inplane] - 1e-9) & (x[:, inplane] <= hi[inplane] + 1e-9), axis=1)
     if fx.within is not None:
         lo, hi = (np.asarray(v) for v in fx.within)
         keep &= np.all((x >= lo - 1e-9) & (x <= hi + 1e-9), axis=1)
     if fx.kind == "line":
         a = axis_index(fx.along)
-        perp = 3 - a - axis
+        normal, _ = face_plane(face, scene.body, scene.faces)
+        perp = 3 - a - normal
         w = fx.width if fx.width is not None else spacing
         keep &= np.abs(x[:, perp] - fx.at) <= 0.5 * w + 1e-9
     return nodes[keep]
+
+
+def _select_nodes(meso, fx: Fixture, spacing, scene):
+    parts = [_face_nodes(meso, f, fx, spacing, scene, fx.grip) for f in (fx.face,) + tuple(fx.also)]
+    return np.unique(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
 
 
 def interface_skin(meso, depth):
@@ -198,9 +220,11 @@ def build(scene: Scene, seed: int | None = None, progress=None, log=print, auto_
     for fx in scene.fixtures:
         axis, c = face_plane(fx.face, scene.body, scene.faces)
         inward = _inward(fx.face, scene.body, scene.faces, axis, c)
+        if fx.axis is not None and axis_index(fx.axis) != axis:
+            axis, inward = axis_index(fx.axis), 1.0      # acting along an in-plane axis: signs along +axis
         sign = fx.direction if fx.control != "fixed" else inward
         # a pad acts through its own FE region (its base is tied to the face): no lattice condition
-        nodes = np.zeros(0, np.int64) if fx.kind == "pad" else _select_nodes(meso, fx, axis, c, spacing, scene.body)
+        nodes = np.zeros(0, np.int64) if fx.kind == "pad" else _select_nodes(meso, fx, spacing, scene)
         fixtures[fx.name] = FixtureDofs(fx, axis, inward, sign, nodes)
     built = Built(scene, seed, shape, meso, model, material, mix, fixtures,
                   timing={"generation_s": t1 - t0, "model_s": t2 - t1})

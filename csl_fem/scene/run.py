@@ -81,7 +81,7 @@ def _lattice_dofs(built: Built, drive: str):
         if fx.kind == "line":
             dofs = (0, 1, 2) if fx.hold == "pin" else tuple(sorted({ax, axis_index(fx.along)}))
         else:
-            dofs = (0, 1, 2) if fx.lateral == "glued" else (ax,)
+            dofs = (0, 1, 2) if fx.lateral == "glued" else tuple(sorted({ax} | {axis_index(a) for a in fx.hold_lateral}))
         for d in dofs:
             idx.append(6 * fd.nodes + d)
             v = fd.sign if (nm == drive and d == ax) else 0.0
@@ -322,6 +322,9 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
                 bcs.append(Platen.load(fd.nodes, fd.axis, h, **kw))
             else:
                 bcs.append(Platen.displacement(fd.nodes, fd.axis, h, **kw))
+            held = tuple(sorted({axis_index(a) for a in fx.hold_lateral} - {fd.axis}))
+            if held:
+                bcs.append(Fixed(fd.nodes, held, name=f"{nm}_lateral"))
         else:
             along = axis_index(fx.along)
             if fx.control == "fixed":

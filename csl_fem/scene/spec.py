@@ -80,6 +80,10 @@ class Fixture:
     height: float | None = None
     E: float = 200000.0
     nu: float = 0.3
+    also: tuple = ()                 # platens: further faces the same rigid plate is glued to (an L-shaped frame)
+    axis: str | None = None          # platens: the acting axis (default: the face's normal)
+    grip: float = 0.0                # platens: also hold every lattice node within this depth of the faces [mm]
+    hold_lateral: tuple = ()         # platens with lateral = "free": in-plane axes still held (e.g. ("z",))
 
 
 @dataclass(frozen=True)
@@ -145,11 +149,12 @@ class Scene:
             raise InputError(f"scene '{self.name}': no fixture: a scene needs at least one [[fixture]]")
         valid = set(self.face_names())
         for f in self.fixtures:
-            if f.face not in valid:
-                from ..validate import suggest
-                s = suggest(f.face, valid)
-                raise InputError(f"fixture '{f.name}': face = {f.face!r} is unknown"
-                                 f"{f' (did you mean {s!r}?)' if s else ''}; valid faces: {sorted(valid)}")
+            for face in (f.face,) + tuple(f.also):
+                if face not in valid:
+                    from ..validate import suggest
+                    s = suggest(face, valid)
+                    raise InputError(f"fixture '{f.name}': face = {face!r} is unknown"
+                                     f"{f' (did you mean {s!r}?)' if s else ''}; valid faces: {sorted(valid)}")
         drivers = [f for f in self.fixtures if f.control != "fixed"]
         if not drivers:
             raise InputError(f"scene '{self.name}': every fixture is 'fixed': give one control = 'displacement' or "
@@ -180,7 +185,7 @@ TOP_KEYS = ("scene", "body", "faces", "zone", "mix", "material", "fixture", "gau
 PRIMITIVE_KEYS = {"box": ("lo", "hi", "size", "origin"), "cylinder": ("center", "axis", "radius", "length"),
                   "prism": ("polygon", "axis", "lo", "hi")}
 FIXTURE_KEYS = ("name", "type", "face", "control", "direction", "value", "rate", "lateral", "mu", "rotation", "within",
-                "along", "at", "width", "hold", "height", "E", "nu")
+                "along", "at", "width", "hold", "height", "E", "nu", "axis", "grip")
 MIX_KEYS = ("d_a", "d_0", "sizes", "fractions", "fuller_exponent", "cement_content", "water_cement_ratio",
             "aggregate_cement_ratio", "aggregate_density", "air_content")
 MATERIAL_KEYS = ("E_m", "E_a", "alpha", "sigma_t", "sigma_s", "G_t", "G_s", "lambda0", "sigma_c", "K_c", "beta", "mu",
@@ -265,9 +270,29 @@ def _fixture(i, d, where) -> Fixture:
             raise InputError(f"{w}: missing key '{key}'")
     name = d["name"]
     w = f"fixture '{name}'"
+    face = d["face"]
+    also = ()
+    if isinstance(face, list):
+        if not face or not all(isinstance(f, str) for f in face):
+            raise InputError(f"{w}: face = {face!r} is invalid: a face name or a list of face names")
+        if d["type"] != "platen":
+            raise InputError(f"{w}: a list of faces is for platens only (one rigid plate glued to several faces)")
+        face, also = face[0], tuple(face[1:])
+    lateral_axes = ()
+    if isinstance(d.get("lateral"), list):
+        lateral_axes = tuple(choice(f"{w}: lateral", a, list(AXES)) for a in d["lateral"])
+        d = dict(d, lateral="free")
     kind = choice(f"{w}: type", d["type"], ["platen", "line", "pad"])
     control = choice(f"{w}: control", d.get("control", "fixed"), ["fixed", "displacement", "load"])
-    kw = dict(name=str(name), kind=kind, face=str(d["face"]), control=control)
+    kw = dict(name=str(name), kind=kind, face=str(face), control=control, also=also, hold_lateral=lateral_axes)
+    if "axis" in d:
+        if kind != "platen":
+            raise InputError(f"{w}: 'axis' applies to platens only (lines and pads act along their face's normal)")
+        kw["axis"] = choice(f"{w}: axis", d["axis"], list(AXES))
+    if "grip" in d:
+        if kind != "platen":
+            raise InputError(f"{w}: 'grip' applies to platens only")
+        kw["grip"] = non_negative(f"{w}: grip", d["grip"], "mm")
     if "direction" in d:
         kw["direction"] = float(choice(f"{w}: direction", d["direction"], [-1, 1]))
     if "value" in d:
