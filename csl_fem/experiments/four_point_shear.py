@@ -447,7 +447,7 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
         """Keeps the state at the peak of F; stops the run when F has fallen below stop_drop × peak after the
         actuator moved stop_after × its peak displacement."""
         F = -steel.reaction()
-        d = -float(steel.U1[steel._comp1 == 1].mean()) if steel.n1 else 0.0
+        d = -steel.set1_mean_displacement(1) if steel.n1 else 0.0
         if F > state["Fmax"]:
             state.update(Fmax=F, U=solver.U.copy(), S=solver.S.copy(), d_peak=d)
         elif (state["d_peak"] and d > stop_after * state["d_peak"] and F < stop_drop * state["Fmax"]):
@@ -590,8 +590,8 @@ def _write_outputs(out, sc, s, cur, h, k, state, fp, fe, crack_pts, U_end, S_end
 
 def energy_plot(path, cur, title):
     """Internal (solid) and dissipated (dashed) energies, total / normal / tangential, and kinetic, vs δ (Figs. 9c, 11)."""
-    from csl_fem.io.plots import _plt
-    plt = _plt()
+    from csl_fem.io.plots import pyplot
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     x = cur["delta_mm"]
     Wint_lat = cur["W_int_N"] + cur["W_int_T"]
@@ -617,8 +617,8 @@ def energy_plot(path, cur, title):
 def crack_figure(path, meso, geo, diss_peak, diss_end, title, d_peak, d_end):
     """Crack maps (plane x–y) at the peak and post-peak with the loading points, supports and notches."""
     from csl_fem.io import plots
-    from csl_fem.io.plots import _plt
-    plt = _plt()
+    from csl_fem.io.plots import pyplot
+    plt = pyplot()
     D, L = geo["D"], geo["L"]
     fig, axes = plt.subplots(2, 1, figsize=(9, 2 * (1.0 + 8 * D / L)))
     xm, w, a0 = geo["x_m"], geo["notch_width"], geo["a0"]
@@ -660,8 +660,8 @@ def compare_figures(run_dirs, prefix):
     Fig. 8b), ``{prefix}F_delta.png`` (F–δ, Fig. 10a), ``{prefix}F12.png`` (F_1–δ_1 and F_2–δ_2, Fig. 11a,b),
     ``{prefix}size_effect.png`` (σ_N = F/(bD) against D, per c/D). Returns the list of files."""
     from csl_fem.io import plots
-    from csl_fem.io.plots import _plt
-    plt = _plt()
+    from csl_fem.io.plots import pyplot
+    plt = pyplot()
     runs = []
     for d in run_dirs:
         with open(os.path.join(d, "summary.json")) as f:

@@ -23,6 +23,17 @@ def _plt():
     return plt
 
 
+def pyplot():
+    """matplotlib.pyplot on the non-interactive Agg backend (for figures the helpers here do not draw)."""
+    return _plt()
+
+
+def savefig(fig, path, dpi=120):
+    """``fig.savefig(path)`` atomically (a PNG is complete or absent); returns ``path``."""
+    _savefig(fig, path, dpi)
+    return path
+
+
 def curves(path, series, xlabel, ylabel, title="", hlines=(), figsize=(6, 4.2), legend_size=8):
     """series: list of (x, y, label); hlines: (y, linestyle, label) reference lines (e.g. a paper's peak load).
     One axes, one PNG."""

@@ -157,8 +157,8 @@ def auto_zone(scene, mix, options: AutoZoneOptions, E=35000.0, nu=0.19, figure=N
 
 
 def _figure(path, scene, cen, s1, ref, thr, box, whole):
-    from ..io.plots import _plt, _savefig
-    plt = _plt()
+    from ..io.plots import pyplot, savefig
+    plt = pyplot()
     ext = np.ptp(cen, axis=0)
     a, b = sorted(np.argsort(ext)[::-1][:2])
     fig, ax = plt.subplots(figsize=(6, 4.5))
@@ -174,5 +174,5 @@ def _figure(path, scene, cen, s1, ref, thr, box, whole):
     ax.set_aspect("equal")
     ax.set_title(f"{scene.name}: automatic lattice zone" + (" = whole body" if whole else ""))
     fig.tight_layout()
-    _savefig(fig, path)
+    savefig(fig, path)
     plt.close(fig)
