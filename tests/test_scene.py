@@ -285,3 +285,33 @@ def test_nooru_mohamed_scene_frames_on_several_faces_with_grip():
     assert np.any(x[T, 1] < 200 - 1e-6) and np.any(x[T, 1] > 200 - 1e-6)     # gripped below the face, and the face
     assert fx["T"].axis == 1 and fx["S"].axis == 0 and fx["T"].sign == 1.0
     assert res.n_steps > 10
+
+
+def test_stages_nooru_mohamed_4a_holds_the_shear_force_while_the_tension_runs():
+    """[[stage]]: the shear platen is load-controlled to 5 kN with the tension frame free (zero force), then held
+    at 5 kN while the tension platen is displacement-controlled to past the peak (paper path 4a)."""
+    sc = load_scene(os.path.join(EXAMPLES, "paper", "nooru_mohamed_path4a.toml"))
+    res = run(sc, smoke=True, log=lambda *a: None)
+    st = res.info["stages"]
+    assert [s["driver"] for s in st] == ["S", "T"] and st[1]["start_s"] > 0
+    t = res.history["time"]
+    S, T = res.series("S.F"), res.series("T.F")
+    after = t >= st[1]["start_s"]
+    assert np.allclose(S[after], 5000.0, rtol=1e-9)              # held under load control
+    assert np.abs(T[(t > 0) & ~after]).max() < 1e-6 * 5000.0      # free before its stage
+    p = res.peak("T.F")
+    assert p["peak_reached"] and t[p["index"]] > st[1]["start_s"]
+    assert res.energy_balance_error < 1e-6
+
+
+@pytest.mark.parametrize("stage, words", [
+    ([{"driver": "nope"}], ["driver = 'nope'"]),
+    ([{"driver": "bot"}], ["fixed fixture"]),
+    ([{"driver": "top", "value": 0.1}, {"driver": "top"}], ["drives two stages"]),
+    ([{"driver": "top"}, {"driver": "top"}], ["only the last stage may omit value"]),
+])
+def test_bad_stages_are_refused(stage, words):
+    with pytest.raises(InputError) as e:
+        scene_from_dict(_with(stage=stage))
+    for w in words:
+        assert w in str(e.value)

@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from ..lattice.material import P_E, P_SCALE
-from ..solver.bcs import Fixed, Platen
+from ..solver.bcs import Fixed, Platen, Segment
 from ..solver.loading import PiecewiseLinear
 from ..validate import InputError
 from .build import Built, build
@@ -117,11 +117,12 @@ def _couple(built: Built, op_or_spec, mapping, match, name, history, direction, 
     return couple(built.model, op_or_spec, mapping, **kw)
 
 
-def elastic_analysis(built: Built, providers=(), peak_factor=2.5) -> ElasticAnalysis:
-    """The elastic reference of the built scene (module docstring, step 1)."""
+def elastic_analysis(built: Built, providers=(), peak_factor=2.5, drive=None) -> ElasticAnalysis:
+    """The elastic reference of the built scene (module docstring, step 1) for the driving fixture ``drive``
+    (default: the scene's driver)."""
     from ..fe.coupling import coupled_static_solution, lattice_stiffness
     model = built.model
-    drive = built.scene.driver.name
+    drive = drive or built.scene.driver.name
     fixed, values = _lattice_dofs(built, drive)
     try:
         with np.errstate(all="raise"):
@@ -226,8 +227,9 @@ def _history_of(rate, t_soft, t_end, value=None):
 class _StopCriterion:
     """Post-peak drop / maximum displacement / maximum gauge, evaluated on each history record."""
 
-    def __init__(self, stop, F, u, gauge_fn=None, u_min=0.0):
+    def __init__(self, stop, F, u, gauge_fn=None, u_min=0.0, t_min=0.0):
         self.stop = stop
+        self.t_min = t_min      # the criteria watch the last stage only (its driver's force and displacement)
         self.u_min = u_min      # the drop criterion is armed once |u| exceeds this (the elastic first-crack δ_c)
         self.F, self.u, self.g = F, u, gauge_fn
         self.Fmax = -np.inf
@@ -237,6 +239,8 @@ class _StopCriterion:
     def __call__(self, row):
         if self.first:          # t = 0: the start-up impulse is no force
             self.first = False
+            return None
+        if row["time"] < self.t_min:
             return None
         F, u = self.F(row), self.u(row)
         s = self.stop
@@ -291,34 +295,66 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
             built.fe_info["tie"] = pv0.tie
     if regions:
         built.fe_info["condense_s"] = time.perf_counter() - t0
-    el = elastic_analysis(built, [r[5] for r in regions], ctl.peak_factor)
-    T1 = el.period_1
-    t_soft = 2.0 * T1
-    if drv.control == "displacement":
-        rate = drv.rate or el.delta_peak_est / (ctl.periods_to_peak * T1)
-        span = el.delta_peak_est
-    else:
-        rate = drv.rate or el.force_peak_est / (ctl.periods_to_peak * T1)
-        span = el.force_peak_est
-    if ctl.t_end is not None:
-        t_end = ctl.t_end
-    elif ctl.stop.max_displacement is not None and drv.control == "displacement":
-        t_end = t_soft + 1.05 * ctl.stop.max_displacement / rate
-    elif drv.value is not None:
-        t_end = t_soft / 2 + drv.value / rate + 4 * T1
-    else:
-        t_end = t_soft + 15.0 * span / rate
-    hist = _history_of(rate, t_soft, t_end, drv.value)
+    # ---- loading: one stage per driver (a single stage without [[stage]]); each stage's rate from its own elastic
+    # analysis; earlier drivers hold their final value, later ones stay at zero
+    from .spec import Stage
+    stages = scene.stages or (Stage(drv.name, drv.value, drv.rate),)
+    hist_of = {}
+    t_start = 0.0
+    el = None
+    for k, st in enumerate(stages):
+        fxk = built.fixtures[st.driver].fixture
+        last = k == len(stages) - 1
+        if len(stages) > 1 and built.fixtures[st.driver].fe_group is not None and not last:
+            raise InputError(f"[[stage]] #{k + 1}: driver {st.driver!r} acts on an FE group; only the last stage's "
+                             "driver may")
+        provs = [r[5] for r in regions] if st.driver == drv.name else [r[1] and _couple(
+            built, r[1], r[2], r[3], r[0], None, None, r[4]) for r in regions]
+        elk = elastic_analysis(built, provs, ctl.peak_factor, drive=st.driver)
+        T1 = elk.period_1
+        t_soft = 2.0 * T1
+        if fxk.control == "displacement":
+            rate = st.rate or fxk.rate or elk.delta_peak_est / (ctl.periods_to_peak * T1)
+            span = elk.delta_peak_est
+        else:
+            rate = st.rate or fxk.rate or elk.force_peak_est / (ctl.periods_to_peak * T1)
+            span = elk.force_peak_est
+        value = st.value if st.value is not None else (fxk.value if last else None)
+        if not last:
+            dur = t_soft / 2 + value / rate + 2 * T1        # reach the value, then let the specimen settle
+        elif ctl.t_end is not None:
+            dur = max(ctl.t_end - t_start, T1)
+        elif ctl.stop.max_displacement is not None and fxk.control == "displacement":
+            dur = t_soft + 1.05 * ctl.stop.max_displacement / rate
+        elif value is not None:
+            dur = t_soft / 2 + value / rate + 4 * T1
+        else:
+            dur = t_soft + 15.0 * span / rate
+        h = _history_of(rate, t_soft, dur, value)
+        if t_start > 0:
+            h = PiecewiseLinear((0.0,) + tuple(t + t_start for t in h.times), (0.0,) + h.values)
+        hist_of[st.driver] = (h, t_start, rate, fxk.control)
+        if last:
+            el, t_last = elk, t_start
+        t_start += dur
+    t_end = t_start
+    hist, _, rate, _ = hist_of[drv.name]
     # ---- boundary conditions
     bcs = []
     for nm, fd in built.fixtures.items():
         fx = fd.fixture
         if len(fd.nodes) == 0:
             continue
-        h = PiecewiseLinear(hist.times, tuple(fd.sign * v for v in hist.values)) if nm == drv.name else 0.0
+        h = (PiecewiseLinear(hist_of[nm][0].times, tuple(fd.sign * v for v in hist_of[nm][0].values))
+             if nm in hist_of else 0.0)
         if fx.kind == "platen":
             kw = dict(lateral=_LATERAL[fx.lateral], rotation=fx.rotation, name=nm, mu=fx.mu)
-            if fx.control == "load":
+            mode = "load" if fx.control == "load" else "displacement"
+            if nm in hist_of and hist_of[nm][1] > 0 and fx.before == "free":
+                # free (zero force) until its stage starts, then driven (continuous: δ(t) = δ(start) + h(t) − h(start))
+                sch = (Segment(0.0, "load", 0.0), Segment(hist_of[nm][1], mode, h))
+                bcs.append(Platen(fd.nodes, fd.axis, sch, **kw))
+            elif mode == "load":
                 bcs.append(Platen.load(fd.nodes, fd.axis, h, **kw))
             else:
                 bcs.append(Platen.displacement(fd.nodes, fd.axis, h, **kw))
@@ -376,6 +412,11 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
         fns[g.name] = (lambda r, nm=g.name: float(r[nm]))
         channels[g.name] = Channel(g.name, "mm", f"gauge: relative displacement along {g.axis} of {list(g.b)} "
                                    f"with respect to {list(g.a)}")
+    if len(stages) > 1:
+        info_stages = [{"driver": st.driver, "start_s": hist_of[st.driver][1], "rate": hist_of[st.driver][2],
+                        "value": st.value} for st in stages]
+    else:
+        info_stages = None
     for k, desc in (("W_ext", "external work"), ("W_int", "internal work (elastic + dissipated)"),
                     ("W_diss_N", "dissipated, normal"), ("W_diss_T", "dissipated, tangential"),
                     ("E_kin", "kinetic energy")):
@@ -383,7 +424,7 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
         channels[k] = Channel(k, "N·mm", desc)
     gauge_fn = fns[ctl.stop.max_gauge[0]] if ctl.stop.max_gauge else None
     crit = _StopCriterion(ctl.stop, fns[f"{drv.name}.F"], fns[f"{drv.name}.u"], gauge_fn,
-                          u_min=el.delta_crack if drv.control == "displacement" else 0.0)
+                          u_min=el.delta_crack if drv.control == "displacement" else 0.0, t_min=t_last)
     holder = {}
     guard = None
     if any(r[0] == "fe" for r in regions) and scene.zone.guard != "off":
@@ -418,6 +459,8 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
             "timing_s": dict(built.timing, total=time.perf_counter() - t_wall)}
     if built.auto_info is not None:
         info["auto_zone"] = built.auto_info
+    if info_stages:
+        info["stages"] = info_stages
     if guard is not None:
         info["guard"] = guard.report(res.stopped_by)
     sr = SceneResult(scene=scene, seed=seed, history=h, channels=channels, values=values, elastic=el, info=info,

@@ -17,7 +17,7 @@ from ..validate import InputError, check_keys, choice, number, positive, non_neg
 from .body import BBOX_FACES, FaceSelector
 from .csg import AXES, Box, Cylinder, Difference, Prism, Solid, Union, axis_index
 
-__all__ = ["Scene", "Fixture", "Gauge", "Zone", "Control", "Stop", "scene_from_dict", "load_scene", "TOP_KEYS"]
+__all__ = ["Scene", "Fixture", "Gauge", "Zone", "Control", "Stop", "Stage", "scene_from_dict", "load_scene", "TOP_KEYS"]
 
 
 @dataclass(frozen=True)
@@ -84,6 +84,7 @@ class Fixture:
     axis: str | None = None          # platens: the acting axis (default: the face's normal)
     grip: float = 0.0                # platens: also hold every lattice node within this depth of the faces [mm]
     hold_lateral: tuple = ()         # platens with lateral = "free": in-plane axes still held (e.g. ("z",))
+    before: str = "held"             # [[stage]] runs: before its own stage, "held" (at zero) or "free" (zero force)
 
 
 @dataclass(frozen=True)
@@ -125,6 +126,17 @@ class Control:
 
 
 @dataclass(frozen=True)
+class Stage:
+    """One stage of a multi-stage loading (e.g. Nooru-Mohamed paths 4: shear force first, then tension): the
+    fixture ``driver`` (not fixed) moves or is loaded from where it is to ``value`` [mm or N] at ``rate`` (default:
+    derived as for a single driver); earlier drivers hold their final value (in their own control mode), later ones
+    stay at zero. The last stage may omit ``value``: it runs until a stop criterion."""
+    driver: str
+    value: float | None = None
+    rate: float | None = None
+
+
+@dataclass(frozen=True)
 class Scene:
     """An experiment (N, mm, s, tonne). See the module docstring and docs/scenes.md."""
     name: str
@@ -139,6 +151,7 @@ class Scene:
     seed: int = 1
     smoke: dict = field(default_factory=dict)
     source: str | None = None
+    stages: tuple = ()
 
     def __post_init__(self):
         names = [f.name for f in self.fixtures] + [g.name for g in self.gauges]
@@ -159,6 +172,19 @@ class Scene:
         if not drivers:
             raise InputError(f"scene '{self.name}': every fixture is 'fixed': give one control = 'displacement' or "
                              "'load'")
+        byname = {f.name: f for f in self.fixtures}
+        seen = set()
+        for k, st in enumerate(self.stages):
+            if st.driver not in byname:
+                raise InputError(f"[[stage]] #{k + 1}: driver = {st.driver!r} is no fixture (fixtures: {sorted(byname)})")
+            if byname[st.driver].control == "fixed":
+                raise InputError(f"[[stage]] #{k + 1}: driver {st.driver!r} is a fixed fixture: give it control = "
+                                 "'displacement' or 'load'")
+            if st.driver in seen:
+                raise InputError(f"[[stage]] #{k + 1}: fixture {st.driver!r} drives two stages (one stage each)")
+            seen.add(st.driver)
+            if st.value is None and k < len(self.stages) - 1:
+                raise InputError(f"[[stage]] #{k + 1}: only the last stage may omit value (where the stage ends)")
 
     def face_names(self):
         from .body import face_names_of
@@ -166,7 +192,9 @@ class Scene:
 
     @property
     def driver(self) -> Fixture:
-        """The fixture that loads the specimen (the first one that is not fixed)."""
+        """The fixture that loads the specimen: the last stage's driver, or the first fixture that is not fixed."""
+        if self.stages:
+            return next(f for f in self.fixtures if f.name == self.stages[-1].driver)
         return next(f for f in self.fixtures if f.control != "fixed")
 
     def for_smoke(self) -> "Scene":
@@ -181,11 +209,12 @@ class Scene:
 
 
 # ------------------------------------------------------------------------------------------ TOML schema
-TOP_KEYS = ("scene", "body", "faces", "zone", "mix", "material", "fixture", "gauge", "control", "stop", "smoke")
+TOP_KEYS = ("scene", "body", "faces", "zone", "mix", "material", "fixture", "gauge", "control", "stop", "smoke",
+            "stage")
 PRIMITIVE_KEYS = {"box": ("lo", "hi", "size", "origin"), "cylinder": ("center", "axis", "radius", "length"),
                   "prism": ("polygon", "axis", "lo", "hi")}
 FIXTURE_KEYS = ("name", "type", "face", "control", "direction", "value", "rate", "lateral", "mu", "rotation", "within",
-                "along", "at", "width", "hold", "height", "E", "nu", "axis", "grip")
+                "along", "at", "width", "hold", "height", "E", "nu", "axis", "grip", "before")
 MIX_KEYS = ("d_a", "d_0", "sizes", "fractions", "fuller_exponent", "cement_content", "water_cement_ratio",
             "aggregate_cement_ratio", "aggregate_density", "air_content")
 MATERIAL_KEYS = ("E_m", "E_a", "alpha", "sigma_t", "sigma_s", "G_t", "G_s", "lambda0", "sigma_c", "K_c", "beta", "mu",
@@ -289,6 +318,10 @@ def _fixture(i, d, where) -> Fixture:
         if kind != "platen":
             raise InputError(f"{w}: 'axis' applies to platens only (lines and pads act along their face's normal)")
         kw["axis"] = choice(f"{w}: axis", d["axis"], list(AXES))
+    if "before" in d:
+        kw["before"] = choice(f"{w}: before", d["before"], ["held", "free"])
+        if control == "fixed":
+            raise InputError(f"{w}: 'before' applies to fixtures driven by a [[stage]] (not to fixed ones)")
     if "grip" in d:
         if kind != "platen":
             raise InputError(f"{w}: 'grip' applies to platens only")
@@ -472,8 +505,19 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
     check_keys(smoke, ("mix", "periods_to_peak", "drop"), "[smoke]")
     if "mix" in smoke:
         check_keys(smoke["mix"], MIX_KEYS, "[smoke.mix]")
+    stages = []
+    for k, st in enumerate(d.get("stage", [])):
+        w = f"[[stage]] #{k + 1}"
+        if not isinstance(st, dict):
+            raise InputError(f"{w} must be a table")
+        check_keys(st, ("driver", "value", "rate"), w)
+        if "driver" not in st:
+            raise InputError(f"{w}: missing key 'driver' (the fixture this stage moves or loads)")
+        stages.append(Stage(str(st["driver"]),
+                            number(f"{w} value", st["value"], lo=0, lo_open=True) if "value" in st else None,
+                            positive(f"{w} rate", st["rate"]) if "rate" in st else None))
     return Scene(name=name, body=body, fixtures=fixtures, faces=tuple(faces), zone=zone, mix=mix, material=material,
-                 gauges=tuple(gauges), control=control, seed=seed, smoke=smoke, source=source)
+                 gauges=tuple(gauges), control=control, seed=seed, smoke=smoke, source=source, stages=tuple(stages))
 
 
 def load_scene(path) -> Scene:
