@@ -523,6 +523,27 @@ def make_table(smoke=False, json_path=None):
             cc = row["cohesive"].get(nm)
             cells.append(f"{fmt(cc['strength'])} | {cc['ratio_lattice_over_cohesive']:.3f}" if cc else "– | –")
         md.append(f"| {t} [{u}] | {', '.join(fmt(v) for v in vals)} | {fmt(m)} ± {fmt(sd)} | " + " | ".join(cells) + " |")
+    if "beam_notched" in runs:
+        r0 = next(r for r in rows if r["test"] == "beam_notched")
+        cm = [x for x in r0["lattice_cmod_at_peak_mm"] if x is not None]
+        if cm:
+            m_c, sd_c = _mean_sd(cm)
+            md += ["", f"beam_notched, CMOD at the peak: lattice {', '.join(f'{x:.4f}' for x in cm)} mm "
+                       f"({m_c:.4f} ± {sd_c:.4f}); cohesive " +
+                   ", ".join(f"{nm} {cc['control_opening_at_peak_mm']:.4f}" for nm, cc in r0["cohesive"].items()) +
+                   " mm"]
+    md += ["", "| run | strength | crack band centre [mm] | work in that 5 mm band | work within 10 mm of the ends |",
+           "|---|---|---|---|---|"]
+    for knob in (None, "elastic_ends"):
+        kr = load_runs(smoke, knob=knob)
+        for t in TESTS:
+            for r in sorted(kr.get(t, []), key=lambda r: r["seed"]):
+                c = r.get("crack")
+                if c:
+                    md.append(f"| {t} seed {r['seed']}{' ' + knob if knob else ''} | {r['strength_MPa']:.4g} "
+                              f"{UNITS[t]} | {c['band_center_mm']:.1f} (axis {'xyz'[c['axis']]}) | "
+                              f"{100 * c['band_work_fraction']:.0f} % | "
+                              f"{100 * c['work_within_10mm_of_ends_fraction']:.0f} % |")
     # notched beams D = 50, 100, 200 (a0/D = 0.5, S = 2.5 D, b = 50, pads 0.3 D): the cohesive side of the
     # issue's size series (the lattice side is not run here)
     from csl_fem.reference import cohesive as co
