@@ -209,7 +209,7 @@ def test_l_panel_smoke_serial_equals_mpi_and_base_carries_the_load(tmp_path):
     m = _l_panel_peak(tmp_path, mpi=True)
     assert s[2] == m[2]
     assert m[0] == pytest.approx(s[0], rel=1e-6)           # FE condensed over 2 ranks: round-off only
-    assert -s[1] == pytest.approx(s[0], rel=0.05)           # the glued base pulls the panel down: it reacts the load
+    assert s[1] == pytest.approx(s[0], rel=0.05)            # the glued base pulls the panel down: it balances the load
     assert s[3] < 1e-5
 
 
@@ -315,3 +315,27 @@ def test_bad_stages_are_refused(stage, words):
         scene_from_dict(_with(stage=stage))
     for w in words:
         assert w in str(e.value)
+
+
+def test_load_control_stops_at_the_runaway_and_reports_the_load_carried():
+    """A prism pulled under load control: after the peak the specimen cannot carry the growing load; the run stops
+    with a runaway message instead of reporting the last prescribed force, and the reaction of the held platen
+    (positive: it balances the pull) stays near the strength."""
+    d = {"body": {"add": [{"box": {"lo": [0, 0, 0], "hi": [50, 50, 100]}}]},
+         "fixture": [{"name": "bottom", "type": "platen", "face": "z0"},
+                     {"name": "top", "type": "platen", "face": "z1", "control": "load", "direction": 1}]}
+    res = run(scene_from_dict(d), smoke=True, log=lambda *a: None)
+    assert res.stopped_by.startswith("load-control runaway"), res.stopped_by
+    f_t = res.peak("bottom.F")["value"] / (50.0 * 50.0)          # MPa
+    assert 0.8 < f_t < 4.0
+    assert res.peak("top.F")["value"] / 2500.0 < 1.5 * f_t
+
+
+def test_gauge_across_a_thin_notch_takes_each_face_once():
+    from csl_fem.scene.build import build
+    sc = load_scene(os.path.join(EXAMPLES, "three_point_bending.toml")).for_smoke()
+    b = build(sc)
+    na, nb = b.gauges["CMOD"]
+    x = b.meso.x
+    assert not (set(na) & set(nb))
+    assert np.all(x[na, 0] <= 75.0) and np.all(x[nb, 0] >= 75.0)

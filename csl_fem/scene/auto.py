@@ -76,7 +76,8 @@ def elastic_body_analysis(scene, E, nu, lc):
         if gname not in reg.groups:
             continue
         axis, c = face_plane(fx.face, scene.body, scene.faces)
-        sign = fx.direction if fx.control != "fixed" else 1.0
+        sign = (fx.direction if fx.direction is not None else _inward(fx.face, scene.body, scene.faces, axis, c)) \
+            if fx.control != "fixed" else 1.0
         if fx.kind in ("line", "pad"):
             comps = (0, 1, 2) if fx.hold == "pin" else tuple(sorted({axis, axis_index(fx.along)}))
         else:

@@ -222,10 +222,16 @@ def build(scene: Scene, seed: int | None = None, progress=None, log=print, auto_
         inward = _inward(fx.face, scene.body, scene.faces, axis, c)
         if fx.axis is not None and axis_index(fx.axis) != axis:
             axis, inward = axis_index(fx.axis), 1.0      # acting along an in-plane axis: signs along +axis
-        sign = fx.direction if fx.control != "fixed" else inward
+        sign = (fx.direction if fx.direction is not None else inward) if fx.control != "fixed" else inward
         # a pad acts through its own FE region (its base is tied to the face): no lattice condition
         nodes = np.zeros(0, np.int64) if fx.kind == "pad" else _select_nodes(meso, fx, spacing, scene)
         fixtures[fx.name] = FixtureDofs(fx, axis, inward, sign, nodes)
+    # held fixtures along the driver's axis report the force that balances it as positive (a support under a push,
+    # the far platen of a tension test): the sign opposite to the driver's
+    dr = fixtures[scene.driver.name]
+    for fd in fixtures.values():
+        if fd.fixture.control == "fixed" and fd.axis == dr.axis:
+            fd.sign = -dr.sign
     built = Built(scene, seed, shape, meso, model, material, mix, fixtures,
                   timing={"generation_s": t1 - t0, "model_s": t2 - t1})
     built.auto_info = auto_info
@@ -249,9 +255,13 @@ def build(scene: Scene, seed: int | None = None, progress=None, log=print, auto_
 def _gauge_nodes(meso, g, spacing):
     out = []
     radius = g.radius if g.radius is not None else spacing
-    for end in (g.a, g.b):
-        d = np.linalg.norm(meso.x - np.asarray(end)[None], axis=1)
-        sel = np.flatnonzero(d <= radius)
+    a, b = np.asarray(g.a, float), np.asarray(g.b, float)
+    mid, ab = 0.5 * (a + b), b - a
+    for end, side in ((a, -1.0), (b, 1.0)):
+        d = np.linalg.norm(meso.x - end[None], axis=1)
+        # only the nodes on this end's side of the mid-plane (a CMOD gauge across a thin notch must not take the
+        # other face's nodes)
+        sel = np.flatnonzero((d <= radius) & (side * ((meso.x - mid) @ ab) > 0))
         if len(sel) == 0:
             raise InputError(f"gauge '{g.name}': no lattice node within radius = {radius:g} mm of {list(end)} "
                              f"(nearest at {d.min():.3g} mm): move the point onto the lattice or enlarge the radius")

@@ -230,6 +230,7 @@ class _StopCriterion:
     def __init__(self, stop, F, u, gauge_fn=None, u_min=0.0, t_min=0.0):
         self.stop = stop
         self.t_min = t_min      # the criteria watch the last stage only (its driver's force and displacement)
+        self.runaway = None     # load control: (|u| limit [mm], E_kin/W_ext limit, |u| that arms it [mm])
         self.u_min = u_min      # the drop criterion is armed once |u| exceeds this (the elastic first-crack δ_c)
         self.F, self.u, self.g = F, u, gauge_fn
         self.Fmax = -np.inf
@@ -249,6 +250,11 @@ class _StopCriterion:
         elif (s.drop is not None and self.Fmax > 0 and F < s.drop * self.Fmax and abs(u) > self.u_min
               and abs(u) > s.after * abs(self.u_peak or 0.0)):
             return f"post-peak drop: F = {F:.4g} N < {s.drop:g} × peak {self.Fmax:.4g} N"
+        if self.runaway is not None:
+            ek, we = row.get("E_kin", 0.0), row.get("W_ext", 0.0)
+            if abs(u) > self.runaway[2] and ((abs(u) > self.runaway[0]) or (we > 0 and ek > self.runaway[1] * we)):
+                return (f"load-control runaway: the specimen can no longer carry the load (|u| = {abs(u):.4g} mm, "
+                        f"E_kin/W_ext = {ek / max(we, 1e-300):.2g}); the peak is the largest force carried before")
         if s.max_displacement is not None and abs(u) >= s.max_displacement:
             return f"max_displacement: |u| = {abs(u):.4g} mm ≥ {s.max_displacement:g} mm"
         if s.max_gauge is not None and self.g is not None:
@@ -329,7 +335,7 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
         elif value is not None:
             dur = t_soft / 2 + value / rate + 4 * T1
         else:
-            dur = t_soft + 15.0 * span / rate
+            dur = t_soft + 40.0 * span / rate      # a bound: the stop criteria end the run after the peak
         h = _history_of(rate, t_soft, dur, value)
         if t_start > 0:
             h = PiecewiseLinear((0.0,) + tuple(t + t_start for t in h.times), (0.0,) + h.values)
@@ -425,6 +431,8 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
     gauge_fn = fns[ctl.stop.max_gauge[0]] if ctl.stop.max_gauge else None
     crit = _StopCriterion(ctl.stop, fns[f"{drv.name}.F"], fns[f"{drv.name}.u"], gauge_fn,
                           u_min=el.delta_crack if drv.control == "displacement" else 0.0, t_min=t_last)
+    if drv.control == "load":
+        crit.runaway = (20.0 * el.delta_peak_est, 0.05, el.delta_crack)   # armed past the first-crack displacement
     holder = {}
     guard = None
     if any(r[0] == "fe" for r in regions) and scene.zone.guard != "off":
@@ -469,19 +477,28 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
                      U=res.U, S=res.S, built=built)
     if guard is not None and res.stopped_by.startswith("guard") and scene.zone.guard == "grow":
         tried = list(_tried or []) + [dict(info["guard"], zone_box=_box_of(scene.zone.region))]
-        if len(tried) > scene.zone.max_grow:
+        if len(tried) > scene.zone.max_grow and parallel.is_root():
             log(f"[csl-fem] guard: the crack still reaches the lattice–FE interface after {len(tried) - 1} "
                 f"enlargements of the zone; stopping (max_grow = {scene.zone.max_grow})")
         else:
             from dataclasses import replace
+            from .spec import Zone
             grown = _grow(scene, built)
-            log(f"[csl-fem] guard: {res.stopped_by}; the zone grows to {_box_of(grown)} and the run starts again")
-            sc2 = replace(scene, zone=replace(scene.zone, region=grown))
+            glo, ghi = (np.asarray(v, float) for v in grown.bounds())
+            blo, bhi = (np.asarray(v, float) for v in scene.body.bounds())
+            if parallel.is_root():
+                log(f"[csl-fem] guard: {res.stopped_by}; the zone grows to {_box_of(grown)} and the run starts again")
+            if np.all(glo <= blo) and np.all(ghi >= bhi):      # the whole body: no FE part left
+                sc2 = replace(scene, zone=Zone())
+            else:
+                sc2 = replace(scene, zone=replace(scene.zone, region=grown))
             return run(sc2, seed=seed, out=out, smoke=False, progress=progress, log=log, field_every=field_every,
                        checkpoint_every=checkpoint_every, resume=False, _tried=tried)
         sr.info["guard"]["zones_tried"] = tried
     elif _tried:
-        sr.info["guard"]["zones_tried"] = list(_tried) + [dict(info["guard"], zone_box=_box_of(scene.zone.region))]
+        last = dict(info.get("guard", {"tripped": False}),
+                    zone_box=_box_of(scene.zone.region) if scene.zone.region is not None else "whole body")
+        sr.info.setdefault("guard", dict(last))["zones_tried"] = list(_tried) + [last]
     if out_dir:
         from .output import write_outputs
         write_outputs(sr, out_dir)

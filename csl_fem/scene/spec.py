@@ -55,7 +55,7 @@ class Fixture:
         over the pad's base instead of a few lattice nodes).
     face: a face name (docs/scenes.md: x0 … z1, named faces, named primitives).
     control: ``"fixed"``, ``"displacement"`` or ``"load"`` (along the face normal axis); ``direction`` ±1 is the
-        sign of the motion / force along that axis; ``value`` the final displacement [mm] or force [N] if given
+        sign of the motion / force along that axis (default: into the specimen, a push); ``value`` the final displacement [mm] or force [N] if given
         (else the run goes until a stop criterion); ``rate`` [mm/s or N/s] if given (else derived by the library).
     lateral: ``"glued"`` (in-plane DOFs held), ``"free"`` (frictionless) or ``"friction"`` (Coulomb, ``mu``).
     rotation: ``"locked"`` or ``"free"`` (platens on the lattice only).
@@ -66,7 +66,7 @@ class Fixture:
     kind: str
     face: str
     control: str = "fixed"
-    direction: float = -1.0
+    direction: float | None = None   # ±1; default: the inward normal of the face (push)
     value: float | None = None
     rate: float | None = None
     lateral: str = "glued"
@@ -114,7 +114,7 @@ class Control:
     """Loading time scale and integration. The driving fixture's rate puts the estimated peak at
     ``periods_to_peak`` periods of the fundamental mode of the loaded structure (a quasi-static criterion; the
     library computes the mode from an elastic static solution, eq. of docs/scenes.md); ``dt_factor`` × the
-    critical step; damping C = 2 ``damping_ratio`` ω_1 (eq. (14)); ``t_end`` [s] an upper bound (default: 20 × the
+    critical step; damping C = 2 ``damping_ratio`` ω_1 (eq. (14)); ``t_end`` [s] an upper bound (default: 40 × the
     time to the estimated peak); ``records`` history records over the run."""
     periods_to_peak: float = 5.0
     peak_factor: float = 2.5
@@ -172,6 +172,23 @@ class Scene:
         if not drivers:
             raise InputError(f"scene '{self.name}': every fixture is 'fixed': give one control = 'displacement' or "
                              "'load'")
+        from .fe_part import face_plane
+        for f in self.fixtures:
+            for face in (f.face,) + tuple(f.also):
+                try:
+                    normal, _ = face_plane(face, self.body, self.faces)
+                except ValueError:
+                    raise InputError(f"fixture '{f.name}': face {face!r} is not a plane the fixture can act on: use a "
+                                     "bounding-box face (x0 … z1) or a [faces] plane") from None
+                if f.along is not None and axis_index(f.along) == normal:
+                    raise InputError(f"fixture '{f.name}': along = {f.along!r} is the normal of face {face!r}: the line "
+                                     "must lie in the face (one of the two other axes)")
+        if not self.stages:
+            extra = [f.name for f in drivers[1:] if not (f.control == "load" and f.value is None and f.rate is None)]
+            if extra:
+                raise InputError(f"scene '{self.name}': fixtures {[drivers[0].name] + extra} are all driven: one driver "
+                                 "per run (a load-controlled fixture without value applies zero force); use [[stage]] "
+                                 "to drive several in turn, or make the others fixed")
         byname = {f.name: f for f in self.fixtures}
         seen = set()
         for k, st in enumerate(self.stages):
@@ -503,6 +520,10 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
         stop=stop)
     smoke = dict(d.get("smoke", {}))
     check_keys(smoke, ("mix", "periods_to_peak", "drop"), "[smoke]")
+    if "periods_to_peak" in smoke:
+        smoke["periods_to_peak"] = positive("[smoke] periods_to_peak", smoke["periods_to_peak"])
+    if "drop" in smoke:
+        smoke["drop"] = number("[smoke] drop", smoke["drop"], lo=0, hi=1, lo_open=True, hi_open=True)
     if "mix" in smoke:
         check_keys(smoke["mix"], MIX_KEYS, "[smoke.mix]")
     stages = []
