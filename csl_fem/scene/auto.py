@@ -76,12 +76,15 @@ def elastic_body_analysis(scene, E, nu, lc):
         if gname not in reg.groups:
             continue
         axis, c = face_plane(fx.face, scene.body, scene.faces)
+        if fx.axis is not None:
+            axis = axis_index(fx.axis)
         sign = (fx.direction if fx.direction is not None else _inward(fx.face, scene.body, scene.faces, axis, c)) \
             if fx.control != "fixed" else 1.0
         if fx.kind in ("line", "pad"):
             comps = (0, 1, 2) if fx.hold == "pin" else tuple(sorted({axis, axis_index(fx.along)}))
         else:
-            comps = (0, 1, 2) if fx.lateral == "glued" else (axis,)
+            comps = (0, 1, 2) if fx.lateral == "glued" else tuple(sorted({axis}
+                                                                     | {axis_index(a) for a in fx.hold_lateral}))
         nodes = reg.group_nodes(gname)
         for cc in comps:
             fixed.append(3 * nodes + cc)

@@ -309,7 +309,8 @@ def _build_fe(built: Built, log):
         if fx.kind == "line":
             cc = (0, 1, 2) if fx.hold == "pin" else tuple(sorted({fd.axis, axis_index(fx.along)}))
         else:
-            cc = (0, 1, 2) if fx.lateral == "glued" else (fd.axis,)
+            cc = (0, 1, 2) if fx.lateral == "glued" else tuple(sorted({fd.axis}
+                                                                     | {axis_index(a) for a in fx.hold_lateral}))
         kin_groups.append(g)
         comps[g] = cc
         fd.fe_group = g

@@ -129,6 +129,10 @@ def build_fe_part(body, zone, faces=(), fixtures=(), lc=None, lc_interface=None,
                     bb = np.asarray(g.model.getBoundingBox(2, s), float)
                     if np.all(bb[:3] >= wlo - tol) and np.all(bb[3:] <= whi + tol):
                         keep.append(s)
+                    elif np.all(bb[:3] <= whi + tol) and np.all(bb[3:] >= wlo - tol):
+                        raise ValueError(f"fixture '{fx.name}': its within box covers only part of an FE face "
+                                         f"({fx.face!r} of the elastic part): a platen with within must cover whole "
+                                         "FE faces, or lie on the lattice (extend the zone)")
                 ss = keep
             if ss:
                 tag = g.model.addPhysicalGroup(2, ss)

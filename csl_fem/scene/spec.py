@@ -396,6 +396,9 @@ def _fixture(i, d, where) -> Fixture:
         kw["hold"] = choice(f"{w}: hold", d.get("hold", "roller"), ["roller", "pin"])
         if "rotation" in d:
             raise InputError(f"{w}: rotation does not apply to a line (a knife edge turns freely)")
+        for key in ("lateral", "mu", "within", "grip"):
+            if key in d:
+                raise InputError(f"{w}: '{key}' does not apply to a line (use hold = 'roller' or 'pin')")
     else:
         for key in ("along", "at", "width", "hold", "height", "E", "nu"):
             if key in d:
