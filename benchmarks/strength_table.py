@@ -14,28 +14,39 @@ prism_rotating     same, both platens free to rotate (eqs. 16–17), lateral DOF
 prism_notched      same prism with two opposite notches 10 mm deep × 3 mm wide at mid-length (faces x0, x1,
                    through y): net-section stress F/(80 × 100)
 cylinder_notched   Ø100 × 200 mm, circumferential notch 10 × 3 mm at mid-height, glued platens (calibration.py
-                   --test fracture): net-section stress F/(π 40²); its σ(w) = (F/A_net, δ − F/K₀), K₀ the
-                   initial platen stiffness, w shifted to 0 at the peak
+                   --test fracture): net-section stress F/(π 40²); its σ(w) = (F/A_net, δ − F/K₀) on the
+                   post-peak branch, K₀ the initial platen stiffness, σ = the peak for w ≤ w_peak (a plateau)
 splitting          Brazilian disc Ø100 × 50 mm (axis z), load along y through rigid glued strips 15 mm wide
                    (|x| ≤ 7.5 mm of the lateral surface, top moving, bottom held): f_sp = 2F/(π D L)
-beam_notched       the same beam with a notch 25 × 3 mm from the bottom at mid-span (a0/D = 0.5; the issue's
-                   beam): the peak load F [N] (the "strength" column holds F in N for this row)
 mor                unnotched beam 150 × 50 × 50 mm (x; thickness y; depth z), three-point bending, span 125 mm,
                    supports: rigid platens glued to bottom strips 15 mm wide, free to rotate (rockers; the left
                    one's lateral DOFs held, the right one's free), load: a rigid platen on a top strip 15 mm wide
                    at mid-span (lateral DOFs free, rotation locked): f_r = 3FS/(2bD²)
+beam_notched       the same beam with a notch 25 × 3 mm from the bottom at mid-span (a0/D = 0.5; the issue's
+                   beam): the peak load F [N] (the "strength" column holds F in N for this row) and the CMOD
+                   (mean u_x of the notch faces' nodes within 5 mm of the bottom, right − left)
 =================  =====================================================================================
 
+Every run also records where it cracked (``crack``: the work of the damaged struts, κ > 0, per 5 mm bin along the
+loading axis, across the span for the beams and the disc).
+
 Cohesive predictions (csl_fem.reference.cohesive, dolfinx): a Hillerborg crack on each test's symmetry plane
-with the lattice's own σ(w) from the notched cylinder (law "lattice": as measured, σ(0) = the cylinder's net
-peak stress; law "lattice@f_t": the same shape and G_F rescaled to σ(0) = the glued prism's f_t). See
-docs/cohesive_reference.md for the models of each test.
+with the lattice's own σ(w) from the notched cylinder, seed-averaged — law "lattice": as measured, σ(0) = the
+cylinder's net peak stress; "lattice@f_t": the same shape and G_F rescaled to σ(0) = the glued prism's f_t;
+"lattice@interior": rescaled to the prism with elastic ends (knob below), when those runs exist — and the
+cohesive side of the notched-beam size series D = 50, 100, 200 mm. See docs/cohesive_reference.md.
+
+Issue item 3, one knob at a time (``--knob``, stored as ``<test>_seed<k>_<knob>.json``; ``--knob-table``):
+euclidean (K(ω) slope plane), no_confinement (f(λ) off), half_rate, short (prism 100 mm long), elastic_ends (the
+struts within 10 mm of the platens kept elastic: a numerical dogbone).
 
 Usage (from the repository root)::
 
     NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/strength_table.py --smoke
     NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/strength_table.py --tests prism_glued --seeds 1 2 3
+    NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/strength_table.py --tests prism_glued --seeds 1 --knob elastic_ends
     .venv/bin/python benchmarks/strength_table.py --table          # cohesive predictions + table from the runs
+    .venv/bin/python benchmarks/strength_table.py --knob-table     # knob runs against the base runs
 
 Every run writes ``benchmarks/results/strength_table_runs/<test>_seed<k>.json`` (``..._smoke`` with --smoke);
 ``--table`` reads them and writes ``benchmarks/results/strength_table.json`` and a Markdown table on stdout.
@@ -587,6 +598,10 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if not (0.0 < a.stop_fraction < 1.0):
         ap.error(f"--stop-fraction must lie in (0, 1); got {a.stop_fraction!r}")
+    if a.knob and (a.smoke or not a.tests):
+        ap.error(f"--knob {a.knob} needs --tests (full-size runs) and cannot be combined with --smoke")
+    if not (a.smoke or a.tests or a.table or a.knob_table):
+        ap.error("nothing to do: give --smoke, --tests, --table or --knob-table")
     if a.smoke:
         run_lattice(a.tests or TESTS, a.seeds[:1], True, a.stop_fraction)
         a.table = True
