@@ -216,7 +216,8 @@ def snapback_check(material: CSLMaterial, meso, targets=None, G_F_per_G_t=None, 
             f"--G-F = {targets['G_F']:g} N/mm with --f-t = {targets['f_t']:g} MPa"
         raise CalibrationError(
             f"{tgt or 'G_F'} cannot be reached: it needs G_t = {material.G_t:.4g} N/mm with "
-            f"σ_t = {material.sigma_t:.4g} MPa, whose characteristic length ℓ_t^cr = 2 E G_t/σ_t² = {material.lt_cr():.3g} mm (matrix E) is below "
+            f"σ_t = {material.sigma_t:.4g} MPa, whose characteristic length ℓ_t^cr = 2 E G_t/σ_t² = "
+            f"{material.lt_cr():.3g} mm (matrix E) is below "
             f"twice the length of {100 * frac:.1f} % of the struts of this mix (longest {length.max():.3g} mm): the "
             f"snap-back guard would weaken them (limit {100 * limit:g} %), so f_t and G_F cannot both "
             f"be met. The smallest reachable value with this f_t and mix is about G_t = {G_t_min:.4g} N/mm{gf}; a "
@@ -364,7 +365,7 @@ def _initial_jacobian(props, knobs, alpha):
 def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seeds=(1, 2, 3), smoke=False,
               specimens: dict | None = None, f_t_test="prism", start: CSLMaterial | None = None,
               f_c_knob="sigma_c", time_budget=None, max_iter=8, tol=None, out=None, json_path=None,
-              progress=True, command=None, verbose=False) -> dict:
+              progress=True, command=None, verbose=False, workers=1) -> dict:
     """Identify the meso parameters for the targets E [MPa], f_t [MPa], G_F [N/mm] (and f_c [MPa], ν [-]).
 
     mix : MixDesign (default: the Section 6 mix) — the parameters belong to it (a change of mix needs a new
@@ -380,6 +381,8 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
     time_budget : seconds; no new evaluation starts when the last one's cost would exceed it (converged False).
     max_iter : evaluations at most (both phases together). tol : {prop: relative tolerance} (default ``TOL``).
     out : path of the material file (TOML) to write; json_path : path of the summary JSON.
+    workers : processes for the seeds of a phase-2 evaluation (default 1; e.g. 2 on two cores); the results are
+        the same bit for bit, only the wall time changes.
 
     Returns the summary dict: ``targets``, ``achieved`` ({prop: {mean, sd, rel_error, values}}), ``parameters``
     (every CSLMaterial field), ``iterations`` (per evaluation: phase, seeds, parameters of the knobs, measured,
@@ -404,6 +407,7 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
     if time_budget is not None:
         number("--time-budget", time_budget, lo=0.0, lo_open=True, unit="s")
     max_iter = number("max_iter", max_iter, lo=1, integer=True)
+    workers = number("--workers", workers, lo=1, integer=True)
     tol = dict(TOL, **(tol or {}))
     if isinstance(specimens, str):
         choice("--specimens", specimens, tuple(mt.SPECIMEN_SETS))
@@ -450,8 +454,24 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
 
     def evaluate(x, mat, use):
         vals, runs, wall, n_new = {p: [] for p in props}, [], 0.0, 0
+        xk = tuple(float(v) for v in x)
+        todo = [int(s) for s in use if (xk, int(s)) not in memo]
+        if workers > 1 and len(todo) > 1:
+            # independent seeds in separate processes (spawned: a fresh interpreter each; the runs are the same
+            # bit for bit as in this process); wall = the elapsed time of the parallel batch
+            import concurrent.futures as cf
+            import multiprocessing as mp
+            tw = time.perf_counter()
+            with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)),
+                                        mp_context=mp.get_context("spawn")) as ex:
+                futs = {ex.submit(measure, mat, props, mix, (s,), specimens, f_t_test): s for s in todo}
+                for f in cf.as_completed(futs):
+                    memo[(xk, futs[f])] = f.result()
+                    bar.update(n_tests1)
+            wall += time.perf_counter() - tw
+            n_new += len(todo)
         for s in use:
-            key = (tuple(float(v) for v in x), int(s))
+            key = (xk, int(s))
             if key not in memo:
                 memo[key] = measure(mat, props, mix=mix, seeds=(s,), specimens=specimens, f_t_test=f_t_test,
                                     bar=bar)

@@ -49,7 +49,8 @@ def _argv_of(a):
         out += ["--seeds", *map(str, a.seeds)]
     for flag, k in (("--specimens", "specimens"), ("--f-t-test", "f_t_test"), ("--f-c-knob", "f_c_knob"),
                     ("--start", "start"),
-                    ("--time-budget", "time_budget"), ("--max-iter", "max_iter"), ("--out", "out"),
+                    ("--time-budget", "time_budget"), ("--max-iter", "max_iter"), ("--workers", "workers"),
+                    ("--out", "out"),
                     ("--json", "json")):
         if getattr(a, k) is not None:
             out += [flag, str(getattr(a, k))]
@@ -72,7 +73,7 @@ def cmd_calibrate(a):
     res = calibrate(E=a.E, f_t=a.f_t, G_F=a.G_F, f_c=a.f_c, nu=a.nu, mix=mix,
                     seeds=tuple(a.seeds) if a.seeds else ((1,) if a.smoke else (1, 2, 3)),
                     smoke=a.smoke, specimens=a.specimens, f_t_test=a.f_t_test, start=start, f_c_knob=a.f_c_knob,
-                    time_budget=a.time_budget, max_iter=a.max_iter, out=out, json_path=js,
+                    time_budget=a.time_budget, max_iter=a.max_iter, workers=a.workers, out=out, json_path=js,
                     progress=not a.quiet, command=cmd, verbose=not a.quiet)
     ach = ", ".join(f"{p} = {v['mean']:.5g} ± {v['sd']:.2g} ({100 * v['rel_error']:+.2f} %)"
                     for p, v in res["achieved"].items())
@@ -107,6 +108,8 @@ def add_calibrate_parser(sub):
                    help="the meso parameter that moves f_c (default sigma_c)")
     c.add_argument("--start", help="start from the [parameters] of this material file (default: Section 6)")
     c.add_argument("--time-budget", dest="time_budget", type=float, help="seconds; stop (not converged) beyond it")
+    c.add_argument("--workers", type=int, default=1,
+                   help="processes for the confirmation seeds (default 1; 2 on two cores: same results, less wall)")
     c.add_argument("--max-iter", dest="max_iter", type=int, default=8, help="evaluations at most (default 8)")
     c.add_argument("--out", required=True, help="the material file to write (TOML)")
     c.add_argument("--json", help="write the calibration summary JSON here")

@@ -230,3 +230,16 @@ def test_cli_refuses_bad_target_before_writing(tmp_path):
     assert main(["calibrate", "--E", "38000", "--f-t", "2", "--G-F", "0.08", "--mix", "d_x=3", "--out", str(out),
                  "--smoke"]) == 2
     assert not out.exists()
+
+
+def test_parallel_confirmation_seeds_are_bit_identical():
+    """workers=2: the phase-2 seeds run in spawned processes and give the same numbers as in this process."""
+    mat = CSLMaterial()
+    m1 = measure(mat, ("E", "f_t", "G_F"), seeds=(1,), specimens=mt.SMOKE)
+    res = calibrate(**{p: m1["mean"][p] for p in ("E", "f_t", "G_F")}, smoke=True, seeds=(1, 2, 3), workers=2,
+                    tol=dict(E=0.3, f_t=0.3, G_F=0.6), progress=False)     # loose: phase 2 at the start material
+    assert res["converged"] and [it["phase"] for it in res["iterations"]] == [1, 2]
+    assert res["parameters"] == {f.name: getattr(mat, f.name) for f in dataclasses.fields(mat)}
+    seq = measure(mat, ("E", "f_t", "G_F"), seeds=(2, 3), specimens=mt.SMOKE)
+    for p in ("E", "f_t", "G_F"):
+        assert res["achieved"][p]["values"] == m1["values"][p] + seq["values"][p], p
