@@ -325,8 +325,13 @@ def write_material_file(path: str, summary: dict) -> str:
 def read_material_file(path: str) -> CSLMaterial:
     """The CSLMaterial of a material file's ``[parameters]`` table."""
     import tomllib
-    with open(path, "rb") as f:
-        doc = tomllib.load(f)
+    try:
+        with open(path, "rb") as f:
+            doc = tomllib.load(f)
+    except OSError as e:
+        raise InputError(f"material file {path!r} cannot be read: {e.strerror or e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"material file {path!r} is not valid TOML: {e}") from None
     if "parameters" not in doc:
         raise InputError(f"{path!r} has no [parameters] table: not a csl-fem material file")
     return CSLMaterial(**doc["parameters"])

@@ -75,12 +75,17 @@ from csl_fem.experiments.material_tests import (FULL, HIST_KEYS, RUNNERS, SMOKE,
 # =================================================================================================
 # driver
 # =================================================================================================
-def make_material(strength_function=None, overrides=()):
+def make_material(strength_function=None, overrides=(), material_file=None):
     """CSLMaterial with ``--material key=value`` overrides: unknown keys refused (closest name suggested), values
-    parsed as numbers (csl_fem.validate); the material's own checks then apply."""
+    parsed as numbers (csl_fem.validate); the material's own checks then apply. ``material_file``: start from the
+    ``[parameters]`` of a material file (``csl-fem calibrate --out``), the overrides on top."""
     import dataclasses
     from csl_fem.validate import InputError, check_keys, number
     kw = {}
+    if material_file:
+        from csl_fem.calibrate import read_material_file
+        base = read_material_file(material_file)
+        kw = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
     if strength_function:
         kw["strength_function"] = strength_function
     fields = {f.name: f for f in dataclasses.fields(CSLMaterial)}
@@ -220,7 +225,8 @@ def replot(json_path, out, figures=None, tag=None):
 
 def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both", mu=None, rate_check=False,
         strength_function=None, material_overrides=(), no_confinement=False, out=None, figures=None,
-        json_path=None, argv=None, verbose=True, tag=None, mix=None, soften_to=None, **cfg_overrides):
+        json_path=None, argv=None, verbose=True, tag=None, mix=None, soften_to=None, material_file=None,
+        **cfg_overrides):
     """Run one calibration test on the given seeds; returns the summary dict (also written to json_path).
     ``mix``: a MixDesign (default Section 6); ``soften_to``: run until the load has dropped to this fraction of
     its peak (csl_fem.experiments.material_tests; default: the fixed programme of FULL/SMOKE)."""
@@ -228,7 +234,7 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
     if test not in TESTS:
         raise ValueError(f"test = {test!r} is unknown: use one of {TESTS}")
     t0 = time.perf_counter()
-    material = make_material(strength_function, material_overrides)
+    material = make_material(strength_function, material_overrides, material_file)
     cfg = dict((SMOKE if smoke else FULL)[test])
     cfg.update({k: v for k, v in cfg_overrides.items() if v is not None})
     check_options(test, cfg, seeds, mass_scale, rate)
@@ -422,6 +428,8 @@ def main(argv=None):
     ap.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
     ap.add_argument("--mix", nargs="+", metavar="KEY=VALUE",
                     help="the mix (scene [mix] keys, e.g. d_a=8 d_0=4.75); default: Section 6")
+    ap.add_argument("--material-file", dest="material_file",
+                    help="start from the [parameters] of a material file (csl-fem calibrate --out); --material on top")
     ap.add_argument("--soften-to", type=float, dest="soften_to",
                     help="run until the load has dropped to this fraction of its peak (0-1), growing --d-max")
     a = ap.parse_args(argv)
@@ -450,7 +458,7 @@ def main(argv=None):
     from csl_fem.io.manifest import RunManifest
     from csl_fem.validate import InputError, on_root, prepare_output_dir
     try:   # every option and the output paths checked before anything is computed
-        make_material(a.strength_function, a.material)
+        make_material(a.strength_function, a.material, a.material_file)
         from csl_fem.calibrate_cli import parse_mix
         mix = parse_mix(a.mix)
         if a.soften_to is not None:
@@ -470,7 +478,7 @@ def main(argv=None):
                     mu=a.mu, rate_check=a.rate_check, strength_function=a.strength_function,
                     material_overrides=a.material, no_confinement=a.no_confinement, out=root_only(out),
                     figures=root_only(a.figures), json_path=root_only(a.json), argv=argv, tag=a.tag,
-                    verbose=is_root(), mix=mix, soften_to=a.soften_to, **over)
+                    verbose=is_root(), mix=mix, soften_to=a.soften_to, material_file=a.material_file, **over)
         except InputError as e:
             raise SystemExit(f"calibration.py: error: {e}") from None
         man.update(**{s["key"]: s["mean"].get(s["key"]), "peak_reached": s.get("peak_reached"), "json": a.json})
