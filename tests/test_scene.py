@@ -186,7 +186,7 @@ def test_splitting_cylinder_smoke_equilibrium_and_strength(cylinder_run):
     assert res.energy_balance_error < 1e-5
 
 
-def _l_panel_peak(out, mpi=False, example="l_panel.toml", fixtures=("load", "base")):
+def _scene_peak_subprocess(out, mpi=False, example="l_panel.toml", fixtures=("load", "base")):
     code = ("import sys, json; from csl_fem.scene import load_scene, run; "
             f"r = run(load_scene({os.path.join(EXAMPLES, example)!r}), smoke=True); "
             "from csl_fem import parallel; "
@@ -205,8 +205,8 @@ def _l_panel_peak(out, mpi=False, example="l_panel.toml", fixtures=("load", "bas
 
 @pytest.mark.mpi
 def test_l_panel_smoke_serial_equals_mpi_and_base_carries_the_load(tmp_path):
-    s = _l_panel_peak(tmp_path)
-    m = _l_panel_peak(tmp_path, mpi=True)
+    s = _scene_peak_subprocess(tmp_path)
+    m = _scene_peak_subprocess(tmp_path, mpi=True)
     assert s[2] == m[2]
     assert m[0] == pytest.approx(s[0], rel=1e-6)           # FE condensed over 2 ranks: round-off only
     assert s[1] == pytest.approx(s[0], rel=0.05)            # the glued base pulls the panel down: it balances the load
@@ -264,8 +264,8 @@ def test_guard_grow_ends_with_a_zone_that_matches_the_full_lattice():
 def test_lattice_only_scene_under_mpi_is_bit_identical(tmp_path):
     """The splitting cylinder (lattice only): the lattice loop is replicated on every rank, so mpirun -n 2 gives the
     serial numbers bit for bit."""
-    s = _l_panel_peak(tmp_path, example="splitting_cylinder.toml", fixtures=("top", "bottom"))
-    m = _l_panel_peak(tmp_path, mpi=True, example="splitting_cylinder.toml", fixtures=("top", "bottom"))
+    s = _scene_peak_subprocess(tmp_path, example="splitting_cylinder.toml", fixtures=("top", "bottom"))
+    m = _scene_peak_subprocess(tmp_path, mpi=True, example="splitting_cylinder.toml", fixtures=("top", "bottom"))
     assert s == m
 
 
@@ -339,3 +339,13 @@ def test_gauge_across_a_thin_notch_takes_each_face_once():
     x = b.meso.x
     assert not (set(na) & set(nb))
     assert np.all(x[na, 0] <= 75.0) and np.all(x[nb, 0] >= 75.0)
+
+
+@pytest.mark.mpi
+def test_three_point_bending_smoke_under_mpi_matches_serial(tmp_path, tpb):
+    """The shipped 3PB scene (lattice + condensed FE ends + a pad) under mpirun -n 2: the FE parts are condensed over
+    the two ranks, the lattice loop is replicated — the result agrees with the serial run to round-off."""
+    res, _ = tpb
+    m = _scene_peak_subprocess(tmp_path, mpi=True, example="three_point_bending.toml", fixtures=("load", "left"))
+    assert m[2] == res.n_steps
+    assert m[0] == pytest.approx(res.peak("load.F")["value"], rel=1e-6)
