@@ -38,7 +38,8 @@ cohesive side of the notched-beam size series D = 50, 100, 200 mm. See docs/cohe
 
 Issue item 3, one knob at a time (``--knob``, stored as ``<test>_seed<k>_<knob>.json``; ``--knob-table``):
 euclidean (K(ω) slope plane), no_confinement (f(λ) off), half_rate, short (prism 100 mm long), elastic_ends (the
-struts within 10 mm of the platens kept elastic: a numerical dogbone).
+struts within 10 mm of the platens kept elastic: a numerical dogbone), glued_supports (beams: the support strips'
+nodes held instead of rocker platens).
 
 Usage (from the repository root)::
 
@@ -141,7 +142,7 @@ def _stopper(key, frac, sign=1.0):
     return stop
 
 
-KNOBS = ("euclidean", "no_confinement", "half_rate", "short", "elastic_ends")
+KNOBS = ("euclidean", "no_confinement", "half_rate", "short", "elastic_ends", "glued_supports")
 
 
 def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
@@ -151,12 +152,13 @@ def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
     (``CSLMaterial(slope_plane="euclidean")``); "no_confinement" — f(λ) off (``build_model(use_confinement=False)``);
     "half_rate" — half the platen speed; "short" — prisms 100 mm long instead of 200 mm; "elastic_ends" — the
     struts within 10 mm of the two platens kept elastic (``build_model(elastic_struts=…)``: the glued surface
-    layer cannot crack, the specimen must fail in its interior — a numerical dogbone)."""
+    layer cannot crack, the specimen must fail in its interior — a numerical dogbone); "glued_supports" (beams) —
+    the support strips' nodes held (left u_x,y,z, right u_z) instead of rocker platens: what a new user writes."""
     from csl_fem.geometry.mesostructure import GenerationOptions, generate
     from csl_fem.geometry.shapes import Box, Cylinder, Notch, NotchedCylinder, NotchedPrism
     from csl_fem.lattice.material import CSLMaterial
     from csl_fem.lattice.model import build_model
-    from csl_fem.solver.bcs import Platen
+    from csl_fem.solver.bcs import Fixed, Platen
     from csl_fem.solver.explicit import ExplicitSolver
 
     if knob not in (None,) + KNOBS:
@@ -234,7 +236,12 @@ def run_one(test, seed, cfg, stop_fraction=0.6, knob=None):
     model = build_model(meso, mat, use_confinement=(knob != "no_confinement"), elastic_struts=elastic)
     transit = L / c
     hist, t_end = _history(levels, transit)
-    if test in ("mor", "beam_notched"):
+    if knob == "glued_supports" and test not in ("mor", "beam_notched"):
+        raise ValueError(f"knob 'glued_supports' applies to the beams, not to '{test}'")
+    if knob == "glued_supports":
+        bcs = [Fixed(left, (0, 1, 2), name="left"), Fixed(right, (2,), name="right"),
+               Platen.displacement(top, axis, hist, rotation="locked", lateral="free", name="top")]
+    elif test in ("mor", "beam_notched"):
         # rocker supports: rigid platens free to rotate (a glued strip held in u_z would clamp the beam's ends),
         # the left one pinned (lateral DOFs glued), the right one a roller (lateral DOFs free); the load platen's
         # rotation is locked (by symmetry it would not rotate about y; free, the beam could roll about x)
