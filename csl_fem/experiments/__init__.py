@@ -9,7 +9,8 @@ thin wrappers): :mod:`.four_point_shear` (Section 6, Ballatore's four-point shea
 (Section 7) and its figures :mod:`.nm_figures`, the partially latticed specimens :mod:`.partial_prism` and
 :mod:`.partial_notched_beam`. They are imported on demand (``from csl_fem.experiments import four_point_shear``).
 """
-from .material_tests import (FULL, RUNNERS, SMOKE, TESTS, run_compression, run_elastic, run_fracture,  # noqa: F401
-                             run_tension)
+from .material_tests import (FULL, RUNNERS, SMALL, SMOKE, SPECIMEN_SETS, TESTS, run_compression,  # noqa: F401
+                             run_elastic, run_fracture, run_tension)
 
-__all__ = ["FULL", "SMOKE", "TESTS", "RUNNERS", "run_elastic", "run_tension", "run_fracture", "run_compression"]
+__all__ = ["FULL", "SMALL", "SMOKE", "SPECIMEN_SETS", "TESTS", "RUNNERS", "run_elastic", "run_tension",
+           "run_fracture", "run_compression"]

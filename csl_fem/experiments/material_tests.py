@@ -20,7 +20,7 @@ histories and numbers with the same arguments); ``problems/calibration.py`` is a
 
 Every runner has the signature ``run_X(seed, cfg, material, mass_scale=1.0, rate=None, ..., mix=None,
 soften_to=None)`` and returns ``(summary dict, curve dict)``. ``cfg`` is one entry of ``FULL`` (the standard
-specimens of docs/validation.md) or ``SMOKE`` (tiny specimens, seconds). ``mix`` is a
+specimens of docs/validation.md), ``SMALL`` (half size) or ``SMOKE`` (tiny specimens, seconds). ``mix`` is a
 :class:`csl_fem.geometry.sieve.MixDesign` (default: the Section 6 mix). ``soften_to`` (a fraction in (0, 1)):
 run until softening is established — the run stops once the load has dropped below ``soften_to`` × its peak
 (after at least a quarter of the first loading phase), and if the programmed final displacement ``d_max`` is
