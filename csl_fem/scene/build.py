@@ -353,38 +353,26 @@ def _build_pad(built: Built, fd: FixtureDofs, spacing):
     kw = dict(axis=fd.axis, plane=c, outward=-fd.inward, along=along, perp=perp, at=fx.at, width=fx.width,
               height=fx.height, span=span, lc=min(fx.width / 4.0, spacing / 2.0), name=f"pad_{fx.name}")
     comps = (0, 1, 2) if fx.hold == "pin" else tuple(sorted({fd.axis, along}))
-    spec = ElasticRegionSpec(name=f"pad_{fx.name}", mesh=_PadBuilder(kw), E=fx.E, nu=fx.nu, density=7.85e-9,
+    spec = ElasticRegionSpec(name=f"pad_{fx.name}", mesh=_Builder(kw, "build_pad"), E=fx.E, nu=fx.nu, density=7.85e-9,
                              interface_groups=("base",), kinematic_groups=("apex",), kinematic_components=comps)
     fd.fe_group, fd.fe_region = "apex", f"pad_{fx.name}"
     built.fe_regions.append((f"pad_{fx.name}", spec, {"base": fx.face}, "contained"))
 
 
-class _PadBuilder:
-    """A picklable gmsh builder of a pad fixture (ElasticRegionSpec.mesh)."""
-
-    def __init__(self, kw):
-        self.kw = kw
-
-    def __call__(self):
-        from .fe_part import build_pad
-        return build_pad(**self.kw)
-
-    def __repr__(self):
-        return f"rocker pad {self.kw['name']}"
-
-
 class _Builder:
-    """A picklable gmsh builder of the FE part (ElasticRegionSpec.mesh)."""
+    """A picklable gmsh builder (ElasticRegionSpec.mesh): ``csl_fem.scene.fe_part.<fn>(**kw)`` — the FE part
+    (body − zone, ``build_fe_part``) or a pad fixture (``build_pad``)."""
 
-    def __init__(self, kw):
+    def __init__(self, kw, fn="build_fe_part"):
         self.kw = kw
+        self.fn = fn
 
     def __call__(self):
-        from .fe_part import build_fe_part
-        return build_fe_part(**self.kw)
+        from . import fe_part
+        return getattr(fe_part, self.fn)(**self.kw)
 
     def __repr__(self):
-        return "scene FE part (body − zone)"
+        return f"scene {self.fn}({self.kw.get('name', '')})"
 
 
 def _probe_groups(kw):
