@@ -1,8 +1,9 @@
 """Shared helpers of the problem scripts (problems/*.py). Units: N, mm, s, tonne (stress MPa).
 
-Only thin glue around the library (csl_fem): specimen + model construction, platen boundary conditions,
-peak / area-under-curve post-processing, affine (Voigt) elastic estimate, statistics over seeds, CSV/PNG/JSON
-writers. Nothing here changes the model.
+Only thin glue around the library (csl_fem): CSV/JSON writers, the command line and environment records; the
+specimen + model construction, platen boundary conditions, peak / area-under-curve post-processing, affine
+(Voigt) elastic estimate and statistics over seeds are csl_fem.experiments.material_tests' (re-exported here).
+Nothing here changes the model.
 """
 from __future__ import annotations
 
@@ -23,10 +24,7 @@ from csl_fem.experiments.material_tests import (PEAK_DROP, affine_elastic, affin
                                                 stats, wave_speed, work_until_drop)
 
 # ------------------------------------------------------------------------------------------------
-# post-processing
-# ------------------------------------------------------------------------------------------------
-# ------------------------------------------------------------------------------------------------
-# statistics, files
+# files
 # ------------------------------------------------------------------------------------------------
 def write_history_csv(path, hist, keys=None):
     """The history columns ``keys`` as a CSV, written atomically (csl_fem.io.atomic)."""
