@@ -4,7 +4,6 @@ Tiny specimens (40 mm cubes, a 40 × 40 × 60 prism, a Ø40 × 60 notched cylind
 paper's Table 1 values; the assertions check physics that a broken solver, boundary condition or
 post-processing would violate. Units: N, mm, s, tonne (MPa, GPa, N/m as in the JSON keys).
 """
-import importlib.util
 import json
 import math
 import os
@@ -15,14 +14,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _load():
-    spec = importlib.util.spec_from_file_location("calibration", os.path.join(ROOT, "problems", "calibration.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-cal = _load()
+from csl_fem.experiments import calibration as cal  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,5 @@
-"""Shared helpers of the problem scripts (problems/*.py). Units: N, mm, s, tonne (stress MPa).
+"""Shared helpers of the installed experiment command lines (was problems/_setup.py). Units: N, mm, s, tonne
+(stress MPa).
 
 Only thin glue around the library (csl_fem): CSV/JSON writers, the command line and environment records; the
 specimen + model construction, platen boundary conditions, peak / area-under-curve post-processing, affine
