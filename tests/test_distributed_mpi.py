@@ -189,9 +189,174 @@ def test_instability_on_any_rank_stops_all_with_its_message(prism):
 def test_unsupported_arguments_are_refused(prism):
     meso, model = prism
     with pytest.raises(ValueError, match="monitors"):
-        DistributedExplicitSolver(model, [], t_end=1e-6, monitors={"x": lambda U: 0.0})
+        DistributedExplicitSolver(model, [], t_end=1e-6, monitors={"x": 0.0})
     with pytest.raises(ValueError, match="energies"):
         DistributedExplicitSolver(model, [], t_end=1e-6, energies="approx")
+
+
+# ---------------------------------------------------------------------------------------------
+# condensed FE regions (providers) and monitors in the distributed loop
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def fe_band():
+    """A lattice band 40 × 30 × 20 mm (y ∈ [20, 50], seed 2) between two elastic FE blocks 40 × 20 × 20 mm,
+    condensed once (collective; the operator is the same on every rank): 'up' on the band's y1 face (fine mesh:
+    forward tie, its top face y = 70 the kinematic set, y only) and 'lo' on its y0 face (coarse mesh: reverse tie,
+    the lattice face nodes follow the FE triangles; its bottom y = 0 held in x, y, z)."""
+    from csl_fem.fe.condensation import condense
+    from csl_fem.fe.gmsh_builders import build_elastic_block
+    from csl_fem.fe.region import ElasticRegionSpec, FERegion
+    from csl_fem.geometry.shapes import SubRegion
+    meso = generate(SubRegion(Box((40.0, 30.0, 20.0)), interfaces=("y0", "y1"), offset=(0.0, 20.0, 0.0)),
+                    options=GenerationOptions(seed=2))
+
+    def spec(name, origin, interface, loaded, lc, comps):
+        return ElasticRegionSpec(name, build_elastic_block, E=35000.0, nu=0.19, density=2.4e-9,
+                                 interface_groups=("interface",), kinematic_groups=("loaded",),
+                                 kinematic_components={"loaded": comps},
+                                 builder_kwargs=dict(size=(40.0, 20.0, 20.0), origin=origin, interface=interface,
+                                                     loaded=loaded, lc=lc[0], lc_interface=lc[1], model_name=name))
+    op_up = condense(FERegion(spec("up", (0.0, 50.0, 0.0), "ymin", "ymax", (7.0, 5.0), (1,))))
+    op_lo = condense(FERegion(spec("lo", (0.0, 0.0, 0.0), "ymax", "ymin", (20.0, 20.0), (0, 1, 2))))
+    return meso, build_model(meso), op_up, op_lo
+
+
+def _fe_scene(fe_band, variant):
+    """'actuator': the up block's top face pulled along y (h(t), scalar set-1 history), nothing on the lattice;
+    'followers': the up block's top face y DOFs follow a rigid lattice platen (the band's nodes x < 6 mm, y > 35 mm)
+    pulled along y, with a pin. Both: the lo block on the reverse tie. Returns (bcs, providers) — fresh objects."""
+    from csl_fem.fe.coupling import Follower, couple
+    meso, model, op_up, op_lo = fe_band
+    hist = PiecewiseLinear((0.0, 1e-4), (0.0, 8e-3))
+    lo = couple(model, op_lo, "interface_y0", name="lo", tie="lattice_slaves")
+    if variant == "actuator":
+        return [], [couple(model, op_up, "interface_y1", kinematic_history=hist, axis=1, name="up"), lo]
+    x = meso.x
+    plat = np.flatnonzero((x[:, 0] < 6.0) & (x[:, 1] > 35.0))
+    plat = plat[~np.isin(plat, lo.slave_nodes)]
+    fol = [Follower(op_up.set1_select(component=1), plat, 1, name="T")]
+    up = couple(model, op_up, "interface_y1", followers=fol, name="up")
+    return [Platen.displacement(plat, 1, hist, lateral="free", name="plat")], [up, lo]
+
+
+def _x_slabs(model):
+    """Slabs along x: both FE interfaces (the band's y faces) and the platen lie on every rank."""
+    return np.minimum(np.argsort(np.argsort(model.x[:, 0], kind="stable")) * COMM.size // model.n_nodes,
+                      COMM.size - 1)
+
+
+def _eq(a, b):
+    return np.array_equal(a, b, equal_nan=True)
+
+
+@pytest.mark.parametrize("variant,partition", [("actuator", "ptscotch"), ("followers", "slabs")])
+def test_fe_regions_history_equals_serial_bit_for_bit(fe_band, variant, partition):
+    """Lattice band + a forward-tie FE block (scalar set-1 history, or set-1 DOFs following a rigid lattice platen)
+    + a reverse-tie FE block (its interface DOFs are DOFs of the loop), with damping and a monitor (the band's
+    mean y elongation): with energies="exact" every history column — the FE columns (reactions, P_3, u_3, energy,
+    work, the reverse tie's kinetic energy and correction) and the monitor included — and U, S are the serial
+    ExplicitSolver's bit for bit; the critical step with the FE rows too; the energy balance closes."""
+    meso, model = fe_band[:2]
+    top, bot = meso.nodes_on("interface_y1"), meso.nodes_on("interface_y0")
+    mon = {"elong": lambda U: float(U[top, 1].mean() - U[bot, 1].mean())}
+    kw = dict(t_end=1.2e-4, damping=1e4, output_every=20, monitors=mon)
+    bcs, pvs = _fe_scene(fe_band, variant)
+    ser = ExplicitSolver(model, bcs, providers=pvs, **kw).run()
+    bcs, pvs = _fe_scene(fe_band, variant)
+    part = _x_slabs(model) if partition == "slabs" else partition
+    d = DistributedExplicitSolver(model, bcs, providers=pvs, energies="exact", partition=part, **kw)
+    r = d.run()
+    Ug, Sg = d.gather(r.U), d.gather_state()
+    hs, hd = ser.history, r.history
+    ok = d.dt_crit_distributed == ser.dt_critical and r.dt == ser.dt and r.n_steps == ser.n_steps
+    ok &= list(hs) == list(hd) and all(_eq(hs[k], hd[k]) for k in hs)
+    if COMM.rank == 0:
+        ok &= np.array_equal(Ug, ser.U) and np.array_equal(Sg, ser.S)
+    assert _all(ok)
+    assert "up_energy" in hs and "lo_kinetic" in hs and "elong" in hs
+    assert np.abs(hs["energy_error"]).max() < 1e-10
+    assert hs["W_diss_N"][-1] + hs["W_diss_T"][-1] > 0.05 * hs["W_int"][-1]     # the band cracks
+    assert hs["elong"][-1] > 0 and hs["lo_reaction_y"][-1] < 0
+    if variant == "followers":
+        assert hs["plat_force"][-1] != 0 and hs["up_work"][-1] == 0.0
+    if COMM.size > 1 and partition == "slabs":
+        owners = np.unique(d.partition.part[d.bridge.nodes])
+        assert len(owners) == COMM.size, "the FE-coupled nodes should lie on every rank"
+
+
+def test_fe_regions_reduce_mode_to_round_off(fe_band):
+    """energies="reduce" with FE regions: kinematic and FE columns bit for bit (the providers are replicated), the
+    summed energies within 1e-12 of each column's maximum."""
+    meso, model = fe_band[:2]
+    kw = dict(t_end=1.2e-4, damping=1e4, output_every=20)
+    bcs, pvs = _fe_scene(fe_band, "followers")
+    ser = ExplicitSolver(model, bcs, providers=pvs, **kw).run()
+    bcs, pvs = _fe_scene(fe_band, "followers")
+    r = DistributedExplicitSolver(model, bcs, providers=pvs, energies="reduce", partition="morton", **kw).run()
+    hs, hd = ser.history, r.history
+    exact = ["step", "time"] + [k for k in hs if k.startswith(("up_", "lo_", "plat_"))]
+    ok = list(hs) == list(hd) and all(_eq(hs[k], hd[k]) for k in exact)
+    for k in hs:
+        if k not in exact and k != "energy_error":
+            ok &= bool(np.all(np.abs(hd[k] - hs[k]) <= 1e-12 * max(np.abs(hs[k]).max(), 1e-300)))
+    ok &= bool(np.all(np.abs(hd["energy_error"] - hs["energy_error"]) < 1e-12))
+    assert _all(ok)
+
+
+def test_strut_fields_pieces_equal_the_serial_field(prism, tmp_path_factory):
+    """field_every: each rank writes its owned struts as a VTU piece, rank 0 the .pvtu and struts.pvd. Read back
+    with meshio, the union of the pieces holds every strut exactly once, with the serial struts_#####.vtu's cell
+    values bit for bit (compared by global strut id), and every piece's points carry the serial displacement and
+    rotation of their nodes; the .pvd lists the serial times."""
+    import meshio
+    import re
+    meso, model = prism
+    d = COMM.bcast(str(tmp_path_factory.mktemp("fields")) if COMM.rank == 0 else None, root=0)
+    kw = dict(t_end=1.5e-4, damping=0.0, output_every=25, field_every=50)
+    ExplicitSolver(model, _scene(meso, "free"), out_dir=os.path.join(d, "ser"), **kw).run() if COMM.rank == 0 \
+        else None
+    dd = DistributedExplicitSolver(model, _scene(meso, "free"), out_dir=os.path.join(d, "dist"), partition="morton",
+                                   energies="reduce", **kw)
+    dd.run()
+    COMM.Barrier()
+    ok = True
+    if COMM.rank == 0:
+        pvd_s = open(os.path.join(d, "ser", "struts.pvd")).read()
+        pvd_d = open(os.path.join(d, "dist", "struts.pvd")).read()
+        ts = re.findall(r'timestep="([^"]+)"', pvd_s)
+        ok &= ts == re.findall(r'timestep="([^"]+)"', pvd_d) and len(ts) >= 3
+        for k in range(len(ts)):
+            ser = meshio.read(os.path.join(d, "ser", "fields", f"struts_{k:05d}.vtu"))
+            pvtu = open(os.path.join(d, "dist", "fields", f"struts_{k:05d}.pvtu")).read()
+            pieces = re.findall(r'Piece Source="([^"]+)"', pvtu)
+            ok &= len(pieces) == COMM.size and 'Name="strut_id"' in pvtu and 'Name="damage"' in pvtu
+            ids, vals, sd = [], {n: [] for n in ser.cell_data}, []
+            for pc in pieces:
+                m = meshio.read(os.path.join(d, "dist", "fields", pc))
+                sid = m.cell_data["strut_id"][0]
+                ids.append(sid)
+                for n in vals:
+                    vals[n].append(m.cell_data[n][0])
+                nid = m.point_data["node_id"]
+                ok &= np.array_equal(m.points, ser.points[nid])
+                for n in ("displacement", "rotation"):
+                    ok &= np.array_equal(m.point_data[n], ser.point_data[n][nid])
+                ok &= np.array_equal(nid[m.cells[0].data], model.struts[sid])     # the lines join the right nodes
+            ids = np.concatenate(ids)
+            ok &= np.array_equal(np.sort(ids), np.arange(model.n_struts))         # every strut, exactly once
+            for n in vals:
+                ok &= np.array_equal(np.concatenate(vals[n]), ser.cell_data[n][0][ids])
+        ok &= float(ser.cell_data["dissipated"][0].sum()) > 0                     # the compare covers damage
+    assert _all(ok)
+
+
+def test_fe_region_refusals(fe_band):
+    """A provider whose own DOFs carry a boundary condition is refused as by ExplicitSolver."""
+    meso, model = fe_band[:2]
+    bcs, pvs = _fe_scene(fe_band, "actuator")
+    sl = pvs[1].slave_nodes[:2]
+    with pytest.raises(ValueError, match="also carries a boundary condition"):
+        DistributedExplicitSolver(model, [Fixed(sl, (0,), name="pin")], t_end=1e-6, providers=pvs)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -310,6 +475,28 @@ def test_checkpoint_resume_on_same_P_is_bit_identical(prism, tmp_path_factory, e
         with pytest.raises(ValueError, match=f"written by {COMM.size} rank"):
             solo.run(resume_from=ck)
     COMM.Barrier()
+
+
+def test_checkpoint_resume_with_fe_regions_is_bit_identical(fe_band, tmp_path_factory):
+    """Both FE regions (forward tie with a platen follower, reverse tie) and damping: interrupted after 37 steps,
+    resumed by a new solver with fresh providers — their state (the reverse tie's FE DOFs and velocities, the
+    set-1 work) comes from the checkpoint — history, U and S equal the uninterrupted run bit for bit."""
+    meso, model = fe_band[:2]
+    d = COMM.bcast(str(tmp_path_factory.mktemp("ckfe")) if COMM.rank == 0 else None, root=0)
+    ck = os.path.join(d, "ck.h5")
+    kw = dict(t_end=1.2e-4, damping=1e4, output_every=20, energies="exact", partition="morton")
+    bcs, pvs = _fe_scene(fe_band, "followers")
+    rf = DistributedExplicitSolver(model, bcs, providers=pvs, **kw).run()
+    bcs, pvs = _fe_scene(fe_band, "followers")
+    r1 = DistributedExplicitSolver(model, bcs, providers=pvs, checkpoint_path=ck, **kw).run(max_steps=37)
+    bcs, pvs = _fe_scene(fe_band, "followers")
+    second = DistributedExplicitSolver(model, bcs, providers=pvs, checkpoint_path=ck, **kw)
+    r2 = second.run(resume_from=ck)
+    ok = (not r1.completed) and r2.completed and list(r2.history) == list(rf.history)
+    ok &= all(_eq(rf.history[k], r2.history[k]) for k in rf.history)
+    ok &= np.array_equal(r2.U, rf.U) and np.array_equal(r2.S, rf.S)      # morton: the same parts
+    assert _all(ok)
+    assert rf.history["lo_kinetic"][-1] != 0
 
 
 def test_tension_command_from_h5_file(prism, prism_h5):

@@ -52,6 +52,8 @@ def _record(solver) -> dict:
             "n_struts": int(solver.source.n_struts), "dt_s": float(solver.dt), "n_steps": int(solver.n_steps),
             "damping_per_s": float(solver.C), "t_end_s": float(solver.t_end), "output_every": int(solver.output_every),
             "energies": solver.energies, "platens": [ps.platen.name for ps in solver.platens],
+            "providers": [[type(pv).__name__, getattr(pv, "name", None)] for pv in solver.providers],
+            "monitors": sorted(solver.monitors), "field_every": solver.field_every,
             "partition_sha256": _sha(solver.partition.part)}
 
 
@@ -96,7 +98,17 @@ def save(path, solver, step, loop, hist) -> None:
                         g.create_dataset(k, data=np.asarray(v))
                     else:
                         g.attrs[k] = v
+            for i, pv in enumerate(solver.providers):      # replicated provider state (FE DOFs, work), every rank
+                g = f.create_group(f"provider{i}")
+                for k, v in pv.get_state().items():
+                    if v is None:
+                        g.attrs[k + "__none"] = 1
+                    elif np.ndim(v):
+                        g.create_dataset(k, data=np.asarray(v))
+                    else:
+                        g.attrs[k] = v
             if comm.rank == 0:
+                f.attrs["fields"] = json.dumps(list(loop.get("fields") or []))
                 f.create_dataset("partition", data=solver.partition.part)
                 if solver.exact:
                     f.create_dataset("g_V", data=solver._g_V)
@@ -205,6 +217,8 @@ def load(path, solver) -> dict:
                "W": {"W_ext": float(f.attrs["W_ext"]), "W_damp": float(f.attrs["W_damp"]),
                      "fric": [float(x) for x in f["W_fric"][()]]},
                "e_scale": float(f.attrs["e_scale"]), "E0": float(f.attrs["E0"]), "pending": None, "history": []}
+        fl = json.loads(f.attrs["fields"]) if comm.rank == 0 and "fields" in f.attrs else []
+        out["fields"] = comm.bcast(fl, root=0)
         if int(f.attrs["pending"]):
             out["pending"] = (f["pending_con"][()], f["pending_load"][()],
                               [f[f"pending_fric{i}"][()] for i in range(len(solver.platens))])
@@ -213,6 +227,15 @@ def load(path, solver) -> dict:
             st = {k: g.attrs[k] for k in g.attrs}
             st.update({k: g[k][()] for k in g})
             ps.state.restore_state(st)
+        for i, pv in enumerate(solver.providers):
+            g = f[f"provider{i}"]
+            st = {k: g[k][()] for k in g}
+            for k, v in g.attrs.items():
+                if k.endswith("__none"):
+                    st[k[:-6]] = None
+                else:
+                    st[k] = v.item() if hasattr(v, "item") else v
+            pv.set_state(st)
         if comm.rank == 0:
             if solver.exact:
                 solver._g_V = f["g_V"][()]

@@ -1,4 +1,5 @@
-"""Distributed explicit central-difference run of a lattice-only scene (paper Section 5, eqs. 14–17) over MPI ranks.
+"""Distributed explicit central-difference run of a lattice scene, with or without condensed FE regions (paper Section
+5, eqs. 14–27), over MPI ranks.
 
 Units: N, mm, s, tonne (energies N·mm).
 
@@ -37,8 +38,15 @@ is broadcast, so every rank raises the same :class:`~csl_fem.solver.explicit.Ins
 (progress bar) and writes history.csv/.npz.
 
 Checkpoints: one HDF5 file per rank (``checkpoint_every``/``checkpoint_path``, ``run(resume_from=…)``; same P,
-bit-identical; csl_fem.distributed.checkpoint). Not supported here (clear errors): force providers (FE regions),
-monitors, strut-field output.
+bit-identical; csl_fem.distributed.checkpoint; the providers' states are in every rank's file).
+
+Force providers (condensed FE regions, eqs. 18–27; ``providers.py``): replicated — every rank evaluates each
+provider with the serial code on the gathered rows of the lattice nodes it couples (one ``Allgatherv`` of U per
+step; one of V, V^{n+1/2}, F, F_ext after the free update for a provider with DOFs of its own, the reverse tie)
+and adds its forces to / takes its velocities for its owned DOFs: the serial values bit for bit, so with
+``energies="exact"`` the whole history, FE columns included, is the serial one. Monitors (callables of the global
+U) are evaluated on rank 0 on U gathered at the output steps. Strut fields (``field_every``, ``fields.py``): one
+VTU piece per rank (its owned struts) and a ``.pvtu`` per output, ``struts.pvd`` (rank 0).
 """
 from __future__ import annotations
 
@@ -55,6 +63,7 @@ from ..solver.explicit import InstabilityError, Result, plan_steps, platen_solve
 from .forces import DistributedForceEvaluator, gather_owned, make_partition
 from .local import CHUNK, local_part, local_part_h5, local_stiffness_rows
 from .partition import METHODS, Partition, partition_nodes, partition_stats
+from .providers import ProviderBridge
 
 __all__ = ["DistributedExplicitSolver", "ENERGY_MODES", "peak_rss_mb"]
 
@@ -120,8 +129,11 @@ class _ModelSource:
     def exact_globals(self):
         return self.model.mass, self.model.inertia, self.model.volume
 
-    def power_dt_crit(self):
-        return self.model.critical_time_step(None, method="power")
+    def power_dt_crit(self, extra_rows=None):
+        return self.model.critical_time_step(extra_rows, method="power")
+
+    def length_of(self, ids):
+        return self.model.length[ids]
 
     def close(self):
         pass
@@ -194,7 +206,10 @@ class _H5Source:
         return (self.rho * h.read("cell_volume"), self.rho * h.read("cell_inertia"),
                 h.read("area") * h.read("length"))
 
-    def power_dt_crit(self):
+    def length_of(self, ids):
+        return self.h5.rows("length", ids)
+
+    def power_dt_crit(self, extra_rows=None):
         raise ValueError("dt_estimate = 'power' needs the whole lattice (a power iteration on M⁻¹K): with a "
                          "meso-structure file use dt_estimate='bound'")
 
@@ -225,7 +240,7 @@ def _perm(gathered_ids, order):
 
 
 class DistributedExplicitSolver:
-    """:class:`~csl_fem.solver.explicit.ExplicitSolver` for a lattice-only scene split over the ranks of ``comm``.
+    """:class:`~csl_fem.solver.explicit.ExplicitSolver` for a lattice scene split over the ranks of ``comm``.
 
     Parameters as ExplicitSolver's (N, mm, s, tonne): model, bcs (Fixed, Prescribed, Load, Platen — node sets may
     span ranks), t_end, dt, dt_factor, damping, output_every, initial_velocity (global (n, 6)), dt_estimate,
@@ -246,6 +261,12 @@ class DistributedExplicitSolver:
     exchange : "neighbor" or "p2p" (``exchange.py``).
     energies : "exact" (the serial history bit for bit; rank 0 gathers O(n) data) or "reduce" (one Allreduce per
         output step; energies and reactions to round-off) — module docstring.
+    providers : ForceProvider objects (condensed FE regions, :mod:`csl_fem.fe.providers`), built identically on
+        every rank; they need a LatticeModel (not a file). Run replicated (``providers.py``): the serial values.
+    monitors : dict name → callable(U global (n, 6)) → float, evaluated on rank 0 at every history record (U
+        gathered there: O(n) per output step).
+    field_every : steps between strut-field outputs (needs out_dir, on a file system every rank sees): one VTU
+        piece per rank + ``fields/struts_#####.pvtu`` + ``struts.pvd`` (``fields.py``).
 
     The boundary conditions are validated, Δt is chosen and the platens are set up by the serial solver's own
     functions (``setup_bcs``, ``plan_steps``, ``platen_solve`` of csl_fem.solver.explicit), from the rows of the
@@ -257,10 +278,16 @@ class DistributedExplicitSolver:
                  checkpoint_every=None, checkpoint_path=None, blowup_tol=0.5, allow_supercritical=False,
                  progress=False, comm=None, partition="ptscotch", exchange="neighbor", energies="exact",
                  material=None, mass_scale=1.0, use_confinement=True):
-        for name, val in (("providers", list(providers)), ("monitors", monitors), ("field_every", field_every)):
-            if val:
-                raise ValueError(f"{name} = {val!r}: not supported by DistributedExplicitSolver (lattice-only scenes, "
-                                 "history output only); use ExplicitSolver")
+        if field_every is not None and (int(field_every) < 1 or not out_dir):
+            raise ValueError(f"field_every = {field_every!r} is invalid: strut fields need out_dir and an interval "
+                             "≥ 1 step")
+        self.field_every = int(field_every) if field_every else None
+        self.field_dir = out_dir                  # every rank writes its piece there (a shared file system)
+        self.providers = list(providers)
+        self.monitors = dict(monitors or {})
+        for nm, fn in self.monitors.items():
+            if not callable(fn):
+                raise ValueError(f"monitors[{nm!r}] = {fn!r} is invalid: a monitor is a callable U (n, 6) → float")
         if checkpoint_every is not None and (int(checkpoint_every) < 1 or not checkpoint_path):
             raise ValueError(f"checkpoint_every = {checkpoint_every!r} needs checkpoint_path and must be ≥ 1 step")
         self.checkpoint_every = int(checkpoint_every) if checkpoint_every else None
@@ -286,6 +313,17 @@ class DistributedExplicitSolver:
                                  "LatticeModel has them built in (build_model)")
             src = _ModelSource(model)
         self.source = src
+        if self.providers and not isinstance(src, _ModelSource):
+            raise ValueError(f"providers = {self.providers!r}: force providers (FE regions) need the LatticeModel "
+                             "held by every rank (they attach to it); with a meso-structure file run lattice-only "
+                             "scenes")
+        prov_rows = None
+        for pv in self.providers:                 # as ExplicitSolver: attach, then the |K| row sums
+            if hasattr(pv, "attach"):
+                pv.attach(src.model)
+        for pv in self.providers:
+            r = pv.stiffness_rows()
+            prov_rows = r if prov_rows is None else prov_rows + r
         n = src.n_nodes
         # ---- partition and this rank's part (the only lattice arrays held during the run)
         self.partition = src.partition(comm, partition)
@@ -293,8 +331,11 @@ class DistributedExplicitSolver:
         self.dfe = DistributedForceEvaluator.from_local(L, self.partition, comm, exchange=exchange)
         # ---- global critical step from the owned nodes (Gershgorin, as LatticeModel.omega_max_bound; equal to the
         # serial bound bit for bit — tested); with dt_estimate="power" the serial (replicated) power iteration.
-        self.dt_crit_distributed = self._critical_step(src.stiffness_rows(L))
-        self.dt_crit = self.dt_crit_distributed if dt_estimate == "bound" else src.power_dt_crit()
+        k_rows = src.stiffness_rows(L)
+        if prov_rows is not None:                 # serial: k_rows + extra_rows, element by element (same bits)
+            k_rows = k_rows + prov_rows[L.nodes]
+        self.dt_crit_distributed = self._critical_step(k_rows)
+        self.dt_crit = self.dt_crit_distributed if dt_estimate == "bound" else src.power_dt_crit(prov_rows)
         self.dt, self.n_steps = plan_steps(self.dt_crit, t_end, dt, dt_factor, damping, output_every,
                                            allow_supercritical)
         self.t_end, self.C = float(t_end), float(damping)
@@ -348,6 +389,7 @@ class DistributedExplicitSolver:
         self.reaction_cols = [(b.name, b.nodes, d) for b in bc.fixed + bc.prescribed for d in b.dofs]
         self._reaction_local = [(L.local_of(nodes), d) for _, nodes, d in self.reaction_cols]
         self._own_struts = np.flatnonzero(L.strut_owned)
+        self.bridge = (ProviderBridge(comm, L, self.providers, n, bc.constrained) if self.providers else None)
         del bc
         # ---- rank 0's global data for the exact sums
         if self.exact:
@@ -510,9 +552,11 @@ class DistributedExplicitSolver:
                 tot[j] += float(vol @ f[name])
         return tot
 
-    def _record(self, step, t, Vn, R, W, e_scale, E0):
-        """The history row (rank 0; None elsewhere), the stop message (all ranks; None to continue) and e_scale."""
+    def _record(self, step, t, Vn, R, W, e_scale, E0, E_extra=0.0, W_prov=0.0):
+        """The history row (rank 0; None elsewhere), the stop message (all ranks; None to continue) and e_scale.
+        ``E_extra``, ``W_prov``: the providers' energy and own external work (replicated, N·mm)."""
         comm = self.comm
+        Ug = self.gather(self.U) if self.monitors else None      # the monitors read the global U^n (rank 0)
         L = self.local
         mass, J = L.mass, L.inertia
         Vb = self.V if step == 0 else Vn
@@ -557,8 +601,6 @@ class DistributedExplicitSolver:
                     lat.append([float(rest.pop(0)), float(rest.pop(0))] if ps.fric else [])
         msg = row = None
         if self.root:
-            E_extra = 0.0
-            W_prov = 0.0
             W_int = W_N + W_T + E_extra
             e_scale = max(e_scale, abs(E0 + W_ext), W_int + Ek)
             W_in = W_ext + W_prov
@@ -579,6 +621,10 @@ class DistributedExplicitSolver:
                     for d, v in zip([d for d in range(3) if d != ps.platen.axis], lat[i]):
                         row[f"{nm}_lateral_force_{d}"] = v
                     row[f"{nm}_friction_work"] = fric_w[i]
+            for pv in self.providers:
+                row.update(pv.record())
+            for nm, fn in self.monitors.items():
+                row[nm] = float(fn(Ug))
             for (name, _, d), v in zip(self.reaction_cols, reac):
                 row[f"{name}_reaction_{d}"] = v
             bad = [r for r, b in enumerate(bad_ranks) if b]
@@ -623,8 +669,14 @@ class DistributedExplicitSolver:
         Uo = U[:no]
         z = lambda: np.zeros((no, 6))  # noqa: E731
         Fext, R, Vn, dU, dU_prev = z(), z(), z(), z(), z()
+        Ftot = z() if self.bridge is not None else None
+        E_extra = W_prov = 0.0
         Vold = self.V.copy() if self.C > 0 else np.zeros((0, 6))
         hist = HistoryWriter(os.path.join(self.out_dir, "history.csv") if self.out_dir else None) if self.root else None
+        fields = None
+        if self.field_every:
+            from .fields import DistributedFieldWriter
+            fields = DistributedFieldWriter(self.field_dir, comm, L, self.source.length_of)
         # accumulators: exact mode → rank 0's serial sums; reduce mode → this rank's partial sums
         W = {"W_ext": 0.0, "W_damp": 0.0, "fric": [0.0] * len(self.platens)}
         if self.exact:
@@ -644,6 +696,8 @@ class DistributedExplicitSolver:
                 np.copyto(Vold, ck["Vold"])
             if self.root:
                 hist.restore(ck["history"])
+            if fields is not None:
+                fields.entries = [tuple(e) for e in ck["fields"]]
         completed = True
         bar = None
         if self.progress and self.root:
@@ -662,6 +716,8 @@ class DistributedExplicitSolver:
                 F = self.dfe.fe(U, S)
                 fe_time += time.perf_counter() - t1
                 fe_cpu += time.process_time() - c1
+                if self.bridge is not None:           # F + Σ provider forces on the owned rows (serial order)
+                    F = self.bridge.forces(Uo, t, F, Ftot)
                 if self.loads:
                     self._external(t, Fext)
                 if step == 0:
@@ -669,6 +725,9 @@ class DistributedExplicitSolver:
                 else:
                     a, b = (1 - nu) / (1 + nu), dt / (1 + nu)
                 integ.free_update(self.V, Vn, F, Fext, mass, Jinv, a, b)
+                if self.bridge is not None:
+                    self.bridge.constrain(step, t, dt, self.C, self.V, Vn, F, Fext, a, b)
+                    E_extra, W_prov = self.bridge.energies()
                 Vflat = Vn.ravel()
                 Vflat[self.fixed_lidx] = 0.0
                 for bc, idx in self.prescribed:
@@ -728,9 +787,11 @@ class DistributedExplicitSolver:
                         W["W_damp"] += 0.5 * self.C * dt * kk
                 last = step == self.n_steps
                 if step % self.output_every == 0 or last:
-                    row, msg, e_scale = self._record(step, t, Vn, R, W, e_scale, E0)
+                    row, msg, e_scale = self._record(step, t, Vn, R, W, e_scale, E0, E_extra, W_prov)
                     if self.root:
                         hist.append(row)
+                    if fields is not None and (step % self.field_every == 0 or last):
+                        fields.write(t, U, S)
                     if msg is not None:
                         raise InstabilityError(msg)
                 if last:
@@ -758,7 +819,8 @@ class DistributedExplicitSolver:
                 if self.checkpoint_path and ((self.checkpoint_every and (step + 1) % self.checkpoint_every == 0)
                                              or stop):
                     dck.save(self.checkpoint_path, self, step, dict(W=W, e_scale=e_scale, E0=E0, pending=pending,
-                                                                    dU_prev=dU_prev, Vold=Vold), hist)
+                                                                    dU_prev=dU_prev, Vold=Vold,
+                                                                    fields=fields.entries if fields else []), hist)
                 if stop:
                     completed = False
                     break
