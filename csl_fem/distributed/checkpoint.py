@@ -8,7 +8,8 @@ half-step and, on rank 0, the global velocities it keeps for the serial sums —
 and the owner array of the partition. Everything is stored bit for bit, so ``run(resume_from="run/ck.h5")`` on the
 same P continues to the result of an uninterrupted run, bit for bit (tested).
 
-Each file is written to a temporary name, fsync-ed and renamed; the file it replaces is kept as
+Each file is written to a temporary name, fsync-ed and renamed (csl_fem.io.checkpoint.writing_keeping_previous, the
+serial checkpoint's helper); the file it replaces is kept as
 ``ck.rank<r>of<P>.prev.h5``. A kill while the ranks write can leave some ranks one checkpoint ahead: the resume
 takes the newest step that every rank has (current or previous file), or refuses, naming the files.
 
@@ -62,13 +63,12 @@ def save(path, solver, step, loop, hist) -> None:
     ``loop``: W (dict W_ext, W_damp, fric), e_scale, E0, pending (exact mode: the half-step products or None),
     dU_prev, Vold; ``hist``: the HistoryWriter (rank 0)."""
     import h5py
-    from ..io.atomic import fsync_dir, fsync_file, temporary_name
+    from ..io.checkpoint import write_state_group, writing_keeping_previous
     comm = solver.comm
     final = rank_path(path, comm.rank, comm.size)
     os.makedirs(os.path.dirname(final), exist_ok=True)
-    tmp = temporary_name(final)
     L = solver.local
-    try:
+    with writing_keeping_previous(final, rank_path(path, comm.rank, comm.size, prev=True)) as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = FORMAT
             f.attrs["step"] = int(step)
@@ -99,14 +99,7 @@ def save(path, solver, step, loop, hist) -> None:
                     else:
                         g.attrs[k] = v
             for i, pv in enumerate(solver.providers):      # replicated provider state (FE DOFs, work), every rank
-                g = f.create_group(f"provider{i}")
-                for k, v in pv.get_state().items():
-                    if v is None:
-                        g.attrs[k + "__none"] = 1
-                    elif np.ndim(v):
-                        g.create_dataset(k, data=np.asarray(v))
-                    else:
-                        g.attrs[k] = v
+                write_state_group(f.create_group(f"provider{i}"), pv.get_state())
             if comm.rank == 0:
                 f.attrs["fields"] = json.dumps(list(loop.get("fields") or []))
                 f.create_dataset("partition", data=solver.partition.part)
@@ -119,17 +112,6 @@ def save(path, solver, step, loop, hist) -> None:
                 for k, v in hist.arrays().items():
                     h.create_dataset(k, data=v)
             f.attrs["complete"] = 1          # last: a file cut before it is recognised as incomplete
-        fsync_file(tmp)
-        if os.path.exists(final):
-            os.replace(final, rank_path(path, comm.rank, comm.size, prev=True))
-        os.replace(tmp, final)
-        fsync_dir(os.path.dirname(final))
-    except BaseException:
-        try:
-            os.remove(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def _step_of(p):
@@ -191,6 +173,7 @@ def load(path, solver) -> dict:
     (U owned rows, V, S, platen states; on rank 0 in exact mode the global velocities) and return the loop state:
     step, W, e_scale, E0, pending, dU_prev, Vold, history (rank 0: list of rows)."""
     import h5py
+    from ..io.checkpoint import read_state_group
     comm = solver.comm
     file, step = _choose(path, comm)
     L = solver.local
@@ -228,14 +211,7 @@ def load(path, solver) -> dict:
             st.update({k: g[k][()] for k in g})
             ps.state.restore_state(st)
         for i, pv in enumerate(solver.providers):
-            g = f[f"provider{i}"]
-            st = {k: g[k][()] for k in g}
-            for k, v in g.attrs.items():
-                if k.endswith("__none"):
-                    st[k[:-6]] = None
-                else:
-                    st[k] = v.item() if hasattr(v, "item") else v
-            pv.set_state(st)
+            pv.set_state(read_state_group(f[f"provider{i}"]))
         if comm.rank == 0:
             if solver.exact:
                 solver._g_V = f["g_V"][()]

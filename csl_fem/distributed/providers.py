@@ -161,7 +161,7 @@ class ProviderBridge:
         Vn.ravel()[self._ctrl_l] = self.Vn.ravel()[self._ctrl_g]
 
     def energies(self):
-        """(E_extra, W_prov): Σ energy() and Σ external_work() of the providers, summed in the serial order (N·mm)."""
+        """(E_extra, W_prov): Σ energy() and Σ external_work() of the providers in the serial order (N·mm)."""
         E = 0.0
         W = 0.0
         for pv in self.providers:

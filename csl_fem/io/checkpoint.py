@@ -23,6 +23,7 @@ file's ``signature``), ``save(path, solver, step, loop, hist, fields, record)``,
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -34,8 +35,9 @@ import numpy as np
 from ..validate import InputError
 from .atomic import fsync_dir, fsync_file, temporary_name
 
-__all__ = ["CheckpointError", "CheckpointMismatch", "previous_path", "exists", "scene_record", "signature", "save",
-           "load", "describe", "diff", "FORMAT"]
+__all__ = ["CheckpointError", "CheckpointMismatch", "previous_path", "exists", "writing_keeping_previous",
+           "write_state_group", "read_state_group", "scene_record", "signature", "save", "load", "describe", "diff",
+           "FORMAT"]
 
 FORMAT = 2   # 1: the seven-number signature of before issue 13 (refused: no parameter record)
 
@@ -57,6 +59,51 @@ def previous_path(path) -> str:
 def exists(path) -> bool:
     """True if ``path`` or its kept previous checkpoint exists (something to resume from)."""
     return bool(path) and (os.path.exists(path) or os.path.exists(previous_path(path)))
+
+
+def write_state_group(g, state: dict) -> None:
+    """Store a provider's ``get_state()`` dict in the HDF5 group ``g``: arrays as datasets, scalars as attributes,
+    None as an attribute ``<key>__none`` (bit for bit; :func:`read_state_group` reads it back)."""
+    for k, v in state.items():
+        if v is None:
+            g.attrs[k + "__none"] = 1
+        elif np.ndim(v):
+            g.create_dataset(k, data=np.asarray(v))
+        else:
+            g.attrs[k] = v
+
+
+def read_state_group(g) -> dict:
+    """The dict :func:`write_state_group` stored in the HDF5 group ``g`` (for a provider's ``set_state``)."""
+    st = {k: g[k][()] for k in g.keys()}
+    for k, v in g.attrs.items():
+        if k.endswith("__none"):
+            st[k[:-6]] = None
+        else:
+            st[k] = v.item() if hasattr(v, "item") else v
+    return st
+
+
+@contextlib.contextmanager
+def writing_keeping_previous(path, prev):
+    """Write a checkpoint atomically, keeping the one it replaces: yields a temporary name next to ``path`` to
+    write; on success the temporary file is fsync-ed, the existing ``path`` (if any) renamed to ``prev``, the
+    temporary file renamed to ``path`` and the directory fsync-ed; on any exception the temporary file is removed
+    and the exception propagates. Shared by :func:`save` and csl_fem.distributed.checkpoint (one file per rank)."""
+    tmp = temporary_name(path)
+    try:
+        yield tmp
+        fsync_file(tmp)
+        if os.path.exists(path):
+            os.replace(path, prev)
+        os.replace(tmp, path)
+        fsync_dir(os.path.dirname(path))
+    except BaseException:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+        raise
 
 
 # ------------------------------------------------------------------------------------------------
@@ -199,8 +246,7 @@ def save(path, solver, step, loop, hist, fields, record) -> None:
     import h5py
     path = os.path.abspath(os.fspath(path))
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = temporary_name(path)
-    try:
+    with writing_keeping_previous(path, previous_path(path)) as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = FORMAT
             f.attrs["step"] = int(step)
@@ -221,31 +267,13 @@ def save(path, solver, step, loop, hist, fields, record) -> None:
                     else:
                         g.attrs[k] = v
             for i, pv in enumerate(solver.providers):
-                g = f.create_group(f"provider{i}")
-                for k, v in pv.get_state().items():
-                    if v is None:
-                        g.attrs[k + "__none"] = 1
-                    elif np.ndim(v):
-                        g.create_dataset(k, data=np.asarray(v))
-                    else:
-                        g.attrs[k] = v
+                write_state_group(f.create_group(f"provider{i}"), pv.get_state())
             h = f.create_group("history")
             for k, v in hist.arrays().items():
                 h.create_dataset(k, data=v)
             h.attrs["keys"] = json.dumps(list(hist.rows[0].keys()) if hist.rows else [])
             f.attrs["fields"] = json.dumps(fields.entries if fields is not None else [])
             f.attrs["complete"] = 1      # last attribute: a file cut before it is recognised as incomplete
-        fsync_file(tmp)
-        if os.path.exists(path):
-            os.replace(path, previous_path(path))
-        os.replace(tmp, path)
-        fsync_dir(os.path.dirname(path))
-    except BaseException:
-        try:
-            os.remove(tmp)
-        except OSError:
-            pass
-        raise
 
 
 # ------------------------------------------------------------------------------------------------
@@ -288,14 +316,7 @@ def _read(path) -> dict:
             pv = []
             i = 0
             while f"provider{i}" in f:
-                g = f[f"provider{i}"]
-                st = {k: g[k][()] for k in g.keys()}
-                for k, v in g.attrs.items():
-                    if k.endswith("__none"):
-                        st[k[:-6]] = None
-                    else:
-                        st[k] = v.item() if hasattr(v, "item") else v
-                pv.append(st)
+                pv.append(read_state_group(f[f"provider{i}"]))
                 i += 1
             raw["providers"] = pv
             keys = json.loads(f["history"].attrs["keys"])
