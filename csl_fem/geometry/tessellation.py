@@ -8,6 +8,15 @@ Pipeline (all arrays, no per-strut Python loops):
    tetrahedra are oriented positively; near-zero-volume ones (|V| < ``degenerate_tol`` · ℓ̄³) are
    removed and counted; tetrahedra overlapping a void of a non-convex specimen are removed
    (``shape.tets_in_void``) so no strut crosses a notch.
+   **Disconnected parts** (lattice islands of a zone, docs/scenes.md): the Delaunay of all nodes also spans the
+   gap between two parts, and its empty-sphere test there sees the nodes of the other part, so the tetrahedra
+   that fill a part next to a gap are not the Delaunay of the part's own nodes. Removing the gap's (void)
+   tetrahedra can then expose an interior node: a *pit*, boundary triangles through a particle a few mm
+   inside a planar face, which leaves a hole in the face (an interface face that then cannot be tied to the
+   FE mesh). A part with such a triangle — a face of a removed tetrahedron that joins it to another part,
+   not lying on the specimen's surface — is tessellated again from its own nodes alone
+   (:func:`_parts_to_retessellate`); the other parts keep their tetrahedra (bit for bit: a part without a
+   pit already has its own Delaunay tetrahedra). A connected specimen is never re-tessellated.
 2. Struts = Delaunay edges: ℓ, n = (x_j − x_i)/ℓ, ℓ_a = R_i + R_j, ℓ_m = ℓ − ℓ_a (Section 3, eq. 4ff).
 3. Characteristic points (Section 2, Fig. 3): M_ij = x_i + n(R_i + ℓ_m/2) (mid-point of the matrix part);
    g_ijk = centroid of face ijk minus its three circular sectors (sector at i: radius R_i, angle θ_i,
@@ -343,11 +352,89 @@ def _csr(keys, n):
     return ptr, order.astype(np.int64)
 
 
+def _delaunay_filtered(X, idx, shape, degenerate_tol, void_tol, qhull_options):
+    """Delaunay tetrahedra of the nodes X[idx] (mm), positively oriented, in the global node numbering.
+
+    Returns (tets (nt,4), volumes (nt,) [mm³], degenerate mask, void mask, number of Delaunay tetrahedra):
+    degenerate = |V| < degenerate_tol · ℓ̄³ (ℓ̄ the mean edge length), void = not degenerate and overlapping a
+    void of ``shape`` (``shape.tets_in_void`` with tolerance ``void_tol`` [mm]).
+    """
+    tri = Delaunay(X[idx], qhull_options=qhull_options)
+    tets = np.ascontiguousarray(tri.simplices, dtype=np.int64)
+    if len(idx) != len(X) or not np.array_equal(idx, np.arange(len(X))):
+        tets = np.ascontiguousarray(np.asarray(idx, dtype=np.int64)[tets])
+    P = X[tets]
+    vol = np.einsum("ij,ij->i", P[:, 1] - P[:, 0], np.cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 0])) / 6.0
+    neg = vol < 0
+    tets[neg, 2], tets[neg, 3] = tets[neg, 3].copy(), tets[neg, 2].copy()
+    vol = np.abs(vol)
+    P = X[tets]
+    # degenerate tetrahedra
+    elen = np.stack([np.linalg.norm(P[:, j] - P[:, i], axis=1) for i, j in EDGES], axis=1).mean(axis=1)
+    degenerate = vol < degenerate_tol * elen ** 3
+    # tetrahedra in voids (notches, the gaps between lattice islands)
+    void = np.zeros(len(tets), dtype=bool)
+    void[~degenerate] = shape.tets_in_void(P[~degenerate], void_tol)
+    return tets, vol, degenerate, void, len(tri.simplices)
+
+
+def _parts_to_retessellate(X, tets, keep, shape):
+    """(parts whose boundary has a pit, part label of every node) of the kept tetrahedra ``tets[keep]``.
+
+    Parts: connected components of the nodes through the kept tetrahedra (−1: a node in none). A part has a pit
+    when one of its boundary triangles is a face of a removed tetrahedron that joins it to another part and that
+    triangle does not lie on the specimen's surface: its centroid is inside the solid by more than
+    10⁻⁶ × the specimen's diagonal [mm] (a planar face's triangles lie on it to round-off). Returns ((), labels)
+    for a connected specimen.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    n = len(X)
+    tk = tets[keep]
+    part = np.full(n, -1, dtype=np.int64)
+    if len(tk) == 0:
+        return (), part
+    rows = np.repeat(tk[:, 0], 3)
+    cols = tk[:, 1:].ravel()
+    g = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n))
+    _, lab = connected_components(g, directed=False)
+    used = np.zeros(n, dtype=bool)
+    used[tk.ravel()] = True
+    uniq, lab_used = np.unique(lab[used], return_inverse=True)
+    part[used] = lab_used
+    if len(uniq) < 2:
+        return (), part
+    # removed tetrahedra with nodes in two or more parts (they span a gap between parts)
+    tr = tets[~keep]
+    pr = part[tr]
+    bridging = tr[(pr.min(axis=1) != pr.max(axis=1)) | (pr.min(axis=1) < 0)]
+    if len(bridging) == 0:
+        return (), part
+    bf = bridging[:, FACES_OUT].reshape(-1, 3)
+    pf = part[bf]
+    same = (pf[:, 0] >= 0) & (pf[:, 0] == pf[:, 1]) & (pf[:, 0] == pf[:, 2])
+    bf = bf[same]
+    if len(bf) == 0:
+        return (), part
+    # those of the faces that are boundary triangles of the kept tetrahedra
+    def rows(f):   # one opaque key per sorted node triple
+        return np.ascontiguousarray(np.sort(f, axis=1)).view(np.dtype((np.void, 3 * 8))).ravel()
+    bf = bf[np.isin(rows(bf), rows(tk[:, FACES_OUT].reshape(-1, 3)))]
+    if len(bf) == 0:
+        return (), part
+    lo, hi = shape.bounds()
+    tol = 1e-6 * float(np.linalg.norm(np.asarray(hi, float) - np.asarray(lo, float)))
+    inside = shape.signed_distance(X[bf].mean(axis=1)) > tol
+    return tuple(int(k) for k in np.unique(part[bf[inside, 0]])), part
+
+
 def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_options=None):
-    """Delaunay lattice + dual tessellation of nodes X (n,3) with radii R (n,) (0 for surface nodes).
+    """Delaunay lattice + dual tessellation of nodes X (n,3) with radii R (n,) (0 for surface nodes). Units: mm.
 
     Returns a dict of arrays (see :class:`csl_fem.geometry.mesostructure.Mesostructure`) and a dict of
-    counts (degenerate / void tetrahedra removed, fallbacks, unused nodes).
+    counts (degenerate / void tetrahedra removed, fallbacks, unused nodes; ``n_parts_retessellated``: the
+    disconnected parts tessellated again from their own nodes because the Delaunay of all nodes left a pit in
+    their boundary — module docstring; the Delaunay, degenerate and void counts then include both passes).
     """
     import time
     clock = [time.perf_counter()]
@@ -361,23 +448,22 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
     X = np.ascontiguousarray(X, dtype=float)
     R = np.ascontiguousarray(R, dtype=float)
     n = len(X)
-    tri = Delaunay(X, qhull_options=qhull_options)
+    void_tol = 1e-9 * float(np.max(np.ptp(X, axis=0)))
+    tets, vol, degenerate, void, n_delaunay = _delaunay_filtered(X, np.arange(n), shape, degenerate_tol,
+                                                                 void_tol, qhull_options)
     lap("delaunay")
-    tets = np.ascontiguousarray(tri.simplices, dtype=np.int64)
-    P = X[tets]
-    vol = np.einsum("ij,ij->i", P[:, 1] - P[:, 0], np.cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 0])) / 6.0
-    neg = vol < 0
-    tets[neg, 2], tets[neg, 3] = tets[neg, 3].copy(), tets[neg, 2].copy()
-    vol = np.abs(vol)
-    P = X[tets]
-    # degenerate tetrahedra
-    elen = np.stack([np.linalg.norm(P[:, j] - P[:, i], axis=1) for i, j in EDGES], axis=1).mean(axis=1)
-    degenerate = vol < degenerate_tol * elen ** 3
-    keep = ~degenerate
-    # tetrahedra in voids (notches)
-    void = np.zeros(len(tets), dtype=bool)
-    void[keep] = shape.tets_in_void(P[keep], 1e-9 * float(np.max(np.ptp(X, axis=0))))
-    keep &= ~void
+    keep = ~degenerate & ~void
+    # disconnected parts whose boundary has a pit: Delaunay of each such part's own nodes (module docstring)
+    redo, part = _parts_to_retessellate(X, tets, keep, shape)
+    for k in redo:
+        t_k, v_k, d_k, vd_k, nd_k = _delaunay_filtered(X, np.flatnonzero(part == k), shape, degenerate_tol,
+                                                       void_tol, qhull_options)
+        keep &= part[tets[:, 0]] != k            # kept tetrahedra have all four nodes in one part
+        tets, vol = np.concatenate([tets, t_k]), np.concatenate([vol, v_k])
+        degenerate, void = np.concatenate([degenerate, d_k]), np.concatenate([void, vd_k])
+        keep = np.concatenate([keep, ~d_k & ~vd_k])
+        n_delaunay += nd_k
+    lap("filter")
     # tetrahedra along the Morton curve of their centroids (locality; struts follow their first node)
     kept = np.flatnonzero(keep)
     kept = kept[spatial_order(X[tets[kept]].mean(axis=1))]
@@ -386,7 +472,6 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
     nt = len(tets)
     used = np.zeros(n, dtype=bool)
     used[tets.ravel()] = True
-    lap("filter")
 
     # struts = unique edges
     ei = tets[:, EDGES[:, 0]]
@@ -468,8 +553,8 @@ def tessellate(X, R, shape, degenerate_tol=1e-8, min_remaining=0.1, qhull_option
         node_strut_side=node_strut_side, cell_volume=cell_vol, cell_inertia=inertia, tet_part_volume=part_vol,
         boundary_tris=bfaces.astype(np.int64), boundary_tag=btag.astype(np.int64),
     )
-    counts = dict(n_tets_delaunay=int(len(tri.simplices)), n_degenerate_removed=int(degenerate.sum()),
-                  n_void_removed=int(void.sum()), n_face_point_fallback=int(n_g_fb),
+    counts = dict(n_tets_delaunay=int(n_delaunay), n_degenerate_removed=int(degenerate.sum()),
+                  n_void_removed=int(void.sum()), n_parts_retessellated=len(redo), n_face_point_fallback=int(n_g_fb),
                   n_tet_point_fallback=int(n_G_fb), n_unused_nodes=int((~used).sum()),
                   n_nonpositive_area=int((Ap <= 0).sum()), n_untagged_boundary_tris=int((btag < 0).sum()),
                   tessellation_timing_s=timing)

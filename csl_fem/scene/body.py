@@ -312,8 +312,22 @@ class BodyShape(Shape):
         return out
 
     def classify(self, tri):
-        c = np.asarray(tri, float).mean(axis=1)
-        return self._classify_points(c, self._tol())
+        tri = np.asarray(tri, float)
+        c = tri.mean(axis=1)
+        tags = self._classify_points(c, self._tol())
+        if self.zone is not None and len(tri):
+            # a sliver of the interface along its edge with an outer face (centroid closer to that face than
+            # tol_interface) has its three vertices on the zone's boundary and its centroid inside the body: it is
+            # interface, not "surface" (a hole in the interface face the FE part is tied to otherwise)
+            s = self._spacing or 0.02 * self._diag
+            ti = max(0.05 * s, self._tol())
+            cand = np.flatnonzero(tags == self.face_names.index("surface"))
+            if len(cand):
+                v = tri[cand].reshape(-1, 3)
+                on_zone = np.all(np.abs(self.zone.sdf(v)).reshape(-1, 3) <= ti, axis=1)
+                inside = self.body.sdf(c[cand]) > self._tol()
+                tags[cand[on_zone & inside]] = self.face_names.index("interface")
+        return tags
 
     def interface_tags(self):
         return tuple(i for i, f in enumerate(self.face_names) if f == "interface")
