@@ -60,7 +60,7 @@ from .validate import InputError
 
 __all__ = ["calibrate", "measure", "write_material_file", "read_material_file", "CalibrationError",
            "round_trip", "PROPERTIES", "F_T_TESTS", "DEFAULT_F_T_TEST", "SOFTEN", "D_MAX_CEILING", "TOL", "KNOBS",
-           "SNAPBACK_MAX_FRACTION", "mix_table", "check_targets", "snapback_check"]
+           "SNAPBACK_MAX_FRACTION", "mix_table", "check_targets", "snapback_check", "F_C_KNOBS", "with_sigma_s"]
 
 #: property → (unit, meaning)
 PROPERTIES = {
@@ -69,7 +69,10 @@ PROPERTIES = {
     "f_t": ("MPa", "tensile strength (see f_t_test)"),
     "G_F": ("N/mm", "total fracture energy of the notched cylinder: area under F–δ to 2 % of the peak / "
                     "ligament area (run_fracture)"),
-    "f_c": ("MPa", "compressive strength of the cube between glued platens (run_compression, lateral='fixed')"),
+    "f_c": ("MPa", "compressive strength of the cube between glued platens (run_compression, lateral='fixed'): "
+                   "its first peak, the running maximum of the load when it first falls 2 % below it "
+                   "(SOFTEN['compression'] = 0.98; the glued cube hardens again after it, docs/calibration.md "
+                   "'f_c: which knob')"),
 }
 
 #: f_t_test → (test, key of its summary, definition recorded in the material file)
@@ -88,18 +91,32 @@ F_T_TESTS = {
 #: the f_t definition of ``calibrate`` and ``measure`` when none is given (issue 15)
 DEFAULT_F_T_TEST = "dogbone"
 
-#: test → load fraction of the peak down to which a failure test runs (softening established)
-SOFTEN = {"tension": 0.8, "dogbone": 0.8, "compression": 0.8, "fracture": 0.02}
+#: test → load fraction of the peak down to which a failure test runs (softening established). The glued cube
+#: stops at 0.98: its f_c is its **first peak** — after a drop of a few per cent the glued platens' confinement
+#: makes it harden again, to a larger maximum at 2–4 % strain that falls with σ_c and K_c and would need
+#: 4+ extensions (docs/calibration.md "f_c: which knob"; before that study: 0.8, the maximum of the whole run)
+SOFTEN = {"tension": 0.8, "dogbone": 0.8, "compression": 0.98, "fracture": 0.02}
 
 #: test → factor on the specimen table's d_max: the first ceiling of a run that stops at SOFTEN (a run ends at
 #: the drop, so a generous ceiling costs nothing and saves reruns)
-D_MAX_CEILING = {"tension": 2.0, "dogbone": 2.0, "compression": 2.0, "fracture": 3.0}
+D_MAX_CEILING = {"tension": 2.0, "dogbone": 2.0, "compression": 3.0, "fracture": 3.0}
 
 #: property → relative tolerance of the calibration (the confirmation mean must be within it)
 TOL = {"E": 0.03, "nu": 0.03, "f_t": 0.03, "G_F": 0.03, "f_c": 0.05}
 
-#: property → the meso parameter that controls it (f_c: "sigma_c" or "K_c", see calibrate(f_c_knob=…))
-KNOBS = {"E": "E_m", "nu": "alpha", "f_t": "sigma_t", "G_F": "G_t", "f_c": "sigma_c"}
+#: property → the meso parameter that controls it (f_c: ``F_C_KNOBS``, see calibrate(f_c_knob=…))
+KNOBS = {"E": "E_m", "nu": "alpha", "f_t": "sigma_t", "G_F": "G_t", "f_c": "sigma_s"}
+
+#: the f_c knobs and their measured log sensitivities (docs/calibration.md "f_c: which knob": small specimens,
+#: seed 1, each × 1.3 alone; f_c = the glued cube's first peak, f_t = the dogbone's): knob → {prop: d ln p/d ln k}.
+#: "sigma_s" (the default since that study): the shear strength σ_s of the facet law, with G_s ∝ σ_s² so that
+#: ℓ_s^cr = 2αE G_s/σ_s² and K_s/K_t of eq. (13) stay (``with_sigma_s``; σ_s × 1.3 with G_s fixed makes K_s ≥ K_t
+#: for half the struts); "sigma_c" and "K_c" (the cap, eq. (11)) move the first peak weakly.
+F_C_KNOBS = {"sigma_s": {"f_c": 0.84, "f_t": 0.01}, "sigma_c": {"f_c": 0.27, "f_t": 0.0},
+             "K_c": {"f_c": 0.11, "f_t": 0.0}}
+
+#: with σ_s, σ_c following σ_t (f_c knob "sigma_s" given separately): d ln f_c / d ln σ_t (same study)
+F_C_PER_SIGMA_T = 0.75
 
 #: a candidate material whose snap-back guard would weaken more than this fraction of the struts is refused
 SNAPBACK_MAX_FRACTION = 0.01
@@ -372,12 +389,37 @@ def _git_version():
         return None
 
 
+def with_sigma_s(material: CSLMaterial, sigma_s: float) -> CSLMaterial:
+    """``material`` with the facet shear strength σ_s [MPa] set and G_s [N/mm] scaled by (σ_s/σ_s,old)², so that
+    the shear characteristic length ℓ_s^cr = 2αE G_s/σ_s² (and K_s/K_t, hence n_t, of eq. (13)) stay as they were:
+    the f_c knob "sigma_s" (``F_C_KNOBS``). Raises CalibrationError naming σ_s if the CSL law refuses it (e.g.
+    σ_s ≤ μσ_t or σ_s ≥ βσ_c, paper eqs. (7)–(11))."""
+    from .validate import number
+    sigma_s = number("sigma_s", sigma_s, lo=0.0, lo_open=True, unit="MPa")
+    try:
+        return dataclasses.replace(material, sigma_s=float(sigma_s),
+                                   G_s=material.G_s * (float(sigma_s) / material.sigma_s) ** 2)
+    except ValueError as e:
+        raise CalibrationError(f"sigma_s = {sigma_s:g} MPa (the f_c knob) is refused by the CSL law: {e}") from None
+
+
 def _initial_jacobian(props, knobs, alpha):
     J = np.zeros((len(props), len(knobs)))
     for i, p in enumerate(props):
         for j, k in enumerate(knobs):
-            if KNOBS.get(p) == k or (p == "f_c" and k == "K_c"):
-                J[i, j] = 1.0 if k != "K_c" else 0.5
+            if KNOBS.get(p) == k and p != "f_c":
+                J[i, j] = 1.0
+            if k in F_C_KNOBS and "f_c" in props and knobs[props.index("f_c")] == k:
+                J[i, j] = F_C_KNOBS[k].get(p, 0.0)      # the f_c knob's column: the measured sensitivities
+    if "f_c" in props and "sigma_t" in knobs:
+        # σ_t moves f_c too (F_C_PER_SIGMA_T with σ_s, σ_c following it); a knob linked to σ_t (σ_s, σ_c) is
+        # held at its own value, so its share is removed from σ_t's column (and from f_t's for σ_s)
+        k = knobs[props.index("f_c")]
+        linked_to_sigma_t = k in ("sigma_s", "sigma_c")
+        J[props.index("f_c"), knobs.index("sigma_t")] = F_C_PER_SIGMA_T - (F_C_KNOBS[k]["f_c"]
+                                                                             if linked_to_sigma_t else 0.0)
+        if linked_to_sigma_t:
+            J[props.index("f_t"), knobs.index("sigma_t")] = 1.0 - F_C_KNOBS[k]["f_t"]
     if "alpha" in knobs:
         j = knobs.index("alpha")
         a = alpha
@@ -390,7 +432,7 @@ def _initial_jacobian(props, knobs, alpha):
 
 def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seeds=(1, 2, 3), smoke=False,
               specimens: dict | None = None, f_t_test=DEFAULT_F_T_TEST, start: CSLMaterial | None = None,
-              f_c_knob="sigma_c", time_budget=None, max_iter=8, tol=None, out=None, json_path=None,
+              f_c_knob="sigma_s", time_budget=None, max_iter=8, tol=None, out=None, json_path=None,
               progress=True, command=None, verbose=False, workers=1) -> dict:
     """Identify the meso parameters for the targets E [MPa], f_t [MPa], G_F [N/mm] (and f_c [MPa], ν [-]).
 
@@ -405,7 +447,11 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
         elastic ends — issue 15's definition of the material's tensile strength), "prism" (the glued prism, the
         definition before issue 15) or "notched-cylinder"; recorded (with its definition) in the file and JSON.
     start : the starting parameters (default: the Section 6 set, ``CSLMaterial()``); its linked ratios are kept.
-    f_c_knob : "sigma_c" (default) or "K_c": the parameter that moves f_c.
+    f_c_knob : the parameter that moves f_c (``F_C_KNOBS``): "sigma_s" (default: the facet shear strength, G_s
+        following so that ℓ_s^cr stays, ``with_sigma_s``; d ln f_c/d ln σ_s ≈ 0.8), "sigma_c" or "K_c" (the cap
+        of eq. (11): ≈ 0.27 and 0.11 — weak handles, docs/calibration.md "f_c: which knob"). Without an f_c
+        target σ_s, σ_c follow σ_t. The cross-sensitivities (f_t and f_c both react to σ_t and σ_s) are in the
+        initial Jacobian and updated by Broyden's rule.
     time_budget : seconds; no new evaluation starts when the last one's cost would exceed it (converged False).
     max_iter : evaluations at most (both phases together). tol : {prop: relative tolerance} (default ``TOL``).
     out : path of the material file (TOML) to write; json_path : path of the summary JSON.
@@ -422,7 +468,7 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
     t0 = time.perf_counter()
     from .validate import choice, number
     choice("--f-t-test", f_t_test, tuple(F_T_TESTS))
-    choice("f_c_knob", f_c_knob, ("sigma_c", "K_c"))
+    choice("f_c_knob", f_c_knob, tuple(F_C_KNOBS))
     targets = {"E": E, "f_t": f_t, "G_F": G_F}
     if f_c is not None:
         targets["f_c"] = f_c
@@ -474,6 +520,10 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
         if "alpha" in kw and not (0.0 < kw["alpha"] <= 1.0):
             raise _nu_error(targets["nu"], f"it needs α = {kw['alpha']:.3g}, outside (0, 1]")
         try:
+            if "f_c" in targets and f_c_knob == "sigma_s":
+                # σ_s literal, G_s ∝ σ_s² on top of its link to G_t (ℓ_s^cr of the start kept)
+                s_s = kw.pop("sigma_s")
+                return with_sigma_s(start.rederived(**kw), s_s)
             return start.rederived(**kw)
         except ValueError as e:
             raise CalibrationError(f"the targets {targets} lead to meso parameters {kw} that the CSL law refuses: "
@@ -651,17 +701,28 @@ sys.modules[__name__].__class__ = _CallableModule
 
 
 def round_trip(factors=None, seeds=(1, 2, 3), smoke=False, json_path=None, out=None, progress=True,
-               verbose=False, **kw) -> dict:
+               verbose=False, with_f_c=False, f_c_factor=1.2, **kw) -> dict:
     """The round-trip check of docs/validation.md: a parameter set away from Section 6 (``CSLMaterial().scaled(
     **factors)``, default E_m × 1.15, σ_t × 1.2, G_t × 1.3, the linked ones following) is measured on ``seeds``
     (the targets: the means), then calibrated back starting from Section 6. Returns ``{"true_parameters",
     "factors", "measured" (the truth's mean, sd per property), "calibration" (the calibrate summary),
     "parameter_error" ({knob: calibrated/true − 1}), "target_error", "wall_s"}``; ``kw`` go to :func:`calibrate`
-    (e.g. ``f_c``-free or ``nu`` targets are not added here). Units as in :func:`calibrate`."""
+    (e.g. ``f_c``-free or ``nu`` targets are not added here). Units as in :func:`calibrate`.
+
+    ``with_f_c``: f_c is a fourth target and the truth has the f_c knob (``kw["f_c_knob"]``, default "sigma_s")
+    × ``f_c_factor`` on top of ``factors`` (for "sigma_s": σ_s = 3 σ_t,true × f_c_factor with G_s ∝ σ_s²,
+    :func:`with_sigma_s`; for "sigma_c"/"K_c": that field × f_c_factor); ``parameter_error`` then also has the
+    knob (and G_s for "sigma_s")."""
     t0 = time.perf_counter()
     factors = dict(E_m=1.15, sigma_t=1.2, G_t=1.3) if factors is None else dict(factors)
     true = CSLMaterial().scaled(**factors)
-    props = ("E", "f_t", "G_F") + (("f_c",) if kw.pop("with_f_c", False) else ())
+    if with_f_c:
+        from .validate import choice, number
+        knob = choice("f_c_knob", kw.get("f_c_knob", "sigma_s"), tuple(F_C_KNOBS))
+        f_c_factor = number("f_c_factor", f_c_factor, lo=0.0, lo_open=True)
+        true = with_sigma_s(true, true.sigma_s * f_c_factor) if knob == "sigma_s" else \
+            dataclasses.replace(true, **{knob: getattr(true, knob) * f_c_factor})
+    props = ("E", "f_t", "G_F") + (("f_c",) if with_f_c else ())
     specimens = kw.get("specimens")
     specimens = mt.SPECIMEN_SETS[specimens] if isinstance(specimens, str) else \
         (specimens if specimens is not None else (mt.SMOKE if smoke else mt.FULL))
@@ -673,8 +734,9 @@ def round_trip(factors=None, seeds=(1, 2, 3), smoke=False, json_path=None, out=N
               file=sys.stderr, flush=True)
     res = calibrate(**{p: m["mean"][p] for p in props}, seeds=seeds, smoke=smoke, out=out, progress=progress,
                     verbose=verbose, **kw)
-    perr = {k: res["parameters"][k] / getattr(true, k) - 1.0 for k in res["knobs"].values()}
-    doc = {"factors": factors, "true_parameters": {f.name: getattr(true, f.name) for f in dataclasses.fields(true)},
+    perr = {k: res["parameters"][k] / getattr(true, k) - 1.0
+            for k in list(res["knobs"].values()) + (["G_s"] if with_f_c and res["knobs"]["f_c"] == "sigma_s" else [])}
+    doc = {"factors": factors, **({"f_c_knob": res["knobs"]["f_c"], "f_c_factor": f_c_factor} if with_f_c else {}), "true_parameters": {f.name: getattr(true, f.name) for f in dataclasses.fields(true)},
            "measured": {p: {"mean": m["mean"][p], "sd": m["sd"][p], "values": m["values"][p]} for p in props},
            "measure_wall_s": m["wall_s"], "calibration": res, "parameter_error": perr,
            "target_error": {p: v["rel_error"] for p, v in res["achieved"].items()},

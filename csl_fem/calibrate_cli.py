@@ -113,8 +113,10 @@ def add_calibrate_parser(sub):
                         "elastic), prism (the glued prism as it is, which cracks in the platen layer at ≈ 0.77 × "
                         "that; the definition before issue 15) or notched-cylinder (net-section stress at the "
                         "peak of the G_F test)")
-    c.add_argument("--f-c-knob", dest="f_c_knob", choices=("sigma_c", "K_c"), default="sigma_c",
-                   help="the meso parameter that moves f_c (default sigma_c)")
+    c.add_argument("--f-c-knob", dest="f_c_knob", choices=("sigma_s", "sigma_c", "K_c"), default="sigma_s",
+                   help="the meso parameter that moves f_c (default sigma_s: the facet shear strength, G_s "
+                        "following so that l_s^cr stays; sigma_c and K_c move the glued cube's first peak weakly, "
+                        "docs/calibration.md 'f_c: which knob')")
     c.add_argument("--start", help="start from the [parameters] of this material file (default: Section 6)")
     c.add_argument("--time-budget", dest="time_budget", type=float, help="seconds; stop (not converged) beyond it")
     c.add_argument("--workers", type=int, default=1,

@@ -19,6 +19,7 @@ from csl_fem import calibrate as cal_mod
 from csl_fem.calibrate import CalibrationError, calibrate, measure, read_material_file
 from csl_fem.calibrate_cli import parse_mix
 from csl_fem.experiments import material_tests as mt
+from csl_fem.geometry.shapes import Box
 from csl_fem.lattice.material import LINKS, SECTION6_PROPERTIES, CSLMaterial
 from csl_fem.validate import InputError
 
@@ -317,3 +318,49 @@ def test_parallel_confirmation_seeds_are_bit_identical():
     seq = measure(mat, ("E", "f_t", "G_F"), seeds=(2, 3), specimens=mt.SMOKE)
     for p in ("E", "f_t", "G_F"):
         assert res["achieved"][p]["values"] == m1["values"][p] + seq["values"][p], p
+
+
+# ------------------------------------------------------------------------------------------------ f_c as a target
+def test_with_sigma_s_keeps_the_shear_characteristic_length():
+    m = CSLMaterial()
+    s = cal_mod.with_sigma_s(m, 1.2 * m.sigma_s)
+    assert s.sigma_s == pytest.approx(1.2 * 6.6, rel=1e-15) and s.G_s == pytest.approx(1.44 * 0.48, rel=1e-15)
+    assert s.ls_cr() == pytest.approx(m.ls_cr(), rel=1e-13)          # ℓ_s^cr = 2αE G_s/σ_s² unchanged
+    assert (s.sigma_t, s.G_t, s.sigma_c, s.K_c, s.E_m) == (m.sigma_t, m.G_t, m.sigma_c, m.K_c, m.E_m)
+    # σ_s × 1.3 with G_s fixed is refused by eq. (13) (K_s ≥ K_t); with_sigma_s keeps it admissible
+    with pytest.raises(ValueError, match="K_s >= K_t"):
+        mt.build(Box((40.0, 40.0, 40.0)), 1, CSLMaterial().scaled(sigma_s=1.3))
+    mt.build(Box((40.0, 40.0, 40.0)), 1, cal_mod.with_sigma_s(m, 1.3 * m.sigma_s))
+    with pytest.raises(CalibrationError, match="sigma_s = 0.1 MPa .*refused by the CSL law"):   # σ_s ≤ μ σ_t
+        cal_mod.with_sigma_s(m, 0.1)
+    with pytest.raises(InputError, match="sigma_s"):
+        cal_mod.with_sigma_s(m, -1.0)
+
+
+def test_bad_f_c_knob_is_refused(capsys):
+    with pytest.raises(InputError, match=r"f_c_knob = 'mu' is invalid.*'sigma_s', 'sigma_c', 'K_c'"):
+        calibrate(E=38000.0, f_t=2.0, G_F=0.085, f_c=60.0, f_c_knob="mu", smoke=True, seeds=(1,), progress=False)
+    from csl_fem.cli import main
+    with pytest.raises(SystemExit) as e:
+        main(["calibrate", "--E", "38000", "--f-t", "2", "--G-F", "0.08", "--f-c", "60", "--out", "m.toml",
+              "--f-c-knob", "alpha"])
+    assert e.value.code == 2 and "--f-c-knob" in capsys.readouterr().err
+
+
+def test_round_trip_with_f_c_recovers_sigma_s():
+    """The smoke round trip with f_c (issue 11): truth E_m × 1.15, σ_t × 1.2, G_t × 1.3 and σ_s × 1.2 on top of
+    following σ_t (G_s ∝ σ_s²), seed 1; calibrated back from Section 6 with the default f_c knob σ_s."""
+    rt = cal_mod.round_trip(seeds=(1,), smoke=True, with_f_c=True, progress=False)
+    res = rt["calibration"]
+    assert rt["f_c_knob"] == res["knobs"]["f_c"] == "sigma_s"
+    assert rt["true_parameters"]["sigma_s"] == pytest.approx(3 * 2.2 * 1.2 * 1.2, rel=1e-14)
+    assert res["converged"]
+    for p in ("E", "f_t", "G_F"):
+        assert abs(res["achieved"][p]["rel_error"]) <= 0.03, p
+    assert abs(res["achieved"]["f_c"]["rel_error"]) <= 0.05
+    for k in ("E_m", "sigma_t", "G_t", "sigma_s", "G_s"):
+        assert abs(rt["parameter_error"][k]) <= 0.05, (k, rt["parameter_error"])
+    # f_c moved: the start (Section 6) was well off in f_c, and every glued cube stopped after its first peak
+    assert abs(res["iterations"][0]["rel_error"]["f_c"]) > 0.1
+    comp = [r for it in res["iterations"] for r in it["runs"] if r["test"] == "compression"]
+    assert comp and all(r["soften_to"] == 0.98 and r["softening_established"] for r in comp)
