@@ -372,28 +372,12 @@ def _fpb_doc(support_hold, lever_hold):
 
 
 def _static_lever(doc):
-    from csl_fem.fe.coupling import couple, coupled_static_solution
-    from csl_fem.scene import build
-    from csl_fem.scene.run import _lattice_dofs   # noqa: F401  (the scene's static analysis holds these DOFs)
-    b = build(scene_from_dict(doc).for_smoke())
-    pvs = []
-    for name, op, mapping, match in b.fe_regions:
-        if name == "lever_load":
-            d = np.zeros(op.n1)
-            d[op.set1_select(component=1, group="actuator")] = -1.0
-            pvs.append(couple(b.model, op, mapping, kinematic_history=1.0, direction=d, match=match, name=name,
-                              tie="fe_slaves"))
-        else:
-            pvs.append(couple(b.model, op, mapping, match=match, name=name))
-    fixed, values = _lattice_dofs(b, "load")
-    U = coupled_static_solution(b.model, pvs, fixed=fixed, values=values)
-    rec = {}
-    for pv in pvs:
-        pv.forces(U, 0.0)
-        rec.update(pv.record())
-    lv = pvs[[p.name for p in pvs].index("lever_load")]
+    """(F2/F1 of the lever's pads, |across|/|normal| force of its actuator) of the scene's static analysis."""
+    from csl_fem.scene import build, static_solution
+    st = static_solution(build(scene_from_dict(doc).for_smoke()), "load")
+    lv = st.providers["lever_load"]
     P1 = lv.P1()
-    return (rec["lever_load_pad_2_P3_y"] / rec["lever_load_pad_1_P3_y"],
+    return (st.records["lever_load_pad_2_P3_y"] / st.records["lever_load_pad_1_P3_y"],
             abs(P1[lv.op.set1_select(component=0)].sum()) / abs(P1[lv.op.set1_select(component=1)].sum()))
 
 
@@ -413,7 +397,6 @@ def test_a_pad_left_on_the_fe_part_gets_a_lattice_island_and_the_lever_still_spl
     """four_point_shear_partial.toml without its explicit island under lever pad 2: the build adds one (the pad is
     glued to lattice nodes), says so, and the lever's static split is still c/S = 0.05 within 2 %."""
     import tomllib
-    from csl_fem.fe.coupling import couple, coupled_static_solution
     from csl_fem.scene import build
     with open(os.path.join(EXAMPLES, "paper", "four_point_shear_partial.toml"), "rb") as f:
         d = tomllib.load(f)
@@ -425,22 +408,8 @@ def test_a_pad_left_on_the_fe_part_gets_a_lattice_island_and_the_lever_still_spl
     lo, hi = (np.asarray(v) for v in isl[0]["box"])
     assert lo[0] < 410 - 7 and hi[0] > 410 + 7 and lo[1] < 100 - 10 < hi[1]
     assert any("lattice island" in m for m in logged)
-    pvs = {}
-    for name, op, mapping, match in b.fe_regions:
-        kw = {}
-        if name == "lever_load":
-            dd = np.zeros(op.n1)
-            dd[op.set1_select(component=1, group="actuator")] = -1.0
-            kw = dict(kinematic_history=1.0, direction=dd)
-        pvs[name] = couple(b.model, op, mapping, match=match, name=name, tie="fe_slaves" if match == "contained"
-                           else "auto", **kw)
-    from csl_fem.scene.run import _lattice_dofs   # noqa: F401  (the scene's static analysis holds these DOFs)
-    fixed, values = _lattice_dofs(b, "load")
-    U = coupled_static_solution(b.model, list(pvs.values()), fixed=fixed, values=values)
-    rec = {}
-    for pv in pvs.values():
-        pv.forces(U, 0.0)
-        rec.update(pv.record())
+    from csl_fem.scene import static_solution
+    rec = static_solution(b, "load").records
     assert rec["lever_load_pad_2_P3_y"] / rec["lever_load_pad_1_P3_y"] == pytest.approx(0.05, rel=0.02)
 
 

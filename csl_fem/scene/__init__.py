@@ -12,9 +12,10 @@ The TOML schema is docs/scenes.md.
 from .body import BodyShape, FaceSelector
 from .build import Built, build, material_of, mix_of
 from .csg import Box, Cylinder, Difference, Intersection, Prism, Solid, Union
-from .run import Channel, ElasticAnalysis, SceneResult, elastic_analysis, run
+from .run import Channel, ElasticAnalysis, SceneResult, StaticSolution, elastic_analysis, run, static_solution
 from .spec import Control, Fixture, Gauge, Scene, Stop, Zone, load_scene, scene_from_dict
 
 __all__ = ["BodyShape", "FaceSelector", "Built", "build", "material_of", "mix_of", "Box", "Cylinder", "Difference",
-           "Intersection", "Prism", "Solid", "Union", "Channel", "ElasticAnalysis", "SceneResult", "elastic_analysis",
-           "run", "Control", "Fixture", "Gauge", "Scene", "Stop", "Zone", "load_scene", "scene_from_dict"]
+           "Intersection", "Prism", "Solid", "Union", "Channel", "ElasticAnalysis", "SceneResult", "StaticSolution",
+           "elastic_analysis", "run", "static_solution", "Control", "Fixture", "Gauge", "Scene", "Stop", "Zone",
+           "load_scene", "scene_from_dict"]

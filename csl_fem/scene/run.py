@@ -142,6 +142,57 @@ def _lever_checks(built: Built, regions, provs, log):
     return out
 
 
+def _fe_regions(built: Built, drive: str):
+    """Condense every FE region of the built scene once and tie it to the lattice: a list of (name, op, mapping,
+    match, tie, provider of the static analysis); the provider of the region holding the driver ``drive`` carries
+    its unit kinematic history (eqs. 21–27)."""
+    regions = []
+    for rname, spec, mapping, match in built.fe_regions:
+        # a pad covers part of a lattice face: its FE base nodes follow the lattice (the reverse tie would enslave
+        # every node of the face)
+        pv0 = _couple(built, spec, mapping, match, rname, None, None, "fe_slaves" if match == "contained" else "auto")
+        d = _fe_direction(pv0.op, built, drive, rname)
+        pvs = _couple(built, pv0.op, mapping, match, rname, 1.0, d, pv0.tie) if d is not None else pv0
+        regions.append((rname, pv0.op, mapping, match, pv0.tie, pvs))
+        if rname == "fe":
+            built.fe_info["tie"] = pv0.tie
+    return regions
+
+
+@dataclass
+class StaticSolution:
+    """The scene's linear-elastic response to a unit displacement of one driving fixture (N, mm): the lattice
+    displacement field ``U`` (n_nodes, 6: u [mm], θ [rad]), the FE providers by region name (condensed, tied, with
+    their forces evaluated at ``U``), their ``records`` (the FE channels, e.g. a lever's ``…_pad_1_P3_y`` [N]) and the
+    held lattice DOFs (``fixed`` indices into U.ravel(), their ``values``)."""
+    drive: str
+    U: np.ndarray
+    providers: dict
+    records: dict
+    fixed: np.ndarray
+    values: np.ndarray
+
+
+def static_solution(built: Built, drive=None) -> StaticSolution:
+    """Solve the built scene statically (lattice linear-elastic, eqs. (3)–(9) with ω = 0; FE regions condensed,
+    eqs. 21–27) for a unit displacement of the fixture ``drive`` (default: the scene's driver), every other fixture
+    holding its DOFs — the analysis ``run`` starts from (the elastic reference of docs/scenes.md)."""
+    from ..fe.coupling import coupled_static_solution
+    drive = drive or built.scene.driver.name
+    if drive not in built.fixtures:
+        raise InputError(f"static_solution: drive = {drive!r} is not a fixture of scene '{built.scene.name}' "
+                         f"(fixtures: {sorted(built.fixtures)})")
+    regions = _fe_regions(built, drive)
+    provs = {r[0]: r[5] for r in regions}
+    fixed, values = _lattice_dofs(built, drive)
+    U = coupled_static_solution(built.model, list(provs.values()), fixed=fixed, values=values)
+    rec = {}
+    for pv in provs.values():
+        pv.forces(U, 0.0)
+        rec.update(pv.record())
+    return StaticSolution(drive, U, provs, rec, fixed, values)
+
+
 def elastic_analysis(built: Built, providers=(), peak_factor=2.5, drive=None) -> ElasticAnalysis:
     """The elastic reference of the built scene (module docstring, step 1) for the driving fixture ``drive``
     (default: the scene's driver)."""
@@ -313,17 +364,8 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
     drv = scene.driver
     fd_drv = built.fixtures[drv.name]
     # ---- FE regions (the FE part, pads): condense once each, re-tie with each history
-    regions = []           # (name, op, mapping, match, tie, provider of the static analysis)
     t0 = time.perf_counter()
-    for rname, spec, mapping, match in built.fe_regions:
-        # a pad covers part of a lattice face: its FE base nodes follow the lattice (the reverse tie would enslave
-        # every node of the face)
-        pv0 = _couple(built, spec, mapping, match, rname, None, None, "fe_slaves" if match == "contained" else "auto")
-        d = _fe_direction(pv0.op, built, drv.name, rname)
-        pvs = _couple(built, pv0.op, mapping, match, rname, 1.0, d, pv0.tie) if d is not None else pv0
-        regions.append((rname, pv0.op, mapping, match, pv0.tie, pvs))
-        if rname == "fe":
-            built.fe_info["tie"] = pv0.tie
+    regions = _fe_regions(built, drv.name)
     if regions:
         built.fe_info["condense_s"] = time.perf_counter() - t0
     # ---- loading: one stage per driver (a single stage without [[stage]]); each stage's rate from its own elastic
