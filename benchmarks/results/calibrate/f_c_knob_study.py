@@ -9,7 +9,12 @@ running maximum at the first record where the load is below (1 − q) × that ma
 drop of q). d ln p / d ln k = ln(p_k/p_0)/ln(factor).
 
     NUMBA_NUM_THREADS=1 nice -n 5 .venv/bin/python benchmarks/results/calibrate/f_c_knob_study.py \
-        --specimens small --seed 1 --out benchmarks/results/calibrate/f_c_knob_study_small.json
+        --specimens small --seed 1 --knobs sigma_s=1.3,G_s=1.69 sigma_s=0.7692307692307692 mu sigma_t sigma_c K_c \
+        sigma_s --out benchmarks/results/calibrate/f_c_knob_study_small.json
+    # the standard cube, each run stopped after the first peak (f_c only):
+    NUMBA_NUM_THREADS=1 nice -n 5 .venv/bin/python benchmarks/results/calibrate/f_c_knob_study.py \
+        --specimens standard --seed 1 --knobs sigma_s=1.3,G_s=1.69 sigma_c --soften-to 0.98 --ceiling 4 \
+        --skip-dogbone --out benchmarks/results/calibrate/f_c_knob_study_standard.json
 """
 import argparse
 import json
@@ -45,6 +50,9 @@ def main():
                          "d ln k), e.g. sigma_s=1.3,G_s=1.69")
     ap.add_argument("--ceiling", type=float, default=13.0, help="× the table's compression d_max")
     ap.add_argument("--skip-dogbone", action="store_true")
+    ap.add_argument("--soften-to", type=float, default=0.8,
+                    help="the cube runs until the load is below this fraction of its running maximum (0.98: it "
+                         "stops after the first peak, as calibrate's runs do; the whole curve needs 0.8)")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     spec = mt.SPECIMEN_SETS[a.specimens]
@@ -66,7 +74,7 @@ def main():
             continue
         cfg = mt.specimen_cfg(spec, "compression")
         cfg["d_max"] *= a.ceiling
-        o, c = mt.run_compression(a.seed, cfg, mat, lateral="fixed", soften_to=0.8)
+        o, c = mt.run_compression(a.seed, cfg, mat, lateral="fixed", soften_to=a.soften_to)
         x, y = np.asarray(c["x"]), np.asarray(c["y"])
         r = {"f_c_max": o["f_c_MPa"], "strain_at_max": o["peak_strain"], "d_final_mm": o["d_final_mm"],
              "compression_wall_s": o["wall_s"], "n_steps": o["n_steps"],
