@@ -5,7 +5,8 @@ Units: N, mm, s, tonne — E, f_t, f_c in MPa, G_F in N/mm (the JSON and the mat
 The macroscopic properties are measured by the model's own material tests (:mod:`csl_fem.experiments.
 material_tests`, the set-ups of the paper's Table 1 / docs/validation.md §1): E and ν on the elastic cube,
 G_F on the notched cylinder (area under F–δ to 2 % of the peak over the ligament area), f_c on the cube between
-glued platens, and f_t by the definition ``f_t_test`` (``F_T_TESTS``; recorded in the material file and the JSON):
+glued platens (its first peak: the run ends when the load is 2 % below its running maximum — the glued cube
+hardens again after it, docs/calibration.md "f_c: which knob"), and f_t by the definition ``f_t_test`` (``F_T_TESTS``; recorded in the material file and the JSON):
 
 * ``"dogbone"`` (the default, issue 15's adopted definition): **the material's tensile strength is the interior
   strength of the tension prism under uniform stress** — the prism between glued platens with the struts within
@@ -19,10 +20,12 @@ Every failure test runs until softening is established (``SOFTEN``: the load has
 of its peak; the final displacement grows until it has, ``material_tests.run_*(soften_to=…)``).
 
 The knobs are the independent meso parameters, the linked ones following them (``CSLMaterial.rederived``,
-``LINKS``): E ← E_m (E_a = 3 E_m, K_c = 0.26 E_m follow), f_t ← σ_t (σ_s = 3 σ_t and, without an f_c target,
-σ_c = 40 σ_t follow), G_F ← G_t (G_s = 16 G_t follows), f_c ← σ_c (or K_c, ``f_c_knob``), ν ← α.
-The model obeys E ∝ E_m exactly and f_t ≈ ∝ σ_t, G_F ≈ ∝ G_t, f_c ≈ ∝ σ_c; the iteration is a Newton/secant
-(Broyden) iteration in log space starting from that diagonal Jacobian (ν/α and E/α from the affine estimate
+``LINKS``): E ← E_m (E_a = 3 E_m, K_c = 0.26 E_m follow), f_t ← σ_t (σ_s = 3 σ_t and σ_c = 40 σ_t follow, except
+the one that is the f_c knob), G_F ← G_t (G_s = 16 G_t follows), f_c ← σ_s (the facet shear strength, G_s ∝ σ_s²:
+``with_sigma_s``; or σ_c, K_c: ``f_c_knob``, ``F_C_KNOBS``), ν ← α.
+The model obeys E ∝ E_m exactly and f_t ≈ ∝ σ_t, G_F ≈ ∝ G_t; for f_c, d ln f_c/d ln σ_s ≈ 0.84 and
+d ln f_c/d ln σ_t ≈ 0.75 with σ_s following (measured: ``F_C_KNOBS``, ``F_C_PER_SIGMA_T``); the iteration is a
+Newton/secant (Broyden) iteration in log space starting from that Jacobian (ν/α and E/α from the affine estimate
 ν = (1 − α)/(4 + α), E ∝ (2 + 3α)/(4 + α)), each step limited to a factor 3. Phase 1 iterates on the first
 seed until every property is within 2 × its tolerance; phase 2 iterates on the mean over all seeds (three by
 default) until every mean is within its tolerance (``TOL``: 3 %, f_c 5 %) — the last phase-2 evaluation is the
