@@ -59,7 +59,8 @@ import numpy as np
 
 from ..lattice.constitutive import state_fields
 from ..solver import integrator as integ
-from ..solver.explicit import InstabilityError, Result, plan_steps, platen_solve, setup_bcs
+from ..solver.explicit import (InstabilityError, Result, damping_work, energy_row, instability_message, plan_steps,
+                               platen_columns, platen_solve, setup_bcs, work_weight)
 from .forces import DistributedForceEvaluator, gather_owned, make_partition
 from .local import CHUNK, local_part, local_part_h5, local_stiffness_rows
 from .partition import METHODS, Partition, partition_nodes, partition_stats
@@ -601,22 +602,11 @@ class DistributedExplicitSolver:
                     lat.append([float(rest.pop(0)), float(rest.pop(0))] if ps.fric else [])
         msg = row = None
         if self.root:
-            W_int = W_N + W_T + E_extra
-            e_scale = max(e_scale, abs(E0 + W_ext), W_int + Ek)
-            W_in = W_ext + W_prov
-            e_scale = max(e_scale, abs(E0 + W_in))
-            err = (E0 + W_in - W_int - Ek - W_damp) / e_scale if e_scale > 1e-12 else 0.0
-            row = {"step": step, "time": t, "W_ext": W_in, "E_kin": Ek, "W_int": W_int,
-                   "W_int_N": W_N, "W_int_T": W_T, "W_diss_N": D_N, "W_diss_T": D_T,
-                   "W_elastic": W_int - D_N - D_T, "W_damp": W_damp, "E_fe": E_extra, "energy_error": err}
+            row, e_scale, W_in, W_int, err = energy_row(step, t, E0, W_ext, W_prov, W_N, W_T, D_N, D_T, Ek, E_extra,
+                                                        W_damp, e_scale)
             for i, ps in enumerate(self.platens):
                 nm = ps.platen.name
-                row[f"{nm}_disp"] = ps.state.delta
-                row[f"{nm}_force"] = ps.state.force
-                row[f"{nm}_moment_b"] = ps.state.moment[0]
-                row[f"{nm}_moment_c"] = ps.state.moment[1]
-                row[f"{nm}_rot_b"] = ps.state.theta[0]
-                row[f"{nm}_rot_c"] = ps.state.theta[1]
+                platen_columns(row, ps.state)
                 if ps.fric:
                     for d, v in zip([d for d in range(3) if d != ps.platen.axis], lat[i]):
                         row[f"{nm}_lateral_force_{d}"] = v
@@ -628,22 +618,12 @@ class DistributedExplicitSolver:
             for (name, _, d), v in zip(self.reaction_cols, reac):
                 row[f"{name}_reaction_{d}"] = v
             bad = [r for r, b in enumerate(bad_ranks) if b]
-            e_in = max(E0 + W_in, 0.0)
-            phys = Ek_bar + (W_int - D_N - D_T)
-            unstable = (not (np.isfinite(err) and not bad)
-                        or phys > (1 + self.blowup_tol) * e_in + 1e-12
-                        or (D_N + D_T) < -self.blowup_tol * max(e_in, 1e-12) - 1e-12
-                        or abs(err) > self.blowup_tol)
-            if unstable:
-                dt = self.dt
-                msg = (f"the simulation became unstable at step {step} (t = {t:.6g} s): energy balance error "
-                       f"{err:.3g}, kinetic + elastic = {phys:.6g} N·mm vs input = {E0 + W_in:.6g} N·mm, "
-                       f"dissipated = {D_N + D_T:.6g} N·mm"
-                       f"{', NaN in the velocities on rank(s) ' + str(bad) if bad else ''}. Δt = {dt:.4g} s, "
-                       f"critical Δt = {self.dt_crit:.4g} s ({self._dt_crit_kind}; ratio {dt / self.dt_crit:.3f})"
-                       f": the likely cause is a time step above the critical one; reduce dt or dt_factor. "
-                       f"History so far: {os.path.join(self.out_dir, 'history.csv') if self.out_dir else 'in memory'}"
-                       f" (distributed run, {comm.size} ranks)")
+            msg = instability_message(
+                step, t, err, E0, W_in, W_int, D_N, D_T, Ek_bar, self.blowup_tol, self.dt, self.dt_crit,
+                self._dt_crit_kind, os.path.join(self.out_dir, "history.csv") if self.out_dir else "in memory",
+                ", NaN in the velocities on rank(s) " + str(bad) if bad else None)
+            if msg is not None:
+                msg += f" (distributed run, {comm.size} ranks)"
         msg = comm.bcast(msg, root=0)
         return row, msg, e_scale
 
@@ -743,8 +723,8 @@ class DistributedExplicitSolver:
                 # work of loads and reactions, first half (previous increment)
                 # the start-up step (n = 0) acts over [0, Δt/2]: quarter weights on Δt V^0 and ΔU_0 (as
                 # ExplicitSolver.run)
-                w0 = 0.25 if step == 0 else 0.5          # weight of this step's first-half term
-                wp = 0.25 if step == 1 else 0.5          # weight of the previous step's second-half term
+                w0 = work_weight(step)                   # weight of this step's first-half term
+                wp = work_weight(step - 1)               # weight of the previous step's second-half term
                 if self.exact:
                     cur = self._products(R, Fext, dU_prev if step > 0 else dt * self.V)
                     payload = (pending, cur, Vn if self.C > 0 else None)
@@ -765,12 +745,8 @@ class DistributedExplicitSolver:
                             for ids, g in zip(self._owned_ids, gathered):
                                 gVn[ids] = g[2]
                             if step > 0:
-                                kk = (integ.kinetic(gV, gV, self._g_mass, self._g_inertia)
-                                      + integ.kinetic(gV, gVn, self._g_mass, self._g_inertia))
-                                if step > 1:
-                                    kk += (integ.kinetic(gV, self._g_Vold, self._g_mass, self._g_inertia)
-                                           + integ.kinetic(gV, gV, self._g_mass, self._g_inertia))
-                                W["W_damp"] += 0.5 * self.C * dt * kk
+                                W["W_damp"] += damping_work(step, self.C, dt, gV, gVn, self._g_Vold, self._g_mass,
+                                                            self._g_inertia)
                             self._g_Vn = gVn
                     pending = None
                 else:
@@ -781,10 +757,7 @@ class DistributedExplicitSolver:
                         if ps.fric:
                             W["fric"][i] += w0 * integ.dot_at(ps.fric_lidx, R, dUp)
                     if self.C > 0 and step > 0:
-                        kk = integ.kinetic(self.V, self.V, mass, Jm) + integ.kinetic(self.V, Vn, mass, Jm)
-                        if step > 1:
-                            kk += integ.kinetic(self.V, Vold, mass, Jm) + integ.kinetic(self.V, self.V, mass, Jm)
-                        W["W_damp"] += 0.5 * self.C * dt * kk
+                        W["W_damp"] += damping_work(step, self.C, dt, self.V, Vn, Vold, mass, Jm)
                 last = step == self.n_steps
                 if step % self.output_every == 0 or last:
                     row, msg, e_scale = self._record(step, t, Vn, R, W, e_scale, E0, E_extra, W_prov)
@@ -800,7 +773,7 @@ class DistributedExplicitSolver:
                 if self.exact:
                     pending = self._products(R, Fext, dU)
                 else:
-                    wt = 0.25 if step == 0 else 0.5
+                    wt = work_weight(step)
                     W["W_ext"] += wt * (integ.dot_at(self.con_lidx, R, dU) + integ.dot_at(self.load_lidx, Fext, dU))
                     for i, ps in enumerate(self.platens):
                         if ps.fric:

@@ -218,6 +218,82 @@ def plan_steps(dt_crit, t_end, dt=None, dt_factor=0.9, damping=0.0, output_every
     return dt, int(math.ceil(float(t_end) / dt - 1e-9))
 
 
+def work_weight(step) -> float:
+    """Trapezoidal weight of the half-step work terms R·ΔU, F_ext·ΔU of step n (W_ext, friction work): ½, and ¼ for
+    the start-up step n = 0, a half step V^0 → V^{1/2} that acts over [0, Δt/2] only (its work is the impulse
+    (Δt/2)(F + R) times the mean velocity ½(V^0 + V^{1/2}); the full weight counted ½ ΔV M ΔV too much). Shared by
+    ExplicitSolver.run and the distributed solver."""
+    return 0.25 if step == 0 else 0.5
+
+
+def damping_work(step, C, dt, V, Vn, Vold, mass, inertia) -> float:
+    """Damping work over t_{n−1} → t_n (N·mm) consistent with the product-form kinetic energy, eq. (14):
+    (CΔt/4) V^{n−1/2}ᵀ M (V^{n−3/2} + 2 V^{n−1/2} + V^{n+1/2}); the start-up half step (n = 1) is undamped, so only
+    its second half counts, (CΔt/4) V^{1/2}ᵀ M (V^{1/2} + V^{3/2}); 0 at n = 0 or without damping (C 1/s, Δt s,
+    V = V^{n−1/2}, Vn = V^{n+1/2}, Vold = V^{n−3/2} in mm/s, rad/s; mass tonne, inertia tonne·mm²). Shared by
+    ExplicitSolver.run and the distributed solver (on the global or the owned rows)."""
+    if not (C > 0 and step > 0):
+        return 0.0
+    kk = integ.kinetic(V, V, mass, inertia) + integ.kinetic(V, Vn, mass, inertia)
+    if step > 1:
+        kk += integ.kinetic(V, Vold, mass, inertia) + integ.kinetic(V, V, mass, inertia)
+    return 0.5 * C * dt * kk
+
+
+def energy_row(step, t, E0, W_ext, W_prov, W_N, W_T, D_N, D_T, Ek, E_extra, W_damp, e_scale):
+    """The energy columns of a history record (N·mm) and the balance error: W_int = W_N + W_T + E_extra (the
+    providers' energy), input W_in = W_ext + W_prov (their own kinematic work), error = (E_0 + W_in − W_int − E_kin
+    − W_damp) / the running maximum ``e_scale`` of E_0 + W_ext, E_0 + W_in and W_int + E_kin. Returns (row,
+    e_scale, W_in, W_int, err). Shared by ExplicitSolver.run and the distributed solver."""
+    W_int = W_N + W_T + E_extra
+    e_scale = max(e_scale, abs(E0 + W_ext), W_int + Ek)
+    W_in = W_ext + W_prov
+    e_scale = max(e_scale, abs(E0 + W_in))
+    err = (E0 + W_in - W_int - Ek - W_damp) / e_scale if e_scale > 1e-12 else 0.0
+    row = {"step": step, "time": t, "W_ext": W_in, "E_kin": Ek, "W_int": W_int,
+           "W_int_N": W_N, "W_int_T": W_T, "W_diss_N": D_N, "W_diss_T": D_T,
+           "W_elastic": W_int - D_N - D_T, "W_damp": W_damp, "E_fe": E_extra, "energy_error": err}
+    return row, e_scale, W_in, W_int, err
+
+
+def platen_columns(row, ps: PlatenState) -> None:
+    """Add a platen's kinematic history columns to ``row``: ``<name>_disp`` (mm), ``_force`` (N), ``_moment_b``,
+    ``_moment_c`` (N·mm), ``_rot_b``, ``_rot_c`` (rad). Shared by ExplicitSolver.run and the distributed solver."""
+    nm = ps.platen.name
+    row[f"{nm}_disp"] = ps.delta
+    row[f"{nm}_force"] = ps.force
+    row[f"{nm}_moment_b"] = ps.moment[0]
+    row[f"{nm}_moment_c"] = ps.moment[1]
+    row[f"{nm}_rot_b"] = ps.theta[0]
+    row[f"{nm}_rot_c"] = ps.theta[1]
+
+
+def instability_message(step, t, err, E0, W_in, W_int, D_N, D_T, Ek_bar, blowup_tol, dt, dt_crit, dt_crit_kind,
+                        history, nan_note=None):
+    """None if the record of step n is stable, else the message of the :class:`InstabilityError`. Unstable: a
+    non-finite balance error or velocities (``nan_note``: None when all velocities are finite, else the text
+    appended to the message, e.g. ", NaN in the velocities"); or physical energy (kinetic from the mean velocity +
+    elastic) above (1 + blowup_tol) × the input; or negative dissipation below −blowup_tol × the input (the
+    trapezoidal work of an unstable, sign-alternating mode goes below the elastic energy); or |error| > blowup_tol.
+    Energies N·mm, times s; ``history``: where the history so far is. Shared by ExplicitSolver.run and the
+    distributed solver."""
+    e_in = max(E0 + W_in, 0.0)
+    phys = Ek_bar + (W_int - D_N - D_T)
+    unstable = (not (np.isfinite(err) and nan_note is None)
+                or phys > (1 + blowup_tol) * e_in + 1e-12
+                or (D_N + D_T) < -blowup_tol * max(e_in, 1e-12) - 1e-12
+                or abs(err) > blowup_tol)
+    if not unstable:
+        return None
+    return (f"the simulation became unstable at step {step} (t = {t:.6g} s): energy balance error "
+            f"{err:.3g}, kinetic + elastic = {phys:.6g} N·mm vs input = {E0 + W_in:.6g} N·mm, "
+            f"dissipated = {D_N + D_T:.6g} N·mm"
+            f"{nan_note or ''}. Δt = {dt:.4g} s, "
+            f"critical Δt = {dt_crit:.4g} s ({dt_crit_kind}; ratio {dt / dt_crit:.3f})"
+            f": the likely cause is a time step above the critical one; reduce dt or dt_factor. "
+            f"History so far: {history}")
+
+
 class ExplicitSolver:
     """Central-difference solver for a :class:`LatticeModel` with boundary conditions.
 
@@ -446,44 +522,28 @@ class ExplicitSolver:
                 # a half step V^0 → V^{1/2}) acts over [0, Δt/2] only: its work is the impulse (Δt/2)(F + R) times
                 # the mean velocity ½(V^0 + V^{1/2}), i.e. a quarter weight on Δt V^0 and on ΔU_0 (the full weight
                 # counted ½ ΔV M ΔV too much: the residue of a lattice platen driven from the first step)
+                w0 = work_weight(step)
                 if step == 0:
                     w_half = dt * (integ.dot_at(con_idx, R, self.V) + integ.dot_at(load_idx, Fext, self.V))
-                    W_ext += 0.25 * w_half
+                    W_ext += w0 * w_half
                     for ps in self._friction:
-                        ps.friction_work += 0.25 * dt * integ.dot_at(ps.fric_idx, R, self.V)
+                        ps.friction_work += w0 * dt * integ.dot_at(ps.fric_idx, R, self.V)
                 else:
                     w_half = integ.dot_at(con_idx, R, dU_prev) + integ.dot_at(load_idx, Fext, dU_prev)
-                    W_ext += 0.5 * w_half
+                    W_ext += w0 * w_half
                     for ps in self._friction:
-                        ps.friction_work += 0.5 * integ.dot_at(ps.fric_idx, R, dU_prev)
+                        ps.friction_work += w0 * integ.dot_at(ps.fric_idx, R, dU_prev)
                 if self.C > 0 and step > 0:
-                    # damping work over t_{n−1} → t_n consistent with the product-form kinetic energy:
-                    # (CΔt/4) V^{n−1/2}ᵀ M (V^{n−3/2} + 2 V^{n−1/2} + V^{n+1/2}); the start-up half step
-                    # (n = 1) is undamped, so only its second half counts: (CΔt/4) V^{1/2}ᵀ M (V^{1/2} + V^{3/2})
-                    kk = integ.kinetic(self.V, self.V, mass, m.inertia) + integ.kinetic(self.V, Vn, mass, m.inertia)
-                    if step > 1:
-                        kk += integ.kinetic(self.V, Vold, mass, m.inertia) + integ.kinetic(self.V, self.V, mass, m.inertia)
-                    W_damp += 0.5 * self.C * dt * kk
+                    W_damp += damping_work(step, self.C, dt, self.V, Vn, Vold, mass, m.inertia)
                 last = step == self.n_steps
                 if step % self.output_every == 0 or last:
                     W_N, W_T, D_N, D_T, Ek = self._energies(self.V, self.V if step == 0 else Vn)
                     Ek_bar = Ek if step == 0 else integ.mean_kinetic(self.V, Vn, mass, m.inertia)
-                    W_int = W_N + W_T + E_extra
-                    e_scale = max(e_scale, abs(E0 + W_ext), W_int + Ek)
-                    W_in = W_ext + W_prov
-                    e_scale = max(e_scale, abs(E0 + W_in))
-                    err = (E0 + W_in - W_int - Ek - W_damp) / e_scale if e_scale > 1e-12 else 0.0
-                    row = {"step": step, "time": t, "W_ext": W_in, "E_kin": Ek, "W_int": W_int,
-                           "W_int_N": W_N, "W_int_T": W_T, "W_diss_N": D_N, "W_diss_T": D_T,
-                           "W_elastic": W_int - D_N - D_T, "W_damp": W_damp, "E_fe": E_extra, "energy_error": err}
+                    row, e_scale, W_in, W_int, err = energy_row(step, t, E0, W_ext, W_prov, W_N, W_T, D_N, D_T, Ek,
+                                                                E_extra, W_damp, e_scale)
                     for ps in self.platens:
                         nm = ps.platen.name
-                        row[f"{nm}_disp"] = ps.delta
-                        row[f"{nm}_force"] = ps.force
-                        row[f"{nm}_moment_b"] = ps.moment[0]
-                        row[f"{nm}_moment_c"] = ps.moment[1]
-                        row[f"{nm}_rot_b"] = ps.theta[0]
-                        row[f"{nm}_rot_c"] = ps.theta[1]
+                        platen_columns(row, ps)
                         if ps.fric_idx is not None:
                             lat = [d for d in range(3) if d != ps.platen.axis]
                             for d in lat:
@@ -503,28 +563,16 @@ class ExplicitSolver:
                             last = True
                     if fields is not None and (step % self.field_every == 0 or last):
                         fields.write(t, self.U, self.S)
-                    # instability: NaN; or physical energy (kinetic from the mean velocity + elastic) above what
-                    # was put in; or negative dissipation (the trapezoidal work of an unstable, sign-alternating
-                    # mode goes below the elastic energy)
-                    e_in = max(E0 + W_in, 0.0)
-                    phys = Ek_bar + (W_int - D_N - D_T)
-                    unstable = (not (np.isfinite(err) and np.all(np.isfinite(Vn)))
-                                or phys > (1 + self.blowup_tol) * e_in + 1e-12
-                                or (D_N + D_T) < -self.blowup_tol * max(e_in, 1e-12) - 1e-12
-                                or abs(err) > self.blowup_tol)
-                    if unstable:
-                        raise InstabilityError(
-                            f"the simulation became unstable at step {step} (t = {t:.6g} s): energy balance error "
-                            f"{err:.3g}, kinetic + elastic = {phys:.6g} N·mm vs input = {E0 + W_in:.6g} N·mm, "
-                            f"dissipated = {D_N + D_T:.6g} N·mm"
-                            f"{', NaN in the velocities' if not np.all(np.isfinite(Vn)) else ''}. Δt = {dt:.4g} s, "
-                            f"critical Δt = {self.dt_crit:.4g} s ({self._dt_crit_kind}; ratio {dt / self.dt_crit:.3f})"
-                            f": the likely cause is a time step above the critical one; reduce dt or dt_factor. "
-                            f"History so far: {hist.path or 'in memory'}")
+                    # instability: NaN, energy blow-up or negative dissipation (instability_message)
+                    msg = instability_message(step, t, err, E0, W_in, W_int, D_N, D_T, Ek_bar, self.blowup_tol, dt,
+                                              self.dt_crit, self._dt_crit_kind, hist.path or "in memory",
+                                              None if np.all(np.isfinite(Vn)) else ", NaN in the velocities")
+                    if msg is not None:
+                        raise InstabilityError(msg)
                 if last:
                     break
                 integ.advance(self.U, Vn, dt, dU)
-                wt = 0.25 if step == 0 else 0.5
+                wt = work_weight(step)
                 W_ext += wt * (integ.dot_at(con_idx, R, dU) + integ.dot_at(load_idx, Fext, dU))
                 for ps in self._friction:
                     ps.friction_work += wt * integ.dot_at(ps.fric_idx, R, dU)
