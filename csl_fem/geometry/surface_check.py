@@ -2,7 +2,7 @@
 
 The lattice's boundary triangles (``Mesostructure.boundary_tris``, tagged ``boundary_tag``) must tile every face of
 the specimen: an FE part is tied to the triangles of an interface face (csl_fem.fe.master_slave), a fixture acts on
-the nodes of a named face. Two defects break that (docs/geometry.md, "Holes and pits"):
+the nodes of a named face. Two defects break that (docs/speed_accuracy.md §8, "Found on the way"):
 
 * a **hole**: a point of a planar face on no boundary triangle of that face's tag — the triangles there dip into
   the specimen (a pit) or carry another tag;
@@ -62,7 +62,7 @@ def _distance_to_triangles(P, T):
     return best
 
 
-def face_holes(meso, shape, n_samples=4000, seed=0, tol=None):
+def face_holes(meso, shape, n_samples=4000, seed=0, tol=None, faces=None):
     """Sample every planar face of ``shape`` and find the points on no boundary triangle of ``meso`` (mm).
 
     Each face feature of ``shape.features(spacing)`` (spacing: the meso-structure's surface-node spacing) whose
@@ -70,7 +70,11 @@ def face_holes(meso, shape, n_samples=4000, seed=0, tol=None):
     *hole* when its distance to the nearest boundary triangle exceeds ``tol`` (default 10⁻⁶ × the specimen's
     diagonal + 10⁻⁹ mm: the triangles of a planar face lie on it to round-off), a *tag hole* when its distance
     to the nearest triangle of the tag the shape gives that point (``shape.classify`` of a point-sized
-    triangle) exceeds ``tol`` — what a tie to that face sees.
+    triangle) exceeds ``tol`` — what a tie to that face sees. ``faces``: names of the faces to check (default all).
+
+    Two findings are not defects: on a planar face with a curved outline (a cylinder's end) the samples within
+    the chord error of the rim are holes (the lattice's face is a polygon); on a named face with ``within`` the
+    samples next to the selection's edge are tag holes (a triangle carries the tag of its centroid).
 
     Returns one dict per planar face: ``face`` (name), ``tag``, ``area_mm2``, ``samples``, ``holes``,
     ``tag_holes``, ``max_gap_mm`` (largest distance of a sample to the triangles of its tag), ``hole_lo``/``hole_hi``
@@ -83,6 +87,13 @@ def face_holes(meso, shape, n_samples=4000, seed=0, tol=None):
     tol = 1e-6 * diag + 1e-9 if tol is None else float(tol)
     if not (tol >= 0):
         raise ValueError(f"tol = {tol!r} is invalid: it must be ≥ 0 mm")
+    names = tuple(meso.face_names)
+    if faces is not None:
+        faces = (faces,) if isinstance(faces, str) else tuple(faces)
+        unknown = [f for f in faces if f not in names]
+        if unknown:
+            raise ValueError(f"faces = {list(faces)!r} is invalid: {unknown} are not faces of the meso-structure "
+                             f"(valid: {list(names)})")
     spacing = float(meso.meta.get("surface_spacing_mm", 0.05 * diag))
     rng = np.random.default_rng(seed)
     T = meso.x[meso.boundary_tris]
@@ -90,6 +101,8 @@ def face_holes(meso, shape, n_samples=4000, seed=0, tol=None):
     out = []
     for f in shape.features(spacing):
         if f.kind != "face" or f.measure <= 0:
+            continue
+        if faces is not None and not (0 <= f.tag < len(names) and names[f.tag] in faces):
             continue
         P = np.asarray(f.sample(rng, int(n_samples)), float)
         if len(P) >= 3:
@@ -103,7 +116,6 @@ def face_holes(meso, shape, n_samples=4000, seed=0, tol=None):
             m = want == t
             d_tag[m] = _distance_to_triangles(P[m], T[tags == t])
         bad = d_tag > tol
-        names = tuple(meso.face_names)
         out.append({"face": names[f.tag] if 0 <= f.tag < len(names) else str(f.tag), "tag": int(f.tag),
                     "area_mm2": float(f.measure), "samples": int(len(P)), "holes": int(np.sum(d_any > tol)),
                     "tag_holes": int(bad.sum()), "max_gap_mm": float(d_tag.max()),
@@ -114,5 +126,7 @@ def face_holes(meso, shape, n_samples=4000, seed=0, tol=None):
 
 def boundary_pits(meso):
     """Indices of the boundary triangles with a particle (radius > 0) among their vertices: the lattice's surface
-    passes through the specimen's inside there (a pit)."""
+    passes through the specimen's inside there (a pit). A pit between surface nodes of two faces (a dent along an
+    edge) has no particle vertex: :func:`face_holes` and the lattice's volume (Σ ``tet_volume`` against the
+    shape's) find every pit of a planar face."""
     return np.flatnonzero(np.any(meso.radius[meso.boundary_tris] > 0, axis=1))
