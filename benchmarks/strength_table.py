@@ -62,12 +62,12 @@ import glob
 import json
 import math
 import os
-import platform
 import re
-import subprocess
 import time
 
 import numpy as np
+
+from csl_fem.experiments.common import environment, write_json
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RUNS = os.path.join(HERE, "results", "strength_table_runs")
@@ -441,25 +441,9 @@ def cohesive_prediction(test, cfg, law, n_steps=150, divisions=60):
 
 
 # ================================================================================================ I/O, main
-def _git():
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True,
-                              timeout=10).stdout.strip() or None
-    except Exception:  # noqa: BLE001 - informational
-        return None
-
-
-def _env():
-    import numba
-    return {"python": platform.python_version(), "numba_threads": int(numba.get_num_threads()), "git": _git(),
-            "cpu_count": os.cpu_count()}
-
-
-def _write(path, obj):
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    with open(path, "w") as f:
-        json.dump(obj, f, indent=1)
-        f.write("\n")
+# the run's environment record and the atomic JSON writer are the experiment modules' (csl_fem.experiments.common)
+_env = environment
+_write = write_json
 
 
 def run_lattice(tests, seeds, smoke, stop_fraction, knob=None):
