@@ -190,6 +190,8 @@ def test_unsupported_arguments_are_refused(prism):
     meso, model = prism
     with pytest.raises(ValueError, match="monitors"):
         DistributedExplicitSolver(model, [], t_end=1e-6, monitors={"x": 0.0})
+    with pytest.raises(ValueError, match="field_every = 10 is invalid: strut fields need out_dir"):
+        DistributedExplicitSolver(model, [], t_end=1e-6, field_every=10)
     with pytest.raises(ValueError, match="energies"):
         DistributedExplicitSolver(model, [], t_end=1e-6, energies="approx")
 
@@ -279,6 +281,9 @@ def test_fe_regions_history_equals_serial_bit_for_bit(fe_band, variant, partitio
     assert hs["elong"][-1] > 0 and hs["lo_reaction_y"][-1] < 0
     if variant == "followers":
         assert hs["plat_force"][-1] != 0 and hs["up_work"][-1] == 0.0
+    rep = d.mpi_report()
+    if COMM.rank == 0:
+        assert rep["fe_coupled_nodes"] == d.bridge.nodes.size > 0
     if COMM.size > 1 and partition == "slabs":
         owners = np.unique(d.partition.part[d.bridge.nodes])
         assert len(owners) == COMM.size, "the FE-coupled nodes should lie on every rank"
@@ -431,6 +436,8 @@ def test_h5_file_refusals(prism_h5):
         DistributedExplicitSolver(prism_h5, [], t_end=1e-6, partition="metis")
     with pytest.raises(FileNotFoundError, match="does not exist"):
         DistributedExplicitSolver(prism_h5 + ".missing.h5", [], t_end=1e-6)
+    with pytest.raises(ValueError, match="force providers .* need the LatticeModel"):
+        DistributedExplicitSolver(prism_h5, [], t_end=1e-6, providers=[object()], partition="morton")
 
 
 # ---------------------------------------------------------------------------------------------

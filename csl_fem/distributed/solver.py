@@ -826,5 +826,6 @@ class DistributedExplicitSolver:
                 "edge_cut": p.edge_cut, "imbalance": p.imbalance,
                 "bytes_received_per_exchange": [r[4] for r in rows], "lattice_bytes_per_rank": [r[5] for r in rows],
                 "setup_rss_mb_per_rank": [r[6] for r in rows], "partition": p.method, "energies": self.energies,
+                "fe_coupled_nodes": int(self.bridge.nodes.size) if self.bridge is not None else 0,
                 "lattice": "distributed, read per rank from " + self.source.h5.path
                 if isinstance(self.source, _H5Source) else "distributed, cut from the model held by every rank"}
