@@ -145,6 +145,30 @@ def test_tension_prism_history_equals_serial_bit_for_bit(prism, variant, monkeyp
         assert sum(rep["nodes_per_rank"]) == model.n_nodes and rep["edge_cut"] == d.partition.edge_cut
 
 
+@pytest.mark.parametrize("variant", ["locked", "free"])
+def test_initial_velocity_history_equals_serial_bit_for_bit(prism, variant):
+    """A random initial velocity (1 mm/s, 0.01 rad/s) on every node, the constrained, loaded and friction DOFs
+    included: the start-up step's work Δt (R·V^0 + F_ext·V^0) makes every history column bit-identical in "exact"
+    mode (and W_ext within 1e-12 in "reduce")."""
+    meso, model = prism
+    rng = np.random.default_rng(3)
+    V0 = rng.standard_normal((model.n_nodes, 6))
+    V0[:, 3:] *= 0.01
+    kw = dict(t_end=3e-5, output_every=25, initial_velocity=V0)
+    ser = ExplicitSolver(model, _scene(meso, variant), **kw).run()
+    hs = ser.history
+    ok = True
+    for energies in ("exact", "reduce"):
+        hd = DistributedExplicitSolver(model, _scene(meso, variant), energies=energies, partition="morton",
+                                       **kw).run().history
+        if energies == "exact":
+            ok &= list(hs) == list(hd) and all(np.array_equal(hs[k], hd[k]) for k in hs)
+        else:
+            ok &= bool(np.all(np.abs(hd["W_ext"] - hs["W_ext"]) <= 1e-12 * np.abs(hs["W_ext"]).max()))
+    assert _all(ok)
+    assert hs["W_ext"][1] != 0.0
+
+
 def test_reduce_mode_kinematics_bit_for_bit_energies_to_round_off(prism, monkeypatch):
     import csl_fem.distributed.solver as dsol
     monkeypatch.setattr(dsol, "CHUNK", 300)            # the per-rank energy sums in several chunks

@@ -726,7 +726,9 @@ class DistributedExplicitSolver:
                 w0 = work_weight(step)                   # weight of this step's first-half term
                 wp = work_weight(step - 1)               # weight of the previous step's second-half term
                 if self.exact:
-                    cur = self._products(R, Fext, dU_prev if step > 0 else dt * self.V)
+                    # the start-up step's first half is Δt (R·V^0 + F_ext·V^0): the products with V^0, Δt applied
+                    # to the sums (as ExplicitSolver.run, so also bit for bit with an initial velocity)
+                    cur = self._products(R, Fext, dU_prev if step > 0 else self.V)
                     payload = (pending, cur, Vn if self.C > 0 else None)
                     gathered = comm.gather(payload, root=0)
                     if self.root:
@@ -736,9 +738,14 @@ class DistributedExplicitSolver:
                             for i in range(len(self.platens)):
                                 W["fric"][i] += wp * f2[i]
                         c1, l1, f1 = self._root_sums([g[1] for g in gathered])
-                        W["W_ext"] += w0 * (c1 + l1)
-                        for i in range(len(self.platens)):
-                            W["fric"][i] += w0 * f1[i]
+                        if step == 0:
+                            W["W_ext"] += w0 * (dt * (c1 + l1))
+                            for i in range(len(self.platens)):
+                                W["fric"][i] += w0 * dt * f1[i]
+                        else:
+                            W["W_ext"] += w0 * (c1 + l1)
+                            for i in range(len(self.platens)):
+                                W["fric"][i] += w0 * f1[i]
                         if self.C > 0:
                             gV = self._g_V
                             gVn = np.zeros_like(gV)
@@ -750,12 +757,12 @@ class DistributedExplicitSolver:
                             self._g_Vn = gVn
                     pending = None
                 else:
-                    dUp = dU_prev if step > 0 else dt * self.V
-                    W["W_ext"] += w0 * (integ.dot_at(self.con_lidx, R, dUp)
-                                        + integ.dot_at(self.load_lidx, Fext, dUp))
+                    dUp, sc = (dU_prev, 1.0) if step > 0 else (self.V, dt)    # step 0: Δt × (R·V^0 + …)
+                    W["W_ext"] += w0 * (sc * (integ.dot_at(self.con_lidx, R, dUp)
+                                              + integ.dot_at(self.load_lidx, Fext, dUp)))
                     for i, ps in enumerate(self.platens):
                         if ps.fric:
-                            W["fric"][i] += w0 * integ.dot_at(ps.fric_lidx, R, dUp)
+                            W["fric"][i] += w0 * sc * integ.dot_at(ps.fric_lidx, R, dUp)
                     if self.C > 0 and step > 0:
                         W["W_damp"] += damping_work(step, self.C, dt, self.V, Vn, Vold, mass, Jm)
                 last = step == self.n_steps
