@@ -339,7 +339,8 @@ def write_material_file(path: str, summary: dict) -> str:
         "targets": {k: v for k, v in summary["targets"].items()},
         "achieved": {k: {"mean": v["mean"], "sd": v["sd"], "rel_error": v["rel_error"]}
                      for k, v in summary["achieved"].items()},
-        "calibration": {k: summary[k] for k in ("f_t_test", "f_t_definition", "f_t_elastic_ends_mm", "specimens",
+        "calibration": {k: summary[k] for k in ("f_t_test", "f_t_definition", "f_t_elastic_ends_mm", "f_c_knob",
+                                                 "f_c_definition", "specimens",
                                                  "seeds", "converged", "command", "code_version", "date", "wall_s")
                         if k in summary},
         "links": {k: {"source": v[0], "factor": v[1]} for k, v in LINKS.items()},
@@ -669,6 +670,7 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
         "seeds": [int(s) for s in seeds],
         "f_t_test": f_t_test,
         "f_t_definition": F_T_TESTS[f_t_test][2],
+        **({"f_c_knob": f_c_knob, "f_c_definition": PROPERTIES["f_c"][1]} if "f_c" in targets else {}),
         **({"f_t_elastic_ends_mm": sorted({r["elastic_ends_mm"] for r in iterations[-1]["runs"]
                                            if "elastic_ends_mm" in r})} if f_t_test == "dogbone" and iterations
            else {}),

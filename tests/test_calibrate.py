@@ -352,7 +352,8 @@ def test_round_trip_with_f_c_recovers_sigma_s():
     following σ_t (G_s ∝ σ_s²), seed 1; calibrated back from Section 6 with the default f_c knob σ_s."""
     rt = cal_mod.round_trip(seeds=(1,), smoke=True, with_f_c=True, progress=False)
     res = rt["calibration"]
-    assert rt["f_c_knob"] == res["knobs"]["f_c"] == "sigma_s"
+    assert rt["f_c_knob"] == res["knobs"]["f_c"] == res["f_c_knob"] == "sigma_s"
+    assert "first peak" in res["f_c_definition"]
     assert rt["true_parameters"]["sigma_s"] == pytest.approx(3 * 2.2 * 1.2 * 1.2, rel=1e-14)
     assert res["converged"]
     for p in ("E", "f_t", "G_F"):
