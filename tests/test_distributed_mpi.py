@@ -169,6 +169,26 @@ def test_initial_velocity_history_equals_serial_bit_for_bit(prism, variant):
     assert hs["W_ext"][1] != 0.0
 
 
+def test_stop_when_ends_every_rank_after_the_serial_record(prism):
+    """stop_when (a criterion on the history row, e.g. a post-peak drop) decided on rank 0: the run ends on every
+    rank after the same record as ExplicitSolver's, with the same stopped_by and history."""
+    meso, model = prism
+    seen = []
+
+    def after_peak(row):
+        seen.append(row["top_force"])
+        return "post-peak" if row["top_force"] < 0.97 * max(seen) else None
+    kw = dict(t_end=1.5e-4, output_every=10)
+    ser = ExplicitSolver(model, _scene(meso, "locked"), stop_when=after_peak, **kw).run()
+    seen.clear()
+    r = DistributedExplicitSolver(model, _scene(meso, "locked"), stop_when=after_peak, partition="morton", **kw).run()
+    hs, hd = ser.history, r.history
+    ok = r.stopped_by == ser.stopped_by == "post-peak" and r.completed
+    ok &= list(hs) == list(hd) and all(np.array_equal(hs[k], hd[k]) for k in hs)
+    assert _all(ok)
+    assert hs["step"][-1] < ser.n_steps
+
+
 def test_reduce_mode_kinematics_bit_for_bit_energies_to_round_off(prism, monkeypatch):
     import csl_fem.distributed.solver as dsol
     monkeypatch.setattr(dsol, "CHUNK", 300)            # the per-rank energy sums in several chunks

@@ -266,6 +266,9 @@ class DistributedExplicitSolver:
         every rank; they need a LatticeModel (not a file). Run replicated (``providers.py``): the serial values.
     monitors : dict name → callable(U global (n, 6)) → float, evaluated on rank 0 at every history record (U
         gathered there: O(n) per output step).
+    stop_when : optional callable(row) → str or None, as ExplicitSolver's: evaluated on rank 0 at every history
+        record (the serial row), its verdict broadcast; a non-empty string ends the run after that record on every
+        rank (``Result.stopped_by``).
     field_every : steps between strut-field outputs (needs out_dir, on a file system every rank sees): one VTU
         piece per rank + ``fields/struts_#####.pvtu`` + ``struts.pvd`` (``fields.py``).
 
@@ -278,7 +281,7 @@ class DistributedExplicitSolver:
                  initial_velocity=None, providers=(), monitors=None, dt_estimate="bound", out_dir=None,
                  checkpoint_every=None, checkpoint_path=None, blowup_tol=0.5, allow_supercritical=False,
                  progress=False, comm=None, partition="ptscotch", exchange="neighbor", energies="exact",
-                 material=None, mass_scale=1.0, use_confinement=True):
+                 material=None, mass_scale=1.0, use_confinement=True, stop_when=None):
         if field_every is not None and (int(field_every) < 1 or not out_dir):
             raise ValueError(f"field_every = {field_every!r} is invalid: strut fields need out_dir and an interval "
                              "≥ 1 step")
@@ -286,6 +289,9 @@ class DistributedExplicitSolver:
         self.field_dir = out_dir                  # every rank writes its piece there (a shared file system)
         self.providers = list(providers)
         self.monitors = dict(monitors or {})
+        if stop_when is not None and not callable(stop_when):
+            raise ValueError(f"stop_when = {stop_when!r} is invalid: a callable(row) → str or None")
+        self.stop_when = stop_when
         for nm, fn in self.monitors.items():
             if not callable(fn):
                 raise ValueError(f"monitors[{nm!r}] = {fn!r} is invalid: a monitor is a callable U (n, 6) → float")
@@ -679,6 +685,7 @@ class DistributedExplicitSolver:
             if fields is not None:
                 fields.entries = [tuple(e) for e in ck["fields"]]
         completed = True
+        stopped_by = None
         bar = None
         if self.progress and self.root:
             from tqdm import tqdm
@@ -770,6 +777,10 @@ class DistributedExplicitSolver:
                     row, msg, e_scale = self._record(step, t, Vn, R, W, e_scale, E0, E_extra, W_prov)
                     if self.root:
                         hist.append(row)
+                    if self.stop_when is not None and stopped_by is None:     # rank 0 decides, every rank stops
+                        stopped_by = comm.bcast(self.stop_when(row) if self.root else None, root=0)
+                        if stopped_by:
+                            last = True
                     if fields is not None and (step % self.field_every == 0 or last):
                         fields.write(t, U, S)
                     if msg is not None:
@@ -816,7 +827,7 @@ class DistributedExplicitSolver:
         history = comm.bcast(hist.arrays() if self.root else None, root=0)
         return Result(history=history, U=Uo, V=self.V, S=S, dt=dt, dt_critical=self.dt_crit, n_steps=self.n_steps,
                       wall_s=wall, out_dir=self.out_dir, completed=completed,
-                      stopped_by="t_end" if completed else "max_steps")
+                      stopped_by=stopped_by or ("t_end" if completed else "max_steps"))
 
     def mpi_report(self) -> dict:
         """The issue's ``mpi`` block: ranks, nodes/struts/ghosts per rank, per-rank peak RSS, edge cut, imbalance."""
