@@ -526,8 +526,8 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
         try:
             if "f_c" in targets and f_c_knob == "sigma_s":
                 # σ_s literal, G_s ∝ σ_s² on top of its link to G_t (ℓ_s^cr of the start kept)
-                s_s = kw.pop("sigma_s")
-                return with_sigma_s(start.rederived(**kw), s_s)
+                rest = {k: v for k, v in kw.items() if k != "sigma_s"}
+                return with_sigma_s(start.rederived(**rest), kw["sigma_s"])
             return start.rederived(**kw)
         except ValueError as e:
             raise CalibrationError(f"the targets {targets} lead to meso parameters {kw} that the CSL law refuses: "
