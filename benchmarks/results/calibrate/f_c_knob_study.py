@@ -13,7 +13,7 @@ drop of q). d ln p / d ln k = ln(p_k/p_0)/ln(factor).
         sigma_s --out benchmarks/results/calibrate/f_c_knob_study_small.json
     # the standard cube, each run stopped after the first peak (f_c only):
     NUMBA_NUM_THREADS=1 nice -n 5 .venv/bin/python benchmarks/results/calibrate/f_c_knob_study.py \
-        --specimens standard --seed 1 --knobs sigma_s=1.3,G_s=1.69 sigma_c --soften-to 0.98 --ceiling 4 \
+        --specimens standard --seed 1 --knobs sigma_s=1.3,G_s=1.69 sigma_c --soften-to 0.98 --ceiling 3 \
         --skip-dogbone --out benchmarks/results/calibrate/f_c_knob_study_standard.json
 """
 import argparse
