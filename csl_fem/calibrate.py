@@ -527,8 +527,16 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
             if "f_c" in targets and f_c_knob == "sigma_s":
                 # σ_s literal, G_s ∝ σ_s² on top of its link to G_t (ℓ_s^cr of the start kept)
                 rest = {k: v for k, v in kw.items() if k != "sigma_s"}
-                return with_sigma_s(start.rederived(**rest), kw["sigma_s"])
+                try:
+                    return with_sigma_s(start.rederived(**rest), kw["sigma_s"])
+                except CalibrationError as e:
+                    raise CalibrationError(
+                        f"--f-c = {targets['f_c']:g} MPa cannot be reached with the f_c knob sigma_s (with the other "
+                        f"targets {({k: v for k, v in targets.items() if k != 'f_c'})}): the iteration needs the meso "
+                        f"parameters {kw}, and {e}") from None
             return start.rederived(**kw)
+        except CalibrationError:
+            raise
         except ValueError as e:
             raise CalibrationError(f"the targets {targets} lead to meso parameters {kw} that the CSL law refuses: "
                                    f"{e}") from None

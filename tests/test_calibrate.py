@@ -365,3 +365,11 @@ def test_round_trip_with_f_c_recovers_sigma_s():
     assert abs(res["iterations"][0]["rel_error"]["f_c"]) > 0.1
     comp = [r for it in res["iterations"] for r in it["runs"] if r["test"] == "compression"]
     assert comp and all(r["soften_to"] == 0.98 and r["softening_established"] for r in comp)
+
+
+def test_unreachable_f_c_names_the_target():
+    """An f_c far below what σ_s > μσ_t allows (smoke, seed 1, Section 6's E, f_t, G_F): the σ_s knob is driven
+    below μσ_t within three evaluations and the calibration stops naming --f-c and the CSL law's limit."""
+    with pytest.raises(CalibrationError, match=r"--f-c = 8 MPa cannot be reached with the f_c knob sigma_s.*"
+                                               r"sigma_s = .* is invalid; valid range: > mu\*sigma_t"):
+        calibrate(E=40585.0, f_t=2.6476, G_F=0.057022, f_c=8.0, smoke=True, seeds=(1,), progress=False)
