@@ -6,7 +6,8 @@ The macroscopic properties are measured by the model's own material tests (:mod:
 material_tests`, the set-ups of the paper's Table 1 / docs/validation.md §1): E and ν on the elastic cube,
 G_F on the notched cylinder (area under F–δ to 2 % of the peak over the ligament area), f_c on the cube between
 glued platens (its first peak: the run ends when the load is 2 % below its running maximum — the glued cube
-hardens again after it, docs/calibration.md "f_c: which knob"), and f_t by the definition ``f_t_test`` (``F_T_TESTS``; recorded in the material file and the JSON):
+hardens again after it, docs/calibration.md "f_c: which knob"), and f_t by the definition ``f_t_test``
+(``F_T_TESTS``; recorded in the material file and the JSON):
 
 * ``"dogbone"`` (the default, issue 15's adopted definition): **the material's tensile strength is the interior
   strength of the tension prism under uniform stress** — the prism between glued platens with the struts within
@@ -20,9 +21,9 @@ Every failure test runs until softening is established (``SOFTEN``: the load has
 of its peak; the final displacement grows until it has, ``material_tests.run_*(soften_to=…)``).
 
 The knobs are the independent meso parameters, the linked ones following them (``CSLMaterial.rederived``,
-``LINKS``): E ← E_m (E_a = 3 E_m, K_c = 0.26 E_m follow), f_t ← σ_t (σ_s = 3 σ_t and σ_c = 40 σ_t follow, except
-the one that is the f_c knob), G_F ← G_t (G_s = 16 G_t follows), f_c ← σ_s (the facet shear strength, G_s ∝ σ_s²:
-``with_sigma_s``; or σ_c, K_c: ``f_c_knob``, ``F_C_KNOBS``), ν ← α.
+``LINKS``): E ← E_m (E_a = 3 E_m, K_c = 0.26 E_m follow), f_t ← σ_t (σ_s = 3 σ_t and σ_c = 40 σ_t follow,
+except the one that is the f_c knob), G_F ← G_t (G_s = 16 G_t follows), f_c ← σ_s (the facet shear strength,
+G_s ∝ σ_s²: ``with_sigma_s``; or σ_c, K_c: ``f_c_knob``, ``F_C_KNOBS``), ν ← α.
 The model obeys E ∝ E_m exactly and f_t ≈ ∝ σ_t, G_F ≈ ∝ G_t; for f_c, d ln f_c/d ln σ_s ≈ 0.84 and
 d ln f_c/d ln σ_t ≈ 0.75 with σ_s following (measured: ``F_C_KNOBS``, ``F_C_PER_SIGMA_T``); the iteration is a
 Newton/secant (Broyden) iteration in log space starting from that Jacobian (ν/α and E/α from the affine estimate
@@ -113,8 +114,8 @@ KNOBS = {"E": "E_m", "nu": "alpha", "f_t": "sigma_t", "G_F": "G_t", "f_c": "sigm
 #: the f_c knobs and their measured log sensitivities (docs/calibration.md "f_c: which knob": small specimens,
 #: seed 1, each × 1.3 alone; f_c = the glued cube's first peak, f_t = the dogbone's): knob → {prop: d ln p/d ln k}.
 #: "sigma_s" (the default since that study): the shear strength σ_s of the facet law, with G_s ∝ σ_s² so that
-#: ℓ_s^cr = 2αE G_s/σ_s² and K_s/K_t of eq. (13) stay (``with_sigma_s``; σ_s × 1.3 with G_s fixed makes K_s ≥ K_t
-#: for half the struts); "sigma_c" and "K_c" (the cap, eq. (11)) move the first peak weakly.
+#: ℓ_s^cr = 2αE G_s/σ_s² and K_s/K_t of eq. (13) stay (``with_sigma_s``; σ_s × 1.3 with G_s fixed makes
+#: K_s ≥ K_t for half the struts); "sigma_c" and "K_c" (the cap, eq. (11)) move the first peak weakly.
 F_C_KNOBS = {"sigma_s": {"f_c": 0.84, "f_t": 0.01}, "sigma_c": {"f_c": 0.27, "f_t": 0.0},
              "K_c": {"f_c": 0.11, "f_t": 0.0}}
 
@@ -749,7 +750,8 @@ def round_trip(factors=None, seeds=(1, 2, 3), smoke=False, json_path=None, out=N
                     verbose=verbose, **kw)
     perr = {k: res["parameters"][k] / getattr(true, k) - 1.0
             for k in list(res["knobs"].values()) + (["G_s"] if with_f_c and res["knobs"]["f_c"] == "sigma_s" else [])}
-    doc = {"factors": factors, **({"f_c_knob": res["knobs"]["f_c"], "f_c_factor": f_c_factor} if with_f_c else {}), "true_parameters": {f.name: getattr(true, f.name) for f in dataclasses.fields(true)},
+    doc = {"factors": factors, **({"f_c_knob": res["knobs"]["f_c"], "f_c_factor": f_c_factor} if with_f_c else {}),
+           "true_parameters": {f.name: getattr(true, f.name) for f in dataclasses.fields(true)},
            "measured": {p: {"mean": m["mean"][p], "sd": m["sd"][p], "values": m["values"][p]} for p in props},
            "measure_wall_s": m["wall_s"], "calibration": res, "parameter_error": perr,
            "target_error": {p: v["rel_error"] for p, v in res["achieved"].items()},
