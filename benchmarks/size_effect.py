@@ -57,11 +57,11 @@ import glob
 import json
 import math
 import os
-import platform
-import subprocess
 import time
 
 import numpy as np
+
+from csl_fem.experiments.common import environment, write_json
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -196,24 +196,9 @@ def run_beam(D, seed=1, zone="partial", smoke=False, guard="stop", thickness=THI
     }
 
 
-def _git():
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=HERE, capture_output=True, text=True,
-                              timeout=10).stdout.strip() or None
-    except Exception:  # noqa: BLE001 - informational
-        return None
-
-
-def _env():
-    import numba
-    return {"python": platform.python_version(), "numba_threads": int(numba.get_num_threads()), "git": _git(),
-            "cpu_count": os.cpu_count()}
-
-
-def _write(path, obj):
-    from csl_fem.io.atomic import write_text
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    write_text(path, json.dumps(obj, indent=1, default=float) + "\n")
+# the run's environment record and the atomic JSON writer are the experiment modules' (csl_fem.experiments.common)
+_env = environment
+_write = write_json
 
 
 def run_path(D, zone, seed, smoke=False, periods_to_peak=None):
