@@ -643,3 +643,105 @@ def test_every_shipped_scene_builds_with_smoke_serially_and_under_mpi_alike():
         assert ns > 500, f
         if "partial" in f or f.endswith(("three_point_bending.toml", "l_panel.toml")):
             assert "fe" in regions and nfe > 0, f
+
+
+# ------------------------------------------------------------------------------------------------ distributed lattice
+_RUN_MODES = """
+import json, sys
+import numpy as np
+from csl_fem.scene import load_scene, build, run
+from csl_fem import parallel
+b = build(load_scene({scene!r}).for_smoke(), log=lambda *a, **k: None)
+for mode in {modes!r}:
+    r = run(b, lattice_mpi=mode, log=lambda *a, **k: None)
+    if parallel.is_root():
+        np.savez({out!r} + "_" + mode + ".npz", U=r.U, S=r.S, **{{"h_" + k: v for k, v in r.history.items()}})
+        with open({out!r} + "_" + mode + ".json", "w") as f:
+            json.dump(dict(mpi=r.summary().get("mpi"), stopped_by=r.stopped_by, n_steps=r.n_steps), f)
+"""
+
+
+def _run_modes(tmp_path, example, modes, mpi):
+    """Run the smoke variant of ``example`` once per lattice_mpi mode (serially, or under mpirun -n 2 on one built
+    scene, so the FE regions are condensed on the same distributed mesh for every mode); each mode's history, U, S
+    (rank 0) and summary fields."""
+    out = str(tmp_path / ("mpi" if mpi else "serial"))
+    cmd = [sys.executable, "-c", _RUN_MODES.format(scene=os.path.join(EXAMPLES, example), modes=list(modes), out=out)]
+    if mpi:
+        cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", "2"] + cmd
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = {}
+    for m in modes:
+        with np.load(f"{out}_{m}.npz") as z:
+            arr = {k: z[k] for k in z.files}
+        res[m] = (arr, json.load(open(f"{out}_{m}.json")))
+    return res
+
+
+def _assert_same_run(a, b):
+    """Every history column, U and S equal bit for bit (np.array_equal), the same stop."""
+    (x, jx), (y, jy) = a, b
+    assert set(x) == set(y)
+    for k in x:
+        assert np.array_equal(x[k], y[k]), k
+    assert jx["stopped_by"] == jy["stopped_by"] and jx["n_steps"] == jy["n_steps"]
+
+
+def _assert_distributed_block(blk, n_struts):
+    """The mpi block of a 2-rank distributed run: each rank owns part of the nodes, ghosts on both sides, the struts
+    per rank add up to n_struts + edge cut (a cut strut is evaluated on both ranks), imbalance = max/mean."""
+    assert blk["ranks"] == 2 and blk["lattice"].startswith("distributed")
+    assert blk["energies"] == "exact"
+    assert all(g > 0 for g in blk["ghost_nodes_per_rank"])
+    assert blk["edge_cut"] > 0 and sum(blk["struts_per_rank"]) == n_struts + blk["edge_cut"]
+    assert max(blk["struts_per_rank"]) < n_struts
+    spr = blk["struts_per_rank"]
+    assert blk["imbalance"] == pytest.approx(max(spr) / (sum(spr) / 2), rel=1e-12)
+
+
+@pytest.mark.mpi
+def test_tension_prism_scene_on_the_distributed_lattice_is_the_serial_run_bit_for_bit(tmp_path):
+    """The Table 1 tension prism (lattice only, glued platens, damping), smoke: under mpirun -n 2 the default
+    lattice_mpi = "distributed" gives the serial ExplicitSolver's history (every column), U and S bit for bit."""
+    ser = _run_modes(tmp_path, "paper/tension_prism.toml", ["distributed"], mpi=False)["distributed"]
+    par = _run_modes(tmp_path, "paper/tension_prism.toml", ["distributed"], mpi=True)["distributed"]
+    assert ser[1]["mpi"] is None                          # serial: ExplicitSolver, no mpi block
+    assert ser[1]["stopped_by"].startswith("post-peak drop")
+    _assert_same_run(ser, par)
+    _assert_distributed_block(par[1]["mpi"], ser[0]["S"].shape[0])
+
+
+@pytest.mark.mpi
+def test_three_point_bending_scene_distributed_equals_replicated_and_serial(tmp_path, tpb):
+    """The shipped 3PB scene (lattice + condensed FE ends + the guard), smoke, mpirun -n 2, on one built scene: the
+    distributed lattice gives the replicated run bit for bit (both use the FE regions condensed over the 2 ranks;
+    the guard reads the state gathered on rank 0); against the serial run the peak agrees to round-off (the FE
+    condensation over 2 ranks sums in another order), as the replicated run does."""
+    res, _ = tpb
+    m = _run_modes(tmp_path, "three_point_bending.toml", ["distributed", "replicated"], mpi=True)
+    _assert_same_run(m["distributed"], m["replicated"])
+    _assert_distributed_block(m["distributed"][1]["mpi"], m["distributed"][0]["S"].shape[0])
+    assert m["replicated"][1]["mpi"]["lattice"].startswith("replicated")
+    assert m["distributed"][1]["mpi"]["fe_coupled_nodes"] > 0
+    assert m["distributed"][1]["n_steps"] == res.n_steps and m["distributed"][1]["stopped_by"] == res.stopped_by
+    h = m["distributed"][0]
+    for k, v in res.history.items():                      # serial vs distributed: round-off only
+        assert np.allclose(h["h_" + k], v, rtol=1e-6, atol=1e-6 * np.max(np.abs(v))), k
+
+
+def test_bad_lattice_mpi_is_refused_in_the_scene_and_on_the_command_line(tmp_path):
+    with pytest.raises(InputError) as e:
+        scene_from_dict(_with(control={"lattice_mpi": "distribute"}))
+    for w in ("[control] lattice_mpi", "'distribute'", "'distributed'", "'replicated'"):
+        assert w in str(e.value), (w, str(e.value))
+    assert scene_from_dict(BASE).control.lattice_mpi == "distributed"
+    assert scene_from_dict(_with(control={"lattice_mpi": "replicated"})).control.lattice_mpi == "replicated"
+    r = subprocess.run([sys.executable, "-m", "csl_fem.cli", "run", os.path.join(EXAMPLES, "l_panel.toml"), "--smoke",
+                        "--out", str(tmp_path / "o"), "--lattice-mpi", "shared"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and "--lattice-mpi = 'shared'" in r.stderr and "'distributed'" in r.stderr
+    assert not (tmp_path / "o").exists()                  # refused before the output directory is made
+    with pytest.raises(InputError, match="lattice_mpi = 'both'"):
+        run(scene_from_dict(BASE), smoke=True, lattice_mpi="both")

@@ -271,6 +271,9 @@ class DistributedExplicitSolver:
         rank (``Result.stopped_by``).
     field_every : steps between strut-field outputs (needs out_dir, on a file system every rank sees): one VTU
         piece per rank + ``fields/struts_#####.pvtu`` + ``struts.pvd`` (``fields.py``).
+    monitor_state : if True, the global constitutive state (ns, NS) is gathered on rank 0 at every history record,
+        before the monitors run, into ``self.S_global`` (None elsewhere; O(n_struts) per record) — for monitors
+        that read the strut state (the scene's lattice–FE interface guard, csl_fem/scene/run.py).
 
     The boundary conditions are validated, Δt is chosen and the platens are set up by the serial solver's own
     functions (``setup_bcs``, ``plan_steps``, ``platen_solve`` of csl_fem.solver.explicit), from the rows of the
@@ -281,7 +284,7 @@ class DistributedExplicitSolver:
                  initial_velocity=None, providers=(), monitors=None, dt_estimate="bound", out_dir=None,
                  checkpoint_every=None, checkpoint_path=None, blowup_tol=0.5, allow_supercritical=False,
                  progress=False, comm=None, partition="ptscotch", exchange="neighbor", energies="exact",
-                 material=None, mass_scale=1.0, use_confinement=True, stop_when=None):
+                 material=None, mass_scale=1.0, use_confinement=True, stop_when=None, monitor_state=False):
         if field_every is not None and (int(field_every) < 1 or not out_dir):
             raise ValueError(f"field_every = {field_every!r} is invalid: strut fields need out_dir and an interval "
                              "≥ 1 step")
@@ -292,6 +295,8 @@ class DistributedExplicitSolver:
         if stop_when is not None and not callable(stop_when):
             raise ValueError(f"stop_when = {stop_when!r} is invalid: a callable(row) → str or None")
         self.stop_when = stop_when
+        self.monitor_state = bool(monitor_state)
+        self.S_global = None                      # rank 0, with monitor_state: the global state at the last record
         for nm, fn in self.monitors.items():
             if not callable(fn):
                 raise ValueError(f"monitors[{nm!r}] = {fn!r} is invalid: a monitor is a callable U (n, 6) → float")
@@ -564,6 +569,8 @@ class DistributedExplicitSolver:
         ``E_extra``, ``W_prov``: the providers' energy and own external work (replicated, N·mm)."""
         comm = self.comm
         Ug = self.gather(self.U) if self.monitors else None      # the monitors read the global U^n (rank 0)
+        if self.monitor_state:                                     # … and, if asked, the global state S^n
+            self.S_global = self.gather_state()
         L = self.local
         mass, J = L.mass, L.inertia
         Vb = self.V if step == 0 else Vn

@@ -28,6 +28,11 @@ def cmd_run(a):
         [number("--seed", a.seed if a.seed is not None else scene.seed, lo=0, integer=True)]
     if len(set(seeds)) != len(seeds):
         raise InputError(f"--seeds {seeds}: a seed is repeated")
+    lm = None
+    if a.lattice_mpi is not None:
+        from .spec import LATTICE_MPI
+        from ..validate import choice
+        lm = choice("--lattice-mpi", a.lattice_mpi, LATTICE_MPI)
     fe = None
     if a.field_every is not None:
         fe = number("--field-every", a.field_every, lo=1, integer=True)
@@ -38,7 +43,7 @@ def cmd_run(a):
     with RunManifest(parallel.root_only(out), params, kind="scene") as man:
         for s in seeds:
             d = out if len(seeds) == 1 else os.path.join(out, f"seed{s}")
-            res = run(scene, seed=s, out=d, smoke=a.smoke, progress=a.progress, field_every=fe)
+            res = run(scene, seed=s, out=d, smoke=a.smoke, progress=a.progress, field_every=fe, lattice_mpi=lm)
             sm = res.summary()
             runs.append(sm)
             drv = f"{scene.driver.name}.F"
@@ -73,5 +78,8 @@ def add_run_parser(sub):
     r.add_argument("--json", help="write the summary JSON here")
     r.add_argument("--field-every", dest="field_every", type=int, help="steps between strut-field VTU files")
     r.add_argument("--progress", action="store_true", help="progress bar")
+    r.add_argument("--lattice-mpi", dest="lattice_mpi", help="under mpirun: 'distributed' (each rank owns a part of "
+                   "the lattice) or 'replicated' (every rank holds it all); default: the scene's [control] "
+                   "lattice_mpi ('distributed')")
     r.set_defaults(func=cmd_run)
     return r

@@ -341,11 +341,21 @@ class _StopCriterion:
 
 
 def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, field_every=None,
-        checkpoint_every=None, resume=False, _tried=None) -> SceneResult:
-    """Build (if needed) and run a scene; write its outputs to ``out`` (rank 0) when given. Returns a SceneResult."""
+        checkpoint_every=None, resume=False, lattice_mpi=None, _tried=None) -> SceneResult:
+    """Build (if needed) and run a scene; write its outputs to ``out`` (rank 0) when given. Returns a SceneResult.
+
+    lattice_mpi : under ``mpirun -n P`` with P > 1, "distributed" (csl_fem.distributed.DistributedExplicitSolver:
+        each rank owns a part of the nodes; energies="exact", so the history, U and S are ExplicitSolver's bit for
+        bit) or "replicated" (ExplicitSolver on every rank, csl_fem.parallel); None: the scene's
+        ``[control] lattice_mpi``. Ignored serially (ExplicitSolver). U and S of the result are global on rank 0
+        (None on the other ranks with "distributed")."""
     from .. import parallel
     from ..solver.explicit import ExplicitSolver
+    from ..validate import choice
+    from .spec import LATTICE_MPI
     t_wall = time.perf_counter()
+    if lattice_mpi is not None:                 # checked before anything is built
+        choice("lattice_mpi", lattice_mpi, LATTICE_MPI)
     if isinstance(scene, Built):
         built = scene
         scene = built.scene
@@ -532,19 +542,40 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
         monitors["guard_W_band"] = guard.band_dissipation
         crit = _Chain(crit, guard)
     out_dir = parallel.root_only(out)
+    mode = ctl.lattice_mpi if lattice_mpi is None else lattice_mpi
+    distributed = parallel.size() > 1 and mode == "distributed"
     probe = ExplicitSolver(model, bcs, t_end, dt_factor=ctl.dt_factor, providers=providers, monitors=monitors)
     n_steps = probe.n_steps
     oe = max(1, n_steps // ctl.records)
     fe_every = None
-    if field_every and out_dir:
+    if field_every and (out if distributed else out_dir):    # distributed: every rank writes its own piece
         fe_every = max(oe, int(round(field_every / oe)) * oe)
     ck = os.path.join(out, "checkpoint.h5") if (checkpoint_every and out) else None
-    solver = ExplicitSolver(model, bcs, t_end, dt_factor=ctl.dt_factor, damping=2.0 * ctl.damping_ratio * el.omega_1,
-                            providers=providers, monitors=monitors, output_every=oe, field_every=fe_every,
-                            out_dir=out_dir, progress=progress and parallel.is_root(), stop_when=crit,
-                            checkpoint_every=checkpoint_every if ck else None, checkpoint_path=ck)
-    holder["solver"] = solver
-    res = solver.run(resume_from=ck if (resume and ck and os.path.exists(ck)) else None)
+    common = dict(dt_factor=ctl.dt_factor, damping=2.0 * ctl.damping_ratio * el.omega_1, providers=providers,
+                  monitors=monitors, output_every=oe, field_every=fe_every, progress=progress and parallel.is_root(),
+                  stop_when=crit, checkpoint_every=checkpoint_every if ck else None, checkpoint_path=ck)
+    if distributed:
+        # issue 12: the lattice split over the ranks (the model every rank built is cut into parts); "exact"
+        # energies: the serial history bit for bit; the guard reads the state gathered on rank 0 at each record
+        from mpi4py import MPI
+        from ..distributed import checkpoint as dck
+        from ..distributed.solver import DistributedExplicitSolver
+        have = ck is not None and (os.path.exists(dck.rank_path(ck, 0, parallel.size()))
+                                   or os.path.exists(dck.rank_path(ck, 0, parallel.size(), prev=True)))
+        resume_from = ck if MPI.COMM_WORLD.bcast(bool(resume and have), root=0) else None
+        solver = DistributedExplicitSolver(model, bcs, t_end, out_dir=out, energies="exact",
+                                           monitor_state=guard is not None,
+                                           partition=dck.checkpoint_partition(ck) if resume_from else "ptscotch",
+                                           **common)
+        holder["state"] = lambda: solver.S_global
+    else:
+        solver = ExplicitSolver(model, bcs, t_end, out_dir=out_dir, **common)
+        holder["state"] = lambda: solver.S
+        resume_from = ck if (resume and ck and os.path.exists(ck)) else None
+    res = solver.run(resume_from=resume_from)
+    U_end, S_end = res.U, res.S
+    if distributed:                             # the outputs (crack map, meso-structure VTU) need them on rank 0
+        U_end, S_end = solver.gather(res.U), solver.gather_state()
     h = res.history
     n = len(h["time"])
     rows = [{k: h[k][i] for k in h} for i in range(n)]
@@ -562,7 +593,7 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
     if lever_checks:
         info["levers_check"] = lever_checks
     from ..distributed.report import mpi_summary    # issue 12: the mpi block under mpirun (collective; {} serial)
-    info.update(mpi_summary(int(model.n_nodes), ns))
+    info.update(mpi_summary(int(model.n_nodes), ns, solver=solver if distributed else None))
     if info_stages:
         info["stages"] = info_stages
     if guard is not None:
@@ -572,7 +603,7 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
     sr = SceneResult(scene=scene, seed=seed, history=h, channels=channels, values=values, elastic=el, info=info,
                      stopped_by=res.stopped_by, energy_balance_error=res.energy_balance_error,
                      n_steps=int(h["step"][-1]), wall_s=time.perf_counter() - t_wall, out_dir=out_dir,
-                     U=res.U, S=res.S, built=built)
+                     U=U_end, S=S_end, built=built)
     if guard is not None and res.stopped_by.startswith("guard") and scene.zone.guard == "grow":
         tried = list(_tried or []) + [dict(info["guard"], zone_box=_box_of(scene.zone.region))]
         if len(tried) > scene.zone.max_grow and parallel.is_root():
@@ -591,7 +622,7 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
             else:
                 sc2 = replace(scene, zone=replace(scene.zone, region=grown))
             return run(sc2, seed=seed, out=out, smoke=False, progress=progress, log=log, field_every=field_every,
-                       checkpoint_every=checkpoint_every, resume=False, _tried=tried)
+                       checkpoint_every=checkpoint_every, resume=False, lattice_mpi=mode, _tried=tried)
         sr.info["guard"]["zones_tried"] = tried
     elif _tried:
         last = dict(info.get("guard", {"tripped": False}),
@@ -655,7 +686,7 @@ class _Guard:
 
     def band_dissipation(self, U):
         from ..lattice.constitutive import state_fields
-        S = self.holder["solver"].S
+        S = self.holder["state"]()       # the global state (rank 0's gathered copy in a distributed run)
         f = state_fields(S[self.mask], self.model.P[self.mask], self.model.g)
         d = (f["DN"] + f["DT"]) * self.vol
         self.last = float(d.sum())

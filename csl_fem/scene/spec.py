@@ -17,7 +17,8 @@ from ..validate import InputError, check_keys, choice, number, positive, non_neg
 from .body import BBOX_FACES, FaceSelector
 from .csg import AXES, Box, Cylinder, Difference, Prism, Solid, Union, axis_index
 
-__all__ = ["Scene", "Fixture", "Gauge", "Zone", "Control", "Stop", "Stage", "scene_from_dict", "load_scene", "TOP_KEYS"]
+__all__ = ["Scene", "Fixture", "Gauge", "Zone", "Control", "Stop", "Stage", "scene_from_dict", "load_scene", "TOP_KEYS",
+           "LATTICE_MPI"]
 
 
 @dataclass(frozen=True)
@@ -121,13 +122,20 @@ class Stop:
     max_gauge: tuple | None = None
 
 
+#: values of ``[control] lattice_mpi`` (and ``csl-fem run --lattice-mpi``)
+LATTICE_MPI = ("distributed", "replicated")
+
+
 @dataclass(frozen=True)
 class Control:
     """Loading time scale and integration. The driving fixture's rate puts the estimated peak at
     ``periods_to_peak`` periods of the fundamental mode of the loaded structure (a quasi-static criterion; the
     library computes the mode from an elastic static solution, eq. of docs/scenes.md); ``dt_factor`` × the
     critical step; damping C = 2 ``damping_ratio`` ω_1 (eq. (14)); ``t_end`` [s] an upper bound (default: 40 × the
-    time to the estimated peak); ``records`` history records over the run."""
+    time to the estimated peak); ``records`` history records over the run. ``lattice_mpi``: how the lattice runs
+    under ``mpirun -n P`` with P > 1 — "distributed" (csl_fem.distributed: each rank owns a part of the nodes, the
+    serial history bit for bit) or "replicated" (csl_fem.parallel: every rank holds the whole lattice); ignored
+    serially."""
     periods_to_peak: float = 5.0
     peak_factor: float = 2.5
     dt_factor: float = 0.9
@@ -135,6 +143,7 @@ class Control:
     t_end: float | None = None
     records: int = 400
     stop: Stop = field(default_factory=Stop)
+    lattice_mpi: str = "distributed"
 
 
 @dataclass(frozen=True)
@@ -589,7 +598,8 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
                             choice(f"{w}.axis", g["axis"], list(AXES)),
                             positive(f"{w}.radius", g["radius"], "mm") if "radius" in g else None))
     c = d.get("control", {})
-    check_keys(c, ("periods_to_peak", "peak_factor", "dt_factor", "damping_ratio", "t_end", "records"), "[control]")
+    check_keys(c, ("periods_to_peak", "peak_factor", "dt_factor", "damping_ratio", "t_end", "records", "lattice_mpi"),
+               "[control]")
     s = d.get("stop", {})
     check_keys(s, ("drop", "after", "max_displacement", "max_gauge"), "[stop]")
     mg = None
@@ -614,7 +624,7 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
         damping_ratio=non_negative("[control] damping_ratio", c.get("damping_ratio", 0.05)),
         t_end=positive("[control] t_end", c["t_end"], "s") if "t_end" in c else None,
         records=number("[control] records", c.get("records", 400), lo=10, integer=True),
-        stop=stop)
+        stop=stop, lattice_mpi=choice("[control] lattice_mpi", c.get("lattice_mpi", "distributed"), LATTICE_MPI))
     smoke = dict(d.get("smoke", {}))
     check_keys(smoke, ("mix", "periods_to_peak", "drop"), "[smoke]")
     if "periods_to_peak" in smoke:
