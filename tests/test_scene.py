@@ -714,21 +714,32 @@ def test_tension_prism_scene_on_the_distributed_lattice_is_the_serial_run_bit_fo
 
 
 @pytest.mark.mpi
-def test_three_point_bending_scene_distributed_equals_replicated_and_serial(tmp_path, tpb):
-    """The shipped 3PB scene (lattice + condensed FE ends + the guard), smoke, mpirun -n 2, on one built scene: the
-    distributed lattice gives the replicated run bit for bit (both use the FE regions condensed over the 2 ranks;
-    the guard reads the state gathered on rank 0); against the serial run the peak agrees to round-off (the FE
-    condensation over 2 ranks sums in another order), as the replicated run does."""
+def test_three_point_bending_scene_on_the_distributed_lattice_matches_serial(tmp_path, tpb):
+    """The shipped 3PB scene (lattice + condensed FE ends + the loading pad; the guard reads the state gathered on
+    rank 0), smoke, mpirun -n 2 with the default lattice_mpi = "distributed": the same steps and stop as the
+    serial run, every history column within 1e-8 of its largest value + 1e-9 (N, mm, N·mm), U within 1e-12 mm.
+    Not bit for bit: the FE regions are condensed over the 2 ranks (sums in another order; the pad's condensation
+    under MPI even differs in the last bits from one call to the next, ≈ 1e-12 relative), as with the replicated
+    lattice (test_three_point_bending_smoke_under_mpi_matches_serial). Measured: ≈ 1e-12 relative."""
     res, _ = tpb
-    m = _run_modes(tmp_path, "three_point_bending.toml", ["distributed", "replicated"], mpi=True)
-    _assert_same_run(m["distributed"], m["replicated"])
-    _assert_distributed_block(m["distributed"][1]["mpi"], m["distributed"][0]["S"].shape[0])
-    assert m["replicated"][1]["mpi"]["lattice"].startswith("replicated")
-    assert m["distributed"][1]["mpi"]["fe_coupled_nodes"] > 0
-    assert m["distributed"][1]["n_steps"] == res.n_steps and m["distributed"][1]["stopped_by"] == res.stopped_by
-    h = m["distributed"][0]
-    for k, v in res.history.items():                      # serial vs distributed: round-off only
-        assert np.allclose(h["h_" + k], v, rtol=1e-6, atol=1e-6 * np.max(np.abs(v))), k
+    h, js = _run_modes(tmp_path, "three_point_bending.toml", ["distributed"], mpi=True)["distributed"]
+    blk = js["mpi"]
+    _assert_distributed_block(blk, h["S"].shape[0])
+    assert blk["fe_coupled_nodes"] > 0
+    assert js["n_steps"] == res.n_steps and js["stopped_by"] == res.stopped_by
+    assert set(res.history) == {k[2:] for k in h if k.startswith("h_")}
+    bad = {}
+    for k, v in res.history.items():
+        a = h["h_" + k]
+        fin = np.isfinite(v)                              # (a column of a provider without that quantity: NaN)
+        assert np.array_equal(fin, np.isfinite(a)), k
+        if fin.any():
+            d = float(np.max(np.abs(a[fin] - v[fin])))
+            if d > 1e-8 * np.max(np.abs(v[fin])) + 1e-9:
+                bad[k] = d
+    assert not bad, bad
+    assert np.max(np.abs(h["U"] - res.U)) < 1e-12
+    assert res.U.shape == h["U"].shape and res.S.shape == h["S"].shape
 
 
 def test_bad_lattice_mpi_is_refused_in_the_scene_and_on_the_command_line(tmp_path):
