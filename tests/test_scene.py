@@ -255,8 +255,8 @@ def test_l_panel_smoke_serial_equals_mpi_and_base_carries_the_load(tmp_path):
     s = _scene_peak_subprocess(tmp_path)
     m = _scene_peak_subprocess(tmp_path, mpi=True)
     assert s[4] is None                                     # serial: no mpi block
-    blk = m[4]                                              # mpirun -n 2: the lattice is replicated on both ranks
-    assert blk["ranks"] == 2 and blk["edge_cut"] == 0 and len(set(blk["struts_per_rank"])) == 1
+    blk = m[4]                                              # mpirun -n 2: the lattice distributed (the default)
+    assert blk["ranks"] == 2 and blk["edge_cut"] > 0 and min(blk["ghost_nodes_per_rank"]) > 0
     assert all(r > 0 for r in blk["max_rss_mb_per_rank"])
     assert s[2] == m[2]
     assert m[0] == pytest.approx(s[0], rel=1e-6)           # FE condensed over 2 ranks: round-off only
@@ -514,8 +514,8 @@ def test_guard_grow_ends_with_a_zone_that_matches_the_full_lattice():
 
 @pytest.mark.mpi
 def test_lattice_only_scene_under_mpi_is_bit_identical(tmp_path):
-    """The splitting cylinder (lattice only): the lattice loop is replicated on every rank, so mpirun -n 2 gives the
-    serial numbers bit for bit."""
+    """The splitting cylinder (lattice only): on the distributed lattice (the default under mpirun) mpirun -n 2 gives
+    the serial numbers bit for bit."""
     s = _scene_peak_subprocess(tmp_path, example="splitting_cylinder.toml", fixtures=("top", "bottom"))
     m = _scene_peak_subprocess(tmp_path, mpi=True, example="splitting_cylinder.toml", fixtures=("top", "bottom"))
     assert s[:4] == m[:4]                                   # peak, force at it, steps, energy error: bit for bit
