@@ -597,7 +597,7 @@ def test_gauge_across_a_thin_notch_takes_each_face_once():
 @pytest.mark.mpi
 def test_three_point_bending_smoke_under_mpi_matches_serial(tmp_path, tpb):
     """The shipped 3PB scene (lattice + condensed FE ends + a pad) under mpirun -n 2: the FE parts are condensed over
-    the two ranks, the lattice loop is replicated — the result agrees with the serial run to round-off."""
+    the two ranks, the lattice distributed (the default) — the result agrees with the serial run to round-off."""
     res, _ = tpb
     m = _scene_peak_subprocess(tmp_path, mpi=True, example="three_point_bending.toml", fixtures=("load", "left"))
     assert m[2] == res.n_steps
@@ -740,6 +740,29 @@ def test_three_point_bending_scene_on_the_distributed_lattice_matches_serial(tmp
     assert not bad, bad
     assert np.max(np.abs(h["U"] - res.U)) < 1e-12
     assert res.U.shape == h["U"].shape and res.S.shape == h["S"].shape
+
+
+@pytest.mark.mpi
+def test_cli_lattice_mpi_replicated_gives_the_serial_files(tmp_path):
+    """``csl-fem run --lattice-mpi replicated`` under mpirun -n 2 (every rank holds the whole lattice: ExplicitSolver
+    on each) on the tension prism smoke: history.csv and curves.csv byte for byte the serial run's; the JSON's mpi
+    block is the replicated one (all struts on every rank, no ghosts, edge cut 0)."""
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    scene = os.path.join(EXAMPLES, "paper", "tension_prism.toml")
+    docs = []
+    for name, pre, extra in (("ser", [], []), ("rep", ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", "2"],
+                                               ["--lattice-mpi", "replicated"])):
+        cmd = pre + [sys.executable, "-m", "csl_fem.cli", "run", scene, "--smoke", "--out", str(tmp_path / name),
+                     "--json", str(tmp_path / f"{name}.json")] + extra
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+        assert r.returncode == 0, r.stderr[-3000:]
+        docs.append(json.load(open(tmp_path / f"{name}.json")))
+    for f in ("history.csv", "curves.csv"):
+        assert (tmp_path / "ser" / f).read_bytes() == (tmp_path / "rep" / f).read_bytes(), f
+    assert "mpi" not in docs[0]
+    blk = docs[1]["mpi"]
+    assert blk["lattice"].startswith("replicated") and blk["edge_cut"] == 0
+    assert blk["struts_per_rank"] == [docs[0]["n_struts"]] * 2 and blk["ghost_nodes_per_rank"] == [0, 0]
 
 
 def test_bad_lattice_mpi_is_refused_in_the_scene_and_on_the_command_line(tmp_path):
