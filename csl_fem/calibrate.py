@@ -59,7 +59,8 @@ import numpy as np
 
 from .experiments import material_tests as mt
 from .geometry.sieve import MixDesign
-from .lattice.material import LINKS, SECTION6_PROPERTIES, CSLMaterial, strut_constants
+from .lattice.material import F_C_PER_SIGMA_S, LINKS, SECTION6_PROPERTIES, CSLMaterial, strut_constants
+from .lattice.material import F_C_PER_SIGMA_T  # noqa: F401  (re-exported: the f_c scalings live with the material)
 from .validate import InputError
 
 __all__ = ["calibrate", "measure", "write_material_file", "read_material_file", "CalibrationError",
@@ -116,11 +117,11 @@ KNOBS = {"E": "E_m", "nu": "alpha", "f_t": "sigma_t", "G_F": "G_t", "f_c": "sigm
 #: "sigma_s" (the default since that study): the shear strength σ_s of the facet law, with G_s ∝ σ_s² so that
 #: ℓ_s^cr = 2αE G_s/σ_s² and K_s/K_t of eq. (13) stay (``with_sigma_s``; σ_s × 1.3 with G_s fixed makes
 #: K_s ≥ K_t for half the struts); "sigma_c" and "K_c" (the cap, eq. (11)) move the first peak weakly.
-F_C_KNOBS = {"sigma_s": {"f_c": 0.84, "f_t": 0.01}, "sigma_c": {"f_c": 0.27, "f_t": 0.0},
+F_C_KNOBS = {"sigma_s": {"f_c": F_C_PER_SIGMA_S, "f_t": 0.01}, "sigma_c": {"f_c": 0.27, "f_t": 0.0},
              "K_c": {"f_c": 0.11, "f_t": 0.0}}
 
-#: with σ_s, σ_c following σ_t (f_c knob "sigma_s" given separately): d ln f_c / d ln σ_t (same study)
-F_C_PER_SIGMA_T = 0.75
+#: with σ_s, σ_c following σ_t (f_c knob "sigma_s" given separately): d ln f_c / d ln σ_t (same study):
+#: ``F_C_PER_SIGMA_T``, imported from csl_fem.lattice.material (CSLMaterial.for_targets uses the same scalings)
 
 #: a candidate material whose snap-back guard would weaken more than this fraction of the struts is refused
 SNAPBACK_MAX_FRACTION = 0.01
@@ -509,7 +510,7 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
 
     # before any simulation: the first estimate by the scalings (CSLMaterial.for_targets) must not be far inside
     # the snap-back limit (10 × the limit of the iterations, which check every candidate with the measured G_F/G_t)
-    est = CSLMaterial.for_targets(f_t=targets["f_t"], G_F=targets["G_F"], base=start)
+    est = CSLMaterial.for_targets(f_t=targets["f_t"], G_F=targets["G_F"], base=start, f_t_test=f_t_test)
     try:
         snapback_check(est, meso_chk, targets, SECTION6_PROPERTIES["G_F"] / CSLMaterial().G_t,
                        limit=10 * SNAPBACK_MAX_FRACTION)

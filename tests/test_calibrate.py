@@ -20,7 +20,7 @@ from csl_fem.calibrate import CalibrationError, calibrate, measure, read_materia
 from csl_fem.calibrate_cli import parse_mix
 from csl_fem.experiments import material_tests as mt
 from csl_fem.geometry.shapes import Box
-from csl_fem.lattice.material import LINKS, SECTION6_PROPERTIES, CSLMaterial
+from csl_fem.lattice.material import F_C_PER_SIGMA_S, F_C_PER_SIGMA_T, LINKS, SECTION6_PROPERTIES, CSLMaterial
 from csl_fem.validate import InputError
 
 
@@ -87,9 +87,19 @@ def test_for_targets_uses_the_scalings():
     m = CSLMaterial.for_targets(E=SECTION6_PROPERTIES["E"] * 1.1, f_t=SECTION6_PROPERTIES["f_t"] * 0.8,
                                 G_F=SECTION6_PROPERTIES["G_F"] * 2.0, f_c=SECTION6_PROPERTIES["f_c"] * 1.25)
     assert m.E_m == pytest.approx(37000 * 1.1, rel=1e-13) and m.E_a == pytest.approx(3 * m.E_m, rel=1e-13)
-    assert m.sigma_t == pytest.approx(2.2 * 0.8, rel=1e-13) and m.sigma_s == pytest.approx(3 * m.sigma_t, rel=1e-13)
-    assert m.G_t == pytest.approx(0.06, rel=1e-13) and m.G_s == pytest.approx(16 * m.G_t, rel=1e-13)
-    assert m.sigma_c == pytest.approx(88.0 * 1.25, rel=1e-13)     # f_c sets σ_c on its own
+    assert m.sigma_t == pytest.approx(2.2 * 0.8, rel=1e-13) and m.sigma_c == pytest.approx(40 * m.sigma_t, rel=1e-13)
+    assert m.G_t == pytest.approx(0.06, rel=1e-13)
+    # f_c sets σ_s on its own (f_c ∝ σ_s^0.84 σ_t^0.75), G_s ∝ σ_s² (ℓ_s^cr kept, calibrate.with_sigma_s)
+    k = (1.25 / 0.8 ** F_C_PER_SIGMA_T) ** (1 / F_C_PER_SIGMA_S)
+    assert m.sigma_s == pytest.approx(3 * m.sigma_t * k, rel=1e-13)
+    assert m.G_s == pytest.approx(16 * m.G_t * k * k, rel=1e-13)
+    assert m.G_s / m.sigma_s ** 2 == pytest.approx(16 * 0.03 / 6.6 ** 2 * 2.0 / 0.8 ** 2, rel=1e-12)
+    # the f_t reference follows the definition of f_t: the interior (dogbone) strength by default, the glued prism's
+    # with f_t_test="prism" (docs/validation.md §7: 2.574 vs 1.979 MPa for Section 6)
+    assert CSLMaterial.for_targets(f_t=2.574).sigma_t == pytest.approx(2.2, rel=1e-12)
+    assert CSLMaterial.for_targets(f_t=1.979, f_t_test="prism").sigma_t == pytest.approx(2.2, rel=1e-12)
+    with pytest.raises(ValueError, match="f_t_test = 'glued'"):
+        CSLMaterial.for_targets(f_t=2.0, f_t_test="glued")
     assert CSLMaterial.for_targets() == CSLMaterial()
     with pytest.raises(ValueError, match="G_F = 0"):
         CSLMaterial.for_targets(G_F=0)

@@ -70,9 +70,17 @@ LINKS = {
 INDEPENDENT = ("E_m", "alpha", "sigma_t", "G_t", "lambda0", "beta", "mu", "n_c", "density")
 
 #: Measured macroscopic properties of the Section 6 parameters and mix on the standard specimens
-#: (docs/validation.md §1, three seeds; E in MPa, f_t and f_c in MPa, G_F in N/mm): the reference of
-#: ``CSLMaterial.for_targets``.
-SECTION6_PROPERTIES = {"E": 38200.0, "nu": 0.193, "f_t": 1.979, "G_F": 0.0851, "f_c": 54.89}
+#: (docs/validation.md §1 and §7, three seeds; E in MPa, f_t and f_c in MPa, G_F in N/mm): the reference of
+#: ``CSLMaterial.for_targets``. f_t by the adopted definition (issue 15: the interior strength of the prism with
+#: elastic ends, ``--f-t-test dogbone``); ``SECTION6_F_T`` gives it by each definition of ``csl-fem calibrate``.
+#: f_c: the 100 mm glued cube's (first) peak.
+SECTION6_F_T = {"dogbone": 2.574, "prism": 1.979, "notched-cylinder": 2.416}
+SECTION6_PROPERTIES = {"E": 38200.0, "nu": 0.193, "f_t": SECTION6_F_T["dogbone"], "G_F": 0.0851, "f_c": 54.89}
+
+#: The measured scalings of the glued cube's f_c (docs/calibration.md "f_c: which knob"): d ln f_c / d ln σ_s with
+#: G_s ∝ σ_s² (the f_c knob of ``csl-fem calibrate``), and d ln f_c / d ln σ_t with σ_s, σ_c following σ_t.
+F_C_PER_SIGMA_S = 0.84
+F_C_PER_SIGMA_T = 0.75
 
 # ---------------------------------------------------------------------------------------------
 # Column indices of the per-strut constants array P (shape (n_struts, NP), float64, C order)
@@ -258,15 +266,24 @@ class CSLMaterial:
         return self.rederived(**new)
 
     @classmethod
-    def for_targets(cls, E=None, f_t=None, G_F=None, f_c=None, reference=None, base=None, **fields) -> "CSLMaterial":
+    def for_targets(cls, E=None, f_t=None, G_F=None, f_c=None, reference=None, base=None, f_t_test="dogbone",
+                    **fields) -> "CSLMaterial":
         """A first estimate of the meso parameters for macroscopic targets, by the scalings the model obeys
-        (no simulation): E ∝ E_m, f_t ≈ ∝ σ_t, G_F ≈ ∝ G_t, f_c ≈ ∝ σ_c, each relative to ``reference``
-        (default ``SECTION6_PROPERTIES``: what ``base`` = the Section 6 parameters give on the standard
-        specimens with the Section 6 mix). Units: E, f_t, f_c in MPa, G_F in N/mm. The linked fields follow
-        (``scaled``); ``f_c`` then sets σ_c on its own. ``fields`` are set literally afterwards. Use
-        ``csl_fem.calibrate`` to identify the parameters by the model's own tests.
+        (no simulation): E ∝ E_m, f_t ≈ ∝ σ_t, G_F ≈ ∝ G_t, and f_c ∝ σ_s^0.84 σ_t^0.75 (``F_C_PER_SIGMA_S``,
+        ``F_C_PER_SIGMA_T``: σ_s is the f_c knob, G_s ∝ σ_s² keeping ℓ_s^cr), each relative to ``reference``
+        (default ``SECTION6_PROPERTIES`` with f_t by the definition ``f_t_test`` — "dogbone" (default, issue 15),
+        "prism" or "notched-cylinder", ``SECTION6_F_T``: what ``base`` = the Section 6 parameters give on the
+        standard specimens with the Section 6 mix). Units: E, f_t, f_c in MPa, G_F in N/mm. The linked fields
+        follow (``scaled``); ``f_c`` then sets σ_s (and G_s) on its own. ``fields`` are set literally afterwards.
+        Use ``csl_fem.calibrate`` to identify the parameters by the model's own tests.
         """
-        ref = dict(SECTION6_PROPERTIES if reference is None else reference)
+        if reference is None:
+            if f_t_test not in SECTION6_F_T:
+                raise ValueError(f"CSLMaterial.for_targets: f_t_test = {f_t_test!r} is invalid; valid: "
+                                 f"{sorted(SECTION6_F_T)}")
+            ref = dict(SECTION6_PROPERTIES, f_t=SECTION6_F_T[f_t_test])
+        else:
+            ref = dict(reference)
         base = cls() if base is None else base
         fac = {}
         for name, v, field in (("E", E, "E_m"), ("f_t", f_t, "sigma_t"), ("G_F", G_F, "G_t")):
@@ -278,7 +295,9 @@ class CSLMaterial:
         if f_c is not None:
             if not (isinstance(f_c, (int, float, np.integer, np.floating)) and math.isfinite(f_c) and f_c > 0):
                 raise ValueError(f"CSLMaterial.for_targets: f_c = {f_c!r} is invalid; valid: a finite number > 0")
-            m = dataclasses.replace(m, sigma_c=base.sigma_c * float(f_c) / ref["f_c"])
+            f_c_est = ref["f_c"] * fac.get("sigma_t", 1.0) ** F_C_PER_SIGMA_T   # σ_s, σ_c followed σ_t
+            k = (float(f_c) / f_c_est) ** (1.0 / F_C_PER_SIGMA_S)
+            m = dataclasses.replace(m, sigma_s=m.sigma_s * k, G_s=m.G_s * k * k)
         return dataclasses.replace(m, **fields) if fields else m
 
     def links(self) -> dict:
