@@ -188,7 +188,8 @@ def test_path0_partial_lattice_matches_the_full_lattice():
 # ------------------------------------------------------------------------------------------------ MPI
 @pytest.mark.mpi
 def test_tension_prism_under_mpi_is_bit_identical(tension):
-    """Lattice only: the loop is replicated on every rank, so mpirun -n 2 gives the serial history bit for bit."""
+    """Lattice only: under mpirun -n 2 the scene runs the distributed lattice (owner computes, serial gather order),
+    so it gives the serial history bit for bit."""
     code = ("import json; from csl_fem.scene import load_scene, run; from csl_fem import parallel; "
             f"r = run(load_scene({os.path.join(PAPER, 'tension_prism.toml')!r}), smoke=True, log=lambda *a: None); "
             "print('RESULT', json.dumps([r.peak('top.F')['value'], r.n_steps, list(map(float, r.series('bottom.F')))]))"
