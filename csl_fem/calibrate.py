@@ -65,7 +65,8 @@ from .validate import InputError
 
 __all__ = ["calibrate", "measure", "write_material_file", "read_material_file", "CalibrationError",
            "round_trip", "PROPERTIES", "F_T_TESTS", "DEFAULT_F_T_TEST", "SOFTEN", "D_MAX_CEILING", "TOL", "KNOBS",
-           "SNAPBACK_MAX_FRACTION", "mix_table", "check_targets", "snapback_check", "F_C_KNOBS", "with_sigma_s"]
+           "SNAPBACK_MAX_FRACTION", "mix_table", "check_targets", "snapback_check", "F_C_KNOBS", "with_sigma_s",
+           "link_notes"]
 
 #: property → (unit, meaning)
 PROPERTIES = {
@@ -270,6 +271,27 @@ def snapback_check(material: CSLMaterial, meso, targets=None, G_F_per_G_t=None, 
 # =================================================================================================
 # material file
 # =================================================================================================
+def link_notes(material: CSLMaterial, span: float = 2.0) -> list:
+    """Notes on linked ratios (docs/constitutive.md §8) that a calibration pushed more than a factor ``span`` away
+    from their Section 6 link (e.g. σ_s below σ_t for a low f_c target): not an error — the user should know."""
+    out = []
+    for lk, info in material.links().items():
+        if not info["follows"] and not (1.0 / span <= info["ratio"] / info["factor"] <= span):
+            out.append(f"note: the calibrated {lk}/{info['source']} = {info['ratio']:.3g} is far from the Section 6 "
+                       f"link {info['factor']:g} ({lk} = {getattr(material, lk):.4g}, {info['source']} = "
+                       f"{getattr(material, info['source']):.4g}); check that the targets (e.g. f_c on the "
+                       "specimens it was measured on, docs/calibration.md) are what you meant")
+    return out
+
+
+def _prism_len(name: str) -> str:
+    """The tension prism's length [mm] of the specimen set ``name`` (for messages)."""
+    try:
+        return f"{float(mt.SPECIMEN_SETS[name]['tension']['size'][2]):g}"
+    except (KeyError, IndexError, TypeError):
+        return "?"
+
+
 def mix_table(mix: MixDesign | None) -> dict:
     """The scene [mix] table (docs/scenes.md) of a MixDesign: sizes, fractions (if given), the mix fields."""
     mix = MixDesign() if mix is None else mix
@@ -502,6 +524,20 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
     y_star = np.log([targets[p] for p in props])
     J = _initial_jacobian(props, knobs, start.alpha)
 
+    # the dogbone's elastic end layers (d_a of the mix) must leave half the prism free to crack: checked here, before
+    # any simulation, with what to do instead
+    if "f_t" in props and f_t_test == "dogbone":
+        tcfg = specimens.get("tension", {})
+        e_end = float(tcfg.get("elastic_ends", mix.da))
+        Lz = float(tcfg.get("size", (0.0, 0.0, float("inf")))[2])
+        if e_end > Lz / 4:
+            raise CalibrationError(
+                f"--f-t: the dogbone test (--f-t-test dogbone) keeps the struts within d_a = {e_end:g} mm of each "
+                f"platen elastic, more than a quarter of the {spec_name} tension prism's length ({Lz:g} mm), so the "
+                f"prism cannot crack in its interior; use larger specimens (--specimens small: {_prism_len('small')} "
+                f"mm, standard: {_prism_len('standard')} mm) or another definition (--f-t-test notched-cylinder or "
+                "prism, docs/calibration.md \"Which f_t?\")")
+
     # a lattice of this mix for the snap-back check (a cube of 5 d_a, seed 1; seconds)
     from .geometry.mesostructure import GenerationOptions, generate
     from .geometry.shapes import Box
@@ -666,6 +702,7 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
                if abs(m["mean"][p] / targets[p] - 1) > tol[p]}
         messages.append(f"not converged: properties off (per cent) {off}; achieved = the last evaluation "
                         f"(seeds {iterations[-1]['seeds']})")
+    messages += link_notes(mat)
     summary = {
         "targets": targets,
         "units": {p: PROPERTIES[p][0] for p in props},

@@ -383,3 +383,23 @@ def test_unreachable_f_c_names_the_target():
     with pytest.raises(CalibrationError, match=r"--f-c = 8 MPa cannot be reached with the f_c knob sigma_s.*"
                                                r"sigma_s = .* is invalid; valid range: > mu\*sigma_t"):
         calibrate(E=40585.0, f_t=2.6476, G_F=0.057022, f_c=8.0, smoke=True, seeds=(1,), progress=False)
+
+
+def test_dogbone_too_long_for_the_specimens_is_refused_before_any_simulation():
+    """d_a = 16 mm on the smoke specimens (a 60 mm prism): the dogbone's elastic end layers (d_a each) would leave
+    no interior to crack — refused at once, naming --f-t-test and --specimens (the new-user check hit it 14 s in)."""
+    import time
+    t0 = time.perf_counter()
+    with pytest.raises(CalibrationError, match=r"--f-t: the dogbone test .* d_a = 16 mm .*\(60 mm\).*--specimens "
+                                               r"small.*--f-t-test notched-cylinder"):
+        calibrate(E=32000.0, f_t=2.8, G_F=0.11, smoke=True, seeds=(1,), progress=False,
+                  mix=parse_mix(["d_a=16", "d_0=6.35"]))
+    assert time.perf_counter() - t0 < 30.0          # no lattice run (the snap-back check's generation only)
+
+
+def test_link_notes_flag_ratios_far_from_their_links():
+    assert cal_mod.link_notes(CSLMaterial()) == []
+    m = cal_mod.with_sigma_s(CSLMaterial(), 2.0)           # σ_s/σ_t = 0.91 against the link 3
+    notes = cal_mod.link_notes(m)
+    assert len(notes) == 2 and "sigma_s/sigma_t = 0.909" in notes[0] and "G_s/G_t" in notes[1]
+    assert cal_mod.link_notes(cal_mod.with_sigma_s(CSLMaterial(), 1.3 * 6.6)) == []   # σ_s × 1.3: ratio 3.9

@@ -779,3 +779,22 @@ def test_bad_lattice_mpi_is_refused_in_the_scene_and_on_the_command_line(tmp_pat
     assert not (tmp_path / "o").exists()                  # refused before the output directory is made
     with pytest.raises(InputError, match="lattice_mpi = 'both'"):
         run(scene_from_dict(BASE), smoke=True, lattice_mpi="both")
+
+
+def test_mix_sizes_without_fractions_is_the_fuller_grading_and_material_file_is_found_beside_the_scene(tmp_path,
+                                                                                                      monkeypatch):
+    """Two traps of the new-user check: a material file's [mix] (sizes without fractions, a Fuller mix) pasted into
+    a scene was refused with a misleading 'fractions has 3 entries' message; a relative [material] file was looked
+    up only in the current directory, not beside the scene."""
+    from csl_fem.scene.build import material_of, mix_of
+    m = mix_of({"sizes": [6.35, 16.0]})
+    assert m.fractions is None and m == mix_of({"d_a": 16.0, "d_0": 6.35})
+    assert mix_of({"sizes": [4.75, 6.35, 10.0], "fractions": [0.05, 0.1, 0.16]}).fractions == (0.05, 0.1, 0.16)
+    d = tmp_path / "job"
+    d.mkdir()
+    (d / "mat.toml").write_text("[parameters]\nsigma_t = 2.5\nsigma_s = 7.5\nsigma_c = 100.0\n")
+    monkeypatch.chdir(tmp_path)
+    assert material_of({"file": "mat.toml"}, scene_dir=str(d)).sigma_t == 2.5        # beside the scene
+    assert material_of({"file": "job/mat.toml"}).sigma_t == 2.5                      # the current directory
+    with pytest.raises(InputError, match=r"\[material\] file = 'nope.toml' not found \(looked in .*job/nope.toml"):
+        material_of({"file": "nope.toml"}, scene_dir=str(d))

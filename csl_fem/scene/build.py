@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import math
+import os
 import time
 
 import numpy as np
@@ -39,8 +40,8 @@ def mix_of(mix: dict) -> MixDesign:
         if d0 is not None or da is not None:
             raise InputError("[mix]: give sizes or d_0/d_a, not both")
         m["sizes"] = tuple(m["sizes"])
-        if "fractions" in m:
-            m["fractions"] = tuple(m["fractions"])
+        # sizes without fractions: the Fuller grading between them (as d_a/d_0 gives), not Section 6's fractions
+        m["fractions"] = tuple(m["fractions"]) if "fractions" in m else None
         return MixDesign(**m)
     if da is not None:
         if d0 is None:
@@ -53,14 +54,22 @@ def mix_of(mix: dict) -> MixDesign:
     return MixDesign(**m) if m else MixDesign()
 
 
-def material_of(material: dict) -> CSLMaterial:
+def material_of(material: dict, scene_dir: str | None = None) -> CSLMaterial:
     """The :class:`CSLMaterial` of a scene's [material] table: Section 6 plus the given fields; ``file`` reads the
-    ``[parameters]`` table of a material file (csl-fem calibrate) first."""
+    ``[parameters]`` table of a material file (csl-fem calibrate) first. A relative ``file`` is looked up beside the
+    scene file (``scene_dir``) first, then in the current directory."""
     m = dict(material)
     path = m.pop("file", None)
     base = {}
     if path is not None:
         import tomllib
+        path = os.fspath(path)
+        if not os.path.isabs(path) and scene_dir and os.path.isfile(os.path.join(scene_dir, path)):
+            path = os.path.join(scene_dir, path)
+        elif not os.path.isfile(path):
+            where = [os.path.join(scene_dir, path)] if (scene_dir and not os.path.isabs(path)) else []
+            raise InputError(f"[material] file = {path!r} not found (looked in {where + [os.path.abspath(path)]}): "
+                             "give a path relative to the scene file or to the current directory, or an absolute one")
         try:
             with open(path, "rb") as f:
                 doc = tomllib.load(f)
@@ -199,7 +208,7 @@ def build(scene: Scene, seed: int | None = None, progress=None, log=print, auto_
     seed = scene.seed if seed is None else int(seed)
     t0 = time.perf_counter()
     mix = mix_of(scene.mix)
-    material = material_of(scene.material)
+    material = material_of(scene.material, os.path.dirname(os.path.abspath(scene.source)) if scene.source else None)
     auto_info = None
     if scene.zone.auto is not None:
         from dataclasses import replace
