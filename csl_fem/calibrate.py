@@ -703,6 +703,9 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
         messages.append(f"not converged: properties off (per cent) {off}; achieved = the last evaluation "
                         f"(seeds {iterations[-1]['seeds']})")
     messages += link_notes(mat)
+    if spec_name == "smoke":
+        messages.append("note: smoke specimens (a 40 mm cube, a 40 x 40 x 60 mm prism, a Ø40 mm cylinder): for trying "
+                        "the command; calibrate a concrete on --specimens small or standard")
     summary = {
         "targets": targets,
         "units": {p: PROPERTIES[p][0] for p in props},

@@ -366,6 +366,7 @@ def test_round_trip_with_f_c_recovers_sigma_s():
     assert "first peak" in res["f_c_definition"]
     assert rt["true_parameters"]["sigma_s"] == pytest.approx(3 * 2.2 * 1.2 * 1.2, rel=1e-14)
     assert res["converged"]
+    assert any(m.startswith("note: smoke specimens") for m in res["messages"])     # says what smoke numbers are
     for p in ("E", "f_t", "G_F"):
         assert abs(res["achieved"][p]["rel_error"]) <= 0.03, p
     assert abs(res["achieved"]["f_c"]["rel_error"]) <= 0.05
