@@ -280,7 +280,12 @@ class SceneResult:
                 k = p["index"]
                 drv = sc.driver.name
                 peaks[nm] = dict(p, **({"u_at_peak_mm": float(self.values[f"{drv}.u"][k])} if k is not None else {}))
+        from dataclasses import asdict
+        from .build import material_of
+        src_dir = os.path.dirname(os.path.abspath(sc.source)) if sc.source else None
         return {"scene": sc.name, "source": sc.source, "seed": self.seed, **self.info,
+                "material": {"table": dict(sc.material), "parameters": asdict(material_of(sc.material, src_dir))},
+                "mix": dict(sc.mix),
                 "n_steps": self.n_steps, "wall_s": self.wall_s, "energy_balance_error": self.energy_balance_error,
                 "peaks": peaks, "stopped_by": self.stopped_by,
                 "elastic": {"stiffness_N_per_mm": self.elastic.stiffness, "omega_1_rad_s": self.elastic.omega_1,
