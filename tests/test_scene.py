@@ -233,7 +233,7 @@ def test_splitting_cylinder_smoke_equilibrium_and_strength(cylinder_run):
     assert res.energy_balance_error < 1e-9
 
 
-def _scene_peak_subprocess(out, mpi=False, example="l_panel.toml", fixtures=("load", "base")):
+def _scene_peak_subprocess(out, mpi=False, example="l_panel.toml", fixtures=("load", "base"), ranks=2):
     code = ("import sys, json; from csl_fem.scene import load_scene, run; "
             f"r = run(load_scene({os.path.join(EXAMPLES, example)!r}), smoke=True); "
             "from csl_fem import parallel; "
@@ -242,7 +242,7 @@ def _scene_peak_subprocess(out, mpi=False, example="l_panel.toml", fixtures=("lo
             "r.n_steps, r.energy_balance_error, r.summary().get('mpi')])) if parallel.is_root() else None")
     cmd = [sys.executable, "-c", code]
     if mpi:
-        cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", "2"] + cmd
+        cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks)] + cmd
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -798,3 +798,35 @@ def test_mix_sizes_without_fractions_is_the_fuller_grading_and_material_file_is_
     assert material_of({"file": "job/mat.toml"}).sigma_t == 2.5                      # the current directory
     with pytest.raises(InputError, match=r"\[material\] file = 'nope.toml' not found \(looked in .*job/nope.toml"):
         material_of({"file": "nope.toml"}, scene_dir=str(d))
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("ranks", [1, 2, 3, 4])
+def test_nooru_mohamed_scene_on_the_distributed_lattice_is_serial_bit_for_bit(tmp_path, ranks):
+    """Issue 12's Nooru-Mohamed case: the path-0 plate (lattice only, L-frames glued to two faces each, so the
+    platens' nodes lie on several ranks), smoke, on the distributed lattice under mpirun -n 2, 3 and 4 (-n 1 runs the
+    serial solver): the peak, the force at it, the steps and the energy error are the serial ones bit for bit."""
+    kw = dict(example=os.path.join("paper", "nooru_mohamed_path0.toml"), fixtures=("T", "S"))
+    s = _scene_peak_subprocess(tmp_path, **kw)
+    m = _scene_peak_subprocess(tmp_path, mpi=True, ranks=ranks, **kw)
+    assert s[:4] == m[:4]
+    if ranks == 1:
+        assert m[4] is None                  # one rank: the serial solver, no mpi block
+    else:
+        assert m[4]["ranks"] == ranks and len(m[4]["nodes_per_rank"]) == ranks and min(m[4]["ghost_nodes_per_rank"]) > 0
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("ranks", [3, 4])
+def test_four_point_shear_scene_with_fe_on_the_distributed_lattice_matches_serial(tmp_path, ranks):
+    """Issue 12's four-point-shear case: the D = 50 beam with the steel lever (FE, condensed) and its supports on
+    FE pads, smoke, on the distributed lattice under mpirun -n 3 and 4 (2: test_lever_scene_under_mpi_matches_serial):
+    the same steps; the peak and the support force at it within 1e-8 relative — the FE condensation under MPI varies
+    between calls by round-off (≈ 1e-9 of the pad matrices), the lattice part is bit for bit."""
+    kw = dict(example=os.path.join("paper", "four_point_shear_D50.toml"), fixtures=("load", "support_A"))
+    s = _scene_peak_subprocess(tmp_path, **kw)
+    m = _scene_peak_subprocess(tmp_path, mpi=True, ranks=ranks, **kw)
+    assert m[2] == s[2]
+    assert m[0] == pytest.approx(s[0], rel=1e-8) and m[1] == pytest.approx(s[1], rel=1e-8)
+    assert m[3] < 1e-9 and s[3] < 1e-9
+    assert m[4]["ranks"] == ranks and m[4]["fe_coupled_nodes"] > 0
