@@ -284,14 +284,6 @@ def link_notes(material: CSLMaterial, span: float = 2.0) -> list:
     return out
 
 
-def _prism_len(name: str) -> str:
-    """The tension prism's length [mm] of the specimen set ``name`` (for messages)."""
-    try:
-        return f"{float(mt.SPECIMEN_SETS[name]['tension']['size'][2]):g}"
-    except (KeyError, IndexError, TypeError):
-        return "?"
-
-
 def mix_table(mix: MixDesign | None) -> dict:
     """The scene [mix] table (docs/scenes.md) of a MixDesign: sizes, fractions (if given), the mix fields."""
     mix = MixDesign() if mix is None else mix
@@ -534,8 +526,9 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
             raise CalibrationError(
                 f"--f-t: the dogbone test (--f-t-test dogbone) keeps the struts within d_a = {e_end:g} mm of each "
                 f"platen elastic, more than a quarter of the {spec_name} tension prism's length ({Lz:g} mm), so the "
-                f"prism cannot crack in its interior; use larger specimens (--specimens small: {_prism_len('small')} "
-                f"mm, standard: {_prism_len('standard')} mm) or another definition (--f-t-test notched-cylinder or "
+                f"prism cannot crack in its interior; use larger specimens (--specimens small: "
+                f"{mt.SPECIMEN_SETS['small']['tension']['size'][2]:g} "
+                f"mm, standard: {mt.SPECIMEN_SETS['standard']['tension']['size'][2]:g} mm) or another definition (--f-t-test notched-cylinder or "
                 "prism, docs/calibration.md \"Which f_t?\")")
 
     # a lattice of this mix for the snap-back check (a cube of 5 d_a, seed 1; seconds)

@@ -61,10 +61,10 @@ from ..lattice.constitutive import state_fields
 from ..solver import integrator as integ
 from ..solver.explicit import (InstabilityError, Result, damping_work, energy_row, instability_message, plan_steps,
                                platen_columns, platen_solve, setup_bcs, work_weight)
-from .forces import DistributedForceEvaluator, gather_owned, make_partition
-from .local import CHUNK, local_part, local_part_h5, local_stiffness_rows
-from .partition import METHODS, Partition, partition_nodes, partition_stats
+from .forces import DistributedForceEvaluator, gather_owned
+from .local import CHUNK
 from .providers import ProviderBridge
+from .sources import H5Source, ModelSource
 
 __all__ = ["DistributedExplicitSolver", "ENERGY_MODES", "peak_rss_mb"]
 
@@ -99,123 +99,6 @@ class _PlatenRun:
     @property
     def nodes(self):
         return self.state.nodes
-
-
-class _ModelSource:
-    """The lattice from a :class:`~csl_fem.lattice.model.LatticeModel` held by every rank (its part is cut from it)."""
-
-    def __init__(self, model):
-        self.model = model
-        self.n_nodes, self.n_struts = model.n_nodes, model.n_struts
-        self.alpha = model.material.alpha
-
-    def partition(self, comm, partition):
-        return make_partition(self.model, comm, partition)
-
-    def local(self, part, rank):
-        return local_part(self.model, part, rank)
-
-    def stiffness_rows(self, L):
-        sl = L.strut_ids
-        m = self.model
-        return local_stiffness_rows(L, lambda i0, i1: m.meso.m_dir[sl[i0:i1]], lambda i0, i1: m.length[sl[i0:i1]],
-                                    self.alpha)
-
-    def node_rows(self, J):
-        return self.model.mass[J], self.model.x[J]
-
-    def axis_mean(self, a):
-        return self.model.x[:, a].mean()
-
-    def exact_globals(self):
-        return self.model.mass, self.model.inertia, self.model.volume
-
-    def power_dt_crit(self, extra_rows=None):
-        return self.model.critical_time_step(extra_rows, method="power")
-
-    def length_of(self, ids):
-        return self.model.length[ids]
-
-    def close(self):
-        pass
-
-
-class _H5Source:
-    """The lattice from a meso-structure HDF5 file (:mod:`csl_fem.io.meso_h5`): each rank reads its part only.
-    Rank 0 reads the strut connectivity (8 B per strut) to partition, and, in ``energies="exact"`` mode, the node
-    masses and strut volumes (the serial sums); every rank holds the owner array (4 B per node)."""
-
-    def __init__(self, path, comm, material, mass_scale, use_confinement):
-        from ..io.meso_h5 import MesoH5
-        from ..lattice.material import CSLMaterial
-        self.h5 = path if isinstance(path, MesoH5) else MesoH5(path)
-        self.comm = comm
-        self.material = material or CSLMaterial()
-        if not (np.isfinite(mass_scale) and mass_scale > 0):
-            raise ValueError(f"mass_scale = {mass_scale!r} is invalid: it must be > 0")
-        self.rho = self.material.density * mass_scale
-        self.mass_scale, self.use_confinement = mass_scale, use_confinement
-        self.n_nodes, self.n_struts = self.h5.n_nodes, self.h5.n_struts
-        self.alpha = self.material.alpha
-
-    def partition(self, comm, partition):
-        """The Partition into comm.size parts, computed (or checked) on rank 0 from the struts and broadcast."""
-        n, P = self.n_nodes, comm.size
-        if isinstance(partition, str):
-            if partition not in METHODS:           # checked on every rank (rank 0 alone would leave the others waiting)
-                raise ValueError(f"partition = {partition!r} is invalid: use one of {METHODS}, a Partition or an "
-                                 "(n,) owner array")
-            if partition == "ptscotch":
-                from petsc4py import PETSc  # noqa: F401  PetscInitialize is collective on COMM_WORLD: all ranks import
-            p = None
-            if comm.rank == 0:
-                struts = self.h5.read("struts")
-                p = partition_nodes(struts, P, partition, n_nodes=n)
-                del struts
-            return comm.bcast(p, root=0)
-        part = np.asarray(getattr(partition, "part", partition), dtype=np.int32)
-        if part.shape != (n,) or part.min() < 0 or part.max() >= P:
-            raise ValueError(f"partition: expected ({n},) owner ranks in 0 … {P - 1}, got shape {part.shape}")
-        ref = comm.bcast(part if comm.rank == 0 else None, root=0)
-        from mpi4py import MPI
-        if not comm.allreduce(int(np.array_equal(ref, part)), op=MPI.MIN):
-            raise ValueError("partition: the ranks were given different partitions")
-        if isinstance(partition, Partition):
-            return partition
-        p = partition_stats(part, self.h5.read("struts"), n, P) if comm.rank == 0 else None
-        return comm.bcast(p, root=0)
-
-    def local(self, part, rank):
-        return local_part_h5(self.h5, part, rank, material=self.material, mass_scale=self.mass_scale,
-                             use_confinement=self.use_confinement)
-
-    def stiffness_rows(self, L):
-        sl = L.strut_ids
-        h = self.h5
-        return local_stiffness_rows(L, lambda i0, i1: h.rows("m_dir", sl[i0:i1]),
-                                    lambda i0, i1: h.rows("length", sl[i0:i1]), self.alpha)
-
-    def node_rows(self, J):
-        return self.rho * self.h5.rows("cell_volume", J), np.ascontiguousarray(self.h5.rows("x", J), dtype=float)
-
-    def axis_mean(self, a):
-        # collective: every rank sets up the same boundary conditions in the same order
-        return self.comm.bcast(self.h5.axis_mean(a) if self.comm.rank == 0 else None, root=0)
-
-    def exact_globals(self):
-        h = self.h5
-        return (self.rho * h.read("cell_volume"), self.rho * h.read("cell_inertia"),
-                h.read("area") * h.read("length"))
-
-    def length_of(self, ids):
-        return self.h5.rows("length", ids)
-
-    def power_dt_crit(self, extra_rows=None):
-        raise ValueError("dt_estimate = 'power' needs the whole lattice (a power iteration on M⁻¹K): with a "
-                         "meso-structure file use dt_estimate='bound'")
-
-    def close(self):
-        self.h5.close()
 
 
 def peak_rss_mb():
@@ -318,14 +201,14 @@ class DistributedExplicitSolver:
         self.energies = energies
         from ..io.meso_h5 import MesoH5
         if isinstance(model, (str, os.PathLike, MesoH5)):
-            src = _H5Source(model, comm, material, mass_scale, use_confinement)
+            src = H5Source(model, comm, material, mass_scale, use_confinement)
         else:
             if material is not None or mass_scale != 1.0 or not use_confinement:
                 raise ValueError("material / mass_scale / use_confinement apply to a meso-structure file; a "
                                  "LatticeModel has them built in (build_model)")
-            src = _ModelSource(model)
+            src = ModelSource(model)
         self.source = src
-        if self.providers and not isinstance(src, _ModelSource):
+        if self.providers and not isinstance(src, ModelSource):
             raise ValueError(f"providers = {self.providers!r}: force providers (FE regions) need the LatticeModel "
                              "held by every rank (they attach to it); with a meso-structure file run lattice-only "
                              "scenes")
@@ -853,4 +736,4 @@ class DistributedExplicitSolver:
                 "setup_rss_mb_per_rank": [r[6] for r in rows], "partition": p.method, "energies": self.energies,
                 "fe_coupled_nodes": int(self.bridge.nodes.size) if self.bridge is not None else 0,
                 "lattice": "distributed, read per rank from " + self.source.h5.path
-                if isinstance(self.source, _H5Source) else "distributed, cut from the model held by every rank"}
+                if isinstance(self.source, H5Source) else "distributed, cut from the model held by every rank"}
