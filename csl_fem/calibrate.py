@@ -528,8 +528,8 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
                 f"platen elastic, more than a quarter of the {spec_name} tension prism's length ({Lz:g} mm), so the "
                 f"prism cannot crack in its interior; use larger specimens (--specimens small: "
                 f"{mt.SPECIMEN_SETS['small']['tension']['size'][2]:g} "
-                f"mm, standard: {mt.SPECIMEN_SETS['standard']['tension']['size'][2]:g} mm) or another definition (--f-t-test notched-cylinder or "
-                "prism, docs/calibration.md \"Which f_t?\")")
+                f"mm, standard: {mt.SPECIMEN_SETS['standard']['tension']['size'][2]:g} mm) or another definition "
+                "(--f-t-test notched-cylinder or prism, docs/calibration.md \"Which f_t?\")")
 
     # a lattice of this mix for the snap-back check (a cube of 5 d_a, seed 1; seconds)
     from .geometry.mesostructure import GenerationOptions, generate
