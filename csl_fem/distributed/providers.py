@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..solver.explicit import constraining_providers
+
 __all__ = ["ProviderBridge", "provider_nodes"]
 
 
@@ -89,22 +91,7 @@ class ProviderBridge:
         n = int(n_nodes)
         self.nodes = np.unique(np.concatenate([provider_nodes(pv, n) for pv in self.providers]
                                               + [np.zeros(0, np.int64)]))
-        self._constraining = []
-        taken = np.zeros(6 * n, dtype=bool)
-        for pv in self.providers:        # the serial solver's checks (ExplicitSolver.__init__)
-            dofs = pv.controlled_dofs() if hasattr(pv, "controlled_dofs") else None
-            if dofs is None:
-                continue
-            dofs = np.asarray(dofs, dtype=np.int64).ravel()
-            clash = dofs[constrained.ravel()[dofs]]
-            if clash.size:
-                raise ValueError(f"provider {getattr(pv, 'name', pv)!r} sets the velocities of DOF {int(clash[0]) % 6} "
-                                 f"of node {int(clash[0]) // 6}, which also carries a boundary condition: a lattice "
-                                 "node tied to an FE region cannot be supported or prescribed")
-            if np.any(taken[dofs]):
-                raise ValueError(f"provider {getattr(pv, 'name', pv)!r} sets velocities that another provider sets")
-            taken[dofs] = True
-            self._constraining.append(pv)
+        self._constraining = constraining_providers(self.providers, constrained)   # the serial solver's checks
         self.U = np.zeros((n, 6))                          # global-numbered view: rows of self.nodes only
         self._gu = _Gather(comm, local, self.nodes, 6)
         self._uid = self._gu.ids

@@ -294,6 +294,29 @@ def instability_message(step, t, err, E0, W_in, W_int, D_N, D_T, Ek_bar, blowup_
             f"History so far: {history}")
 
 
+def constraining_providers(providers, constrained):
+    """The providers that set lattice velocities (``controlled_dofs``), checked: none on a DOF that carries a
+    boundary condition (``constrained``, (n, 6) bool), no DOF set by two providers. Raises ValueError naming the
+    provider, the node and the DOF."""
+    out = []
+    taken = np.zeros(constrained.size, dtype=bool)
+    for pv in providers:
+        dofs = pv.controlled_dofs() if hasattr(pv, "controlled_dofs") else None
+        if dofs is None:
+            continue
+        dofs = np.asarray(dofs, dtype=np.int64).ravel()
+        clash = dofs[constrained.ravel()[dofs]]
+        if clash.size:
+            raise ValueError(f"provider {getattr(pv, 'name', pv)!r} sets the velocities of DOF {int(clash[0]) % 6} "
+                             f"of node {int(clash[0]) // 6}, which also carries a boundary condition: a lattice "
+                             "node tied to an FE region cannot be supported or prescribed")
+        if np.any(taken[dofs]):
+            raise ValueError(f"provider {getattr(pv, 'name', pv)!r} sets velocities that another provider sets")
+        taken[dofs] = True
+        out.append(pv)
+    return out
+
+
 class ExplicitSolver:
     """Central-difference solver for a :class:`LatticeModel` with boundary conditions.
 
@@ -371,22 +394,7 @@ class ExplicitSolver:
         self.S = model.new_state()
         self.fe = ForceEvaluator(model)
         self._setup_bcs(list(bcs))
-        self._constraining = []
-        taken = np.zeros(6 * n, dtype=bool)
-        for pv in self.providers:
-            dofs = pv.controlled_dofs() if hasattr(pv, "controlled_dofs") else None
-            if dofs is None:
-                continue
-            dofs = np.asarray(dofs, dtype=np.int64).ravel()
-            clash = dofs[self.constrained.ravel()[dofs]]
-            if clash.size:
-                raise ValueError(f"provider {getattr(pv, 'name', pv)!r} sets the velocities of DOF {int(clash[0]) % 6} "
-                                 f"of node {int(clash[0]) // 6}, which also carries a boundary condition: a lattice "
-                                 "node tied to an FE region cannot be supported or prescribed")
-            if np.any(taken[dofs]):
-                raise ValueError(f"provider {getattr(pv, 'name', pv)!r} sets velocities that another provider sets")
-            taken[dofs] = True
-            self._constraining.append(pv)
+        self._constraining = constraining_providers(self.providers, self.constrained)
 
     # ------------------------------------------------------------------------------------------
     def _setup_bcs(self, bcs):
