@@ -135,3 +135,54 @@ def test_local_parts_hold_a_share_of_the_lattice(cube):
     assert sum(L.n_struts for L in parts) == model.n_struts + p.edge_cut
     for L in parts:
         assert L.bytes_held() < 0.4 * full.bytes_held(), (L.bytes_held(), full.bytes_held())
+
+
+@pytest.mark.parametrize("n,P", [(0, 3), (10, 4), (135, 4), (1530, 2), (1531, 7)])
+def test_row_blocks_cover_every_row_once_balanced(n, P):
+    from csl_fem.distributed.providers import row_blocks
+    c = row_blocks(n, P)
+    assert c[0] == 0 and c[-1] == n and len(c) == P + 1 and np.all(np.diff(c) >= 0)
+    assert np.all(c[1:-1] % 16 == 0)                                   # inner bounds on BLAS-group multiples
+    if n >= 16 * P:
+        assert np.diff(c).max() - np.diff(c).min() <= 16 + n % 16      # balanced to one group (+ the tail)
+    with pytest.raises(ValueError, match="n_parts = 0"):
+        row_blocks(n, 0)
+
+
+def test_split_matvec_rows_are_the_full_products_bits():
+    """A condensed provider whose per-step product keeps only rows lo:hi (the rest from ``gather``) gives the
+    forces, E_FE, W_1 and records of the whole product bit for bit — each row is the same BLAS dot product in a
+    row block (the assumption the distributed row split rests on, checked on a 1 500-row operator)."""
+    from csl_fem.experiments import partial_prism as pp
+    from csl_fem.fe.coupling import couple
+    meso, model = pp.lattice_half(60.0, 40.0, 40.0, seed=1)
+    spec = pp.fe_half_spec(60.0, 40.0, 40.0, 3.0e4, 0.19, lc=10.0, lc_interface=1.5)
+    kw = dict(kinematic_history=[(0.0, 0.0), (1.0, 1e-3)], axis=0, name="fe", space="slave")
+    full = couple(meso, spec, "interface_x1", **kw)
+    n = full.matvec_rows
+    assert n > 1000
+    parts = [couple(meso, full.op, "interface_x1", **kw) for _ in range(3)]
+    from csl_fem.distributed.providers import row_blocks
+    c = row_blocks(n, 3)
+    blocks = {}
+
+    def gather(k):
+        def g(mine, out):          # the other parts' rows were computed first (below), as an Allgatherv would
+            blocks[k] = mine.copy()
+            for j in blocks:
+                out[c[j]:c[j + 1]] = blocks[j]
+        return g
+    for k, pv in enumerate(parts):
+        pv.split_matvec(c[k], c[k + 1], gather(k))
+    rng = np.random.default_rng(3)
+    for step, t in enumerate((0.0, 0.1, 0.2)):
+        U = rng.standard_normal((model.n_nodes, 6)) * 1e-3
+        Ff = full.forces(U, t).copy()
+        for k in (1, 2):                       # their blocks first, then part 0 assembles the whole product
+            parts[k].forces(U, t)
+        F0 = parts[0].forces(U, t)
+        assert np.array_equal(F0, Ff)
+        assert parts[0].energy() == full.energy() and parts[0].external_work() == full.external_work()
+        assert parts[0].record() == full.record()
+    with pytest.raises(ValueError, match="split_matvec rows 5:2"):
+        couple(meso, full.op, "interface_x1", **kw).split_matvec(5, 2, gather(0))

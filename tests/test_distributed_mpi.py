@@ -328,9 +328,29 @@ def test_fe_regions_history_equals_serial_bit_for_bit(fe_band, variant, partitio
     rep = d.mpi_report()
     if COMM.rank == 0:
         assert rep["fe_coupled_nodes"] == d.bridge.nodes.size > 0
+        # the condensed products are split by rows (fe_matvec="split", the default): every row on exactly one rank
+        rows = np.array(rep["fe_matvec_rows_per_rank"])                  # (ranks, providers)
+        total = np.array([n for _, _, n in d.bridge.matvec_rows])
+        assert rows.shape == (COMM.size, len(pvs))
+        assert np.array_equal(rows.sum(axis=0), total) if COMM.size > 1 else np.array_equal(rows[0], total)
+        if COMM.size > 1:
+            assert rep["fe_matvec"] == "split" and rows[:, 0].max() < total[0]   # the up block's 135+ rows are shared
     if COMM.size > 1 and partition == "slabs":
         owners = np.unique(d.partition.part[d.bridge.nodes])
         assert len(owners) == COMM.size, "the FE-coupled nodes should lie on every rank"
+
+
+def test_fe_matvec_replicated_equals_split(fe_band):
+    """fe_matvec="replicated" (the whole product on every rank) and "split" give the same history bit for bit."""
+    meso, model = fe_band[:2]
+    kw = dict(t_end=6e-5, damping=1e4, output_every=20, energies="exact", partition="ptscotch")
+    h = []
+    for mode in ("replicated", "split"):
+        bcs, pvs = _fe_scene(fe_band, "actuator")
+        h.append(DistributedExplicitSolver(model, bcs, providers=pvs, fe_matvec=mode, **kw).run().history)
+    assert _all(list(h[0]) == list(h[1]) and all(_eq(h[0][k], h[1][k]) for k in h[0]))
+    with pytest.raises(ValueError, match="fe_matvec = 'rows'"):
+        DistributedExplicitSolver(model, [], providers=[], fe_matvec="rows", **kw)
 
 
 def test_fe_regions_reduce_mode_to_round_off(fe_band):

@@ -3,7 +3,7 @@ two supports as condensed FE regions) run by ExplicitSolver and by DistributedEx
 first N steps of a ramp of the actuator; prints one JSON line (rank 0): how many history columns are bit-identical,
 the largest relative difference of the others, U equal, the timings and the mpi block. Units: N, mm, s, tonne.
 
-    mpirun -n 2 python -m csl_fem.distributed.compare_fps --steps 600 --energies exact
+    mpirun -n 2 python -m csl_fem.distributed.compare_fps --steps 600 --energies exact [--fe-matvec replicated]
 """
 from __future__ import annotations
 
@@ -20,6 +20,13 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=600, help="number of explicit steps (≥ 1)")
     ap.add_argument("--energies", choices=("exact", "reduce"), default="exact")
     ap.add_argument("--partition", choices=("ptscotch", "morton"), default="ptscotch")
+    ap.add_argument("--D", type=float, default=None, help="beam depth [mm] (default: the smoke beam, D = 50)")
+    ap.add_argument("--c-over-D", type=float, default=0.2)
+    ap.add_argument("--lattice", choices=("full", "partial"), default="full",
+                    help="partial: lattice in the central zone, elastic FE ends (large condensed interfaces)")
+    ap.add_argument("--thickness", type=float, default=None, help="[mm] (default: the smoke beam's 30)")
+    ap.add_argument("--fe-matvec", choices=("split", "replicated"), default="split",
+                    help="the condensed providers' per-step product: row blocks over the ranks, or whole on each")
     a = ap.parse_args(argv)
     if a.steps < 1:
         raise SystemExit(f"--steps = {a.steps} is invalid: it must be ≥ 1")
@@ -31,7 +38,7 @@ def main(argv=None) -> int:
     from csl_fem.solver.loading import PiecewiseLinear
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
-    sc = fps.build_scene(fps.SMOKE["D"], 0.2, "full", 1, fps.SMOKE["thickness"])
+    sc = fps.build_scene(a.D or fps.SMOKE["D"], a.c_over_D, a.lattice, 1, a.thickness or fps.SMOKE["thickness"])
     model = sc["model"]
 
     def providers():
@@ -47,7 +54,7 @@ def main(argv=None) -> int:
     ts = time.perf_counter() - t0
     t0 = time.perf_counter()
     d = DistributedExplicitSolver(model, sc["bcs"], t_end, providers=providers(), energies=a.energies,
-                                  partition=a.partition, **kw)
+                                  partition=a.partition, fe_matvec=a.fe_matvec, **kw)
     r = d.run()
     td = time.perf_counter() - t0
     hs, hd = ser.history, r.history
@@ -60,6 +67,8 @@ def main(argv=None) -> int:
         print(json.dumps({
             "ranks": comm.size, "energies": a.energies, "n_nodes": model.n_nodes, "n_struts": model.n_struts,
             "providers": [getattr(p, "name", None) for p in providers()], "fe_coupled_nodes": int(d.bridge.nodes.size),
+            "matvec_rows": [r[2] for r in d.bridge.matvec_rows], "fe_matvec": a.fe_matvec,
+            "D": a.D or fps.SMOKE["D"], "lattice": a.lattice,
             "steps": r.n_steps, "columns": len(hs), "bit_identical_columns": len(same),
             "differing_columns": [k for k in hs if k not in same], "max_rel_diff_of_differing": rel,
             "energy_error_abs_diff": float(np.max(np.abs(hd["energy_error"] - hs["energy_error"]))),

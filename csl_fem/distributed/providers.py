@@ -15,10 +15,20 @@ to, or takes the provider's velocities for, the DOFs it owns. The provider sees 
 the serial operations, and its state (the FE interface DOFs, the set-1 work, the energies) evolves identically on
 every rank: forces, velocities, ``energy()``, ``external_work()`` and ``record()`` are the serial ones bit for bit.
 
-Cost per rank and step: the provider's dense matvec (n_if², as serial — replicated, not split by rows) plus the
-gathers (O(provider nodes)); memory: the global-numbered views, (n, 6) doubles each (U; and V, V^{n+1/2}, F,
-F_ext with a DOF-owning provider), of which only the provider nodes' rows are ever written. The providers need the
-lattice model (``attach``), i.e. the solver built from a LatticeModel held by every rank.
+The one O(n_if²) part of a provider's step, its dense product P = A [h; x] (eqs. (26)–(27) on the condensed
+operator), is **split by rows** (``split=True``, the default with more than one rank): rank r keeps only rows
+c_r:c_{r+1} of the per-step matrix (balanced consecutive blocks, bounds multiples of 16), computes them, and one
+``Allgatherv`` of P (n_if doubles) gives every rank the whole product, from which the rest of the provider (forces
+on the masters, E_FE, W_1, records) runs replicated as above. Each row is the same BLAS dot product wherever it is
+computed, so the forces stay the serial bits (tested, ``tests/test_distributed.py``). Blocks rather than "the rows
+of the masters a rank owns": a loading beam's masters lie on one or two ranks' parts, which would leave the product
+there; and the replicated remainder needs the whole P anyway (its size is that of the U gather).
+
+Cost per rank and step: rows/P × columns of the product, plus the gathers (O(provider nodes + n_if)); memory: the
+row block of the per-step matrix, the condensed operator's blocks (A11, A13, A31, A33 — kept whole on every rank
+for the output-step records and the static solve), the global-numbered views, (n, 6) doubles each (U; and V,
+V^{n+1/2}, F, F_ext with a DOF-owning provider), of which only the provider nodes' rows are ever written. The
+providers need the lattice model (``attach``), i.e. the solver built from a LatticeModel held by every rank.
 """
 from __future__ import annotations
 
@@ -26,7 +36,7 @@ import numpy as np
 
 from ..solver.explicit import constraining_providers
 
-__all__ = ["ProviderBridge", "provider_nodes"]
+__all__ = ["ProviderBridge", "provider_nodes", "row_blocks"]
 
 
 def provider_nodes(pv, n_nodes) -> np.ndarray:
@@ -48,6 +58,31 @@ def provider_nodes(pv, n_nodes) -> np.ndarray:
     if g.size and (g[0] < 0 or g[-1] >= n_nodes):
         raise ValueError(f"provider {getattr(pv, 'name', pv)!r}: lattice node {int(g[-1])} outside 0 … {n_nodes - 1}")
     return g
+
+
+def row_blocks(n_rows, n_parts, align=16) -> np.ndarray:
+    """Bounds c_0 = 0 ≤ c_1 ≤ … ≤ c_P = n_rows of P balanced consecutive row blocks, the inner ones multiples of
+    ``align`` (so a block never cuts a BLAS kernel's group of rows)."""
+    n, p, a = int(n_rows), int(n_parts), int(align)
+    if p < 1 or a < 1 or n < 0:
+        raise ValueError(f"row_blocks: n_rows = {n_rows}, n_parts = {n_parts}, align = {align}: need n_rows ≥ 0, "
+                         "n_parts ≥ 1, align ≥ 1")
+    c = np.array([min(n, int(round(r * n / p / a)) * a) for r in range(p + 1)], dtype=np.int64)
+    c[-1] = n
+    return np.maximum.accumulate(c)
+
+
+class _RowGather:
+    """gather(mine, full) of :meth:`CondensedRegionProvider.split_matvec`: Allgatherv of consecutive row blocks."""
+
+    def __init__(self, comm, bounds):
+        from mpi4py import MPI
+        self.comm, self.MPI = comm, MPI
+        self.counts = np.diff(bounds).astype(np.int64)
+        self.displs = np.asarray(bounds[:-1], dtype=np.int64)
+
+    def __call__(self, mine, full):
+        self.comm.Allgatherv(mine, [full, (self.counts, self.displs), self.MPI.DOUBLE])
 
 
 class _Gather:
@@ -83,9 +118,11 @@ class ProviderBridge:
     providers : the ForceProvider objects (identical on every rank, already attached to the model).
     n_nodes : number of lattice nodes.
     constrained : (n, 6) bool, the DOFs carrying boundary conditions (a provider's own DOFs may not).
+    split : split each condensed provider's per-step product by rows over the ranks (module docstring); False keeps
+        it whole on every rank (the earlier behaviour, for comparison).
     """
 
-    def __init__(self, comm, local, providers, n_nodes, constrained):
+    def __init__(self, comm, local, providers, n_nodes, constrained, split=True):
         self.providers = list(providers)
         self.local = local
         n = int(n_nodes)
@@ -99,6 +136,17 @@ class ProviderBridge:
         self._own_l = own[0]                               # local rows of the owned provider nodes
         self._own_g = self.nodes[own[1]]                   # their global ids
         self._checked = False
+        #: per provider, this rank's rows (lo, hi) of its per-step product and the product's row count
+        self.matvec_rows = []
+        for pv in self.providers:
+            if not (split and comm.size > 1 and hasattr(pv, "split_matvec")):
+                nr = int(getattr(pv, "matvec_rows", 0))
+                self.matvec_rows.append((0, nr, nr))
+                continue
+            c = row_blocks(pv.matvec_rows, comm.size)
+            pv.split_matvec(c[comm.rank], c[comm.rank + 1], _RowGather(comm, c))
+            self.matvec_rows.append((int(c[comm.rank]), int(c[comm.rank + 1]), int(c[-1])))
+        self.split = bool(split and comm.size > 1)
         if self._constraining:
             self.V, self.Vn, self.F, self.Fext = (np.zeros((n, 6)) for _ in range(4))
             self._gv = _Gather(comm, local, self.nodes, 24)

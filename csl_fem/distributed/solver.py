@@ -66,9 +66,11 @@ from .local import CHUNK
 from .providers import ProviderBridge
 from .sources import H5Source, ModelSource
 
-__all__ = ["DistributedExplicitSolver", "ENERGY_MODES", "peak_rss_mb"]
+__all__ = ["DistributedExplicitSolver", "ENERGY_MODES", "FE_MATVEC_MODES", "peak_rss_mb"]
 
 ENERGY_MODES = ("exact", "reduce")
+#: how a condensed provider's per-step dense product is shared: row blocks over the ranks, or whole on every rank
+FE_MATVEC_MODES = ("split", "replicated")
 
 
 @numba.njit(cache=True, nogil=True)
@@ -147,6 +149,9 @@ class DistributedExplicitSolver:
         output step; energies and reactions to round-off) — module docstring.
     providers : ForceProvider objects (condensed FE regions, :mod:`csl_fem.fe.providers`), built identically on
         every rank; they need a LatticeModel (not a file). Run replicated (``providers.py``): the serial values.
+    fe_matvec : "split" (default: each rank computes a block of rows of every condensed provider's per-step product
+        P = A [h; x], one Allgatherv of P per provider and step) or "replicated" (the whole product on every rank) —
+        ``providers.py``; both give the serial forces.
     monitors : dict name → callable(U global (n, 6)) → float, evaluated on rank 0 at every history record (U
         gathered there: O(n) per output step).
     stop_when : optional callable(row) → str or None, as ExplicitSolver's: evaluated on rank 0 at every history
@@ -167,7 +172,11 @@ class DistributedExplicitSolver:
                  initial_velocity=None, providers=(), monitors=None, dt_estimate="bound", out_dir=None,
                  checkpoint_every=None, checkpoint_path=None, blowup_tol=0.5, allow_supercritical=False,
                  progress=False, comm=None, partition="ptscotch", exchange="neighbor", energies="exact",
-                 material=None, mass_scale=1.0, use_confinement=True, stop_when=None, monitor_state=False):
+                 material=None, mass_scale=1.0, use_confinement=True, stop_when=None, monitor_state=False,
+                 fe_matvec="split"):
+        if fe_matvec not in FE_MATVEC_MODES:
+            raise ValueError(f"fe_matvec = {fe_matvec!r} is invalid: use one of {FE_MATVEC_MODES}")
+        self.fe_matvec = fe_matvec
         if field_every is not None and (int(field_every) < 1 or not out_dir):
             raise ValueError(f"field_every = {field_every!r} is invalid: strut fields need out_dir and an interval "
                              "≥ 1 step")
@@ -284,7 +293,8 @@ class DistributedExplicitSolver:
         self.reaction_cols = [(b.name, b.nodes, d) for b in bc.fixed + bc.prescribed for d in b.dofs]
         self._reaction_local = [(L.local_of(nodes), d) for _, nodes, d in self.reaction_cols]
         self._own_struts = np.flatnonzero(L.strut_owned)
-        self.bridge = (ProviderBridge(comm, L, self.providers, n, bc.constrained) if self.providers else None)
+        self.bridge = (ProviderBridge(comm, L, self.providers, n, bc.constrained, split=fe_matvec == "split")
+                       if self.providers else None)
         del bc
         # ---- rank 0's global data for the exact sums
         if self.exact:
@@ -725,7 +735,9 @@ class DistributedExplicitSolver:
         comm = self.comm
         rss = peak_rss_mb()
         rows = comm.gather((L.n_owned, L.n_struts, L.n_ghosts, rss, self.dfe.exchange.bytes_received,
-                            L.bytes_held(), self.timing.get("setup_rss_mb")), root=0)
+                            L.bytes_held(), self.timing.get("setup_rss_mb"),
+                            [hi - lo for lo, hi, _ in self.bridge.matvec_rows] if self.bridge is not None else []),
+                           root=0)
         if not self.root:
             return None
         p = self.partition
@@ -735,5 +747,7 @@ class DistributedExplicitSolver:
                 "bytes_received_per_exchange": [r[4] for r in rows], "lattice_bytes_per_rank": [r[5] for r in rows],
                 "setup_rss_mb_per_rank": [r[6] for r in rows], "partition": p.method, "energies": self.energies,
                 "fe_coupled_nodes": int(self.bridge.nodes.size) if self.bridge is not None else 0,
+                "fe_matvec": self.fe_matvec if self.bridge is not None and comm.size > 1 else None,
+                "fe_matvec_rows_per_rank": [r[7] for r in rows],
                 "lattice": "distributed, read per rank from " + self.source.h5.path
                 if isinstance(self.source, H5Source) else "distributed, cut from the model held by every rank"}

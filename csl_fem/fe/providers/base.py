@@ -244,6 +244,38 @@ class CondensedRegionProvider(ForceProvider):
             self._nint = ni
         self._xi, self._pxi = self._x, self._px
         self._xf, self._pxf = self._x[:0], self._px[:0]
+        self._split = None
+
+    # ---------------------------------------------------------------------- the step's dense product
+    @property
+    def matvec_rows(self) -> int:
+        """Rows of the per-step dense matrix ([P1;] P_int): the length of the product :meth:`split_matvec` splits."""
+        return int(self._pb.size)
+
+    def split_matvec(self, lo: int, hi: int, gather) -> None:
+        """Keep only rows ``lo:hi`` of the per-step matrix (the others are freed) and compute the product's other
+        rows through ``gather(mine, full)``: it must fill ``full`` (all :attr:`matvec_rows` rows of P) from every
+        part's ``mine`` (rows lo:hi here) — e.g. an MPI ``Allgatherv`` over ranks that hold consecutive row blocks
+        (:class:`csl_fem.distributed.providers.ProviderBridge`).  Forces, E_FE, W_1 and the records are then formed
+        from the gathered P as before, so they are unchanged as long as each row's dot product is (a row of a
+        C-ordered matrix times a vector: the same BLAS reduction whichever block the row lies in).  Per-step cost
+        (hi − lo) × columns; memory of the matrix likewise.  Irreversible; call it before the first step."""
+        lo, hi = int(lo), int(hi)
+        if not (0 <= lo <= hi <= self.matvec_rows):
+            raise ValueError(f"FE region '{self.name}': split_matvec rows {lo}:{hi} outside 0:{self.matvec_rows}")
+        if not callable(gather):
+            raise TypeError(f"FE region '{self.name}': gather must be callable (mine, full), got {gather!r}")
+        self._A = np.ascontiguousarray(self._A[lo:hi])      # a copy: the full matrix is freed with its last reference
+        self._split = (np.zeros(hi - lo), gather)
+
+    def _matvec(self) -> None:
+        """P = A [head; x] into the buffer ``_pb`` (the step's one dense product; split: this part's rows, gathered)."""
+        if self._split is None:
+            np.dot(self._A, self._ub, out=self._pb)
+        else:
+            mine, gather = self._split
+            np.dot(self._A, self._ub, out=mine)
+            gather(mine, self._pb)
 
     # ------------------------------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -276,7 +308,7 @@ class CondensedRegionProvider(ForceProvider):
         if mode == "scalar":
             h = float(self._h(t))
             self._ub[0] = h
-            np.dot(self._A, self._ub, out=self._pb)
+            self._matvec()
             q = h * self._a11 + float(self._g @ self._x)          # d·P1
             self._E = 0.5 * (float(self._x @ self._px) + h * q)
             if not first:
@@ -286,7 +318,7 @@ class CondensedRegionProvider(ForceProvider):
             U1 = np.asarray(self._h(t), dtype=float)
             n1p = self._n1p
             self._ub[:n1p] = U1
-            np.dot(self._A, self._ub, out=self._pb)
+            self._matvec()
             P1 = self._pb[:n1p]
             self._E = 0.5 * float(self._ub @ self._pb)
             if not first:
@@ -297,7 +329,7 @@ class CondensedRegionProvider(ForceProvider):
                 self._P1_prev = P1.copy()
                 self._U1_prev = self._ub[:n1p].copy()
         else:
-            np.dot(self._A, self._ub, out=self._pb)
+            self._matvec()
             self._E = 0.5 * float(self._ub @ self._pb)
         self._t = t
 
