@@ -44,6 +44,8 @@ SCENES = {
     "l_panel": ("l_panel.toml", None),
     "nooru_mohamed_path0": ("paper/nooru_mohamed_path0.toml", "paper/nooru_mohamed_path0_partial.toml"),
     "four_point_shear": ("paper/four_point_shear.toml", None),
+    "four_point_shear_D200_c04": ("paper/four_point_shear_D200_c04.toml",
+                                  "paper/four_point_shear_D200_c04_partial.toml"),
 }
 CRACK_SHARE = 0.8      # the cracked cells hold this share of the dissipated energy
 
@@ -131,10 +133,100 @@ def crack_pattern(res):
                    "centroid_mm": (e[:, None] * c).sum(axis=0).__truediv__(max(e.sum(), 1e-300)).tolist()})
     br.sort(key=lambda r: -r["W_diss"])
     cen = (w[:, None] * P[:, [a, b]]).sum(axis=0) / w.sum()
-    return dict(out, cells=np.argwhere(mask).tolist(), branches=br, centroid_mm=cen.tolist())
+    return dict(out, cells=np.argwhere(mask).tolist(), branches=br, centroid_mm=cen.tolist(),
+                notch_tips=notch_branches(res.scene.body, lab, G, lo, hi, a, b, h))
 
 
-def one(sc, seed, smoke, out_json):
+def notch_tips(body):
+    """[(name, tip [mm, 3], axis, from_hi)] of the body's cut boxes whose name holds "notch": the tip is the box's
+    face inside the body on the axis where the box leaves the body through one face (``axis``; ``from_hi``: it is
+    cut from the face at the body's upper bound), its centre on the others."""
+    from csl_fem.scene.csg import Box, Difference
+    lo, hi = (np.asarray(v, float) for v in body.bounds())
+    out, node = [], body
+    while isinstance(node, Difference):
+        c = node.cut
+        if isinstance(c, Box) and c.name and "notch" in c.name:
+            blo, bhi = np.asarray(c.lo, float), np.asarray(c.hi, float)
+            tip, ax, up = 0.5 * (blo + bhi), None, None
+            for k in range(3):
+                if blo[k] < lo[k] and bhi[k] < hi[k]:
+                    tip[k], ax, up = bhi[k], k, False
+                elif bhi[k] > hi[k] and blo[k] > lo[k]:
+                    tip[k], ax, up = blo[k], k, True
+            if ax is not None:
+                out.append((c.name, tip, ax, up))
+        node = node.base
+    return out[::-1]
+
+
+def notch_branches(body, lab, G, lo, hi, a, b, h):
+    """For every notch tip (notch_tips): the cracked-cell group (branch) at the tip — the group with the most
+    energy among the cells within one cell of the tip's — and how far it reaches: its extent [mm] along both plane
+    axes (cell edges), whether it reaches the body's opposite face along the notch axis (``through``: its extent
+    comes within one cell of that face) and whether the group is shared with another tip (two cracks joined into
+    one group cannot then be told apart by this measure; look at the map). Units: mm."""
+    out = []
+    tips = notch_tips(body)
+    for name, tip, x, top in tips:
+        ij = np.clip(((tip[[a, b]] - lo[[a, b]]) / h).astype(int), 0, np.array(lab.shape) - 1)
+        i0, i1 = max(ij[0] - 1, 0), min(ij[0] + 2, lab.shape[0])
+        j0, j1 = max(ij[1] - 1, 0), min(ij[1] + 2, lab.shape[1])
+        L, E = lab[i0:i1, j0:j1].ravel(), G[i0:i1, j0:j1].ravel()
+        cand = {q: E[L == q].sum() for q in set(L.tolist()) if q > 0}
+        rec = {"notch": name, "tip_mm": [float(tip[a]), float(tip[b])], "group": None}
+        if cand:
+            q = max(cand, key=cand.get)
+            cells = np.argwhere(lab == q)
+            ext = [[float(lo[y] + h * cells[:, j].min()), float(lo[y] + h * (cells[:, j].max() + 1))]
+                   for j, y in enumerate((a, b))]
+            if x not in (a, b):
+                out.append(rec)
+                continue
+            k = (a, b).index(x)
+            far = ext[k][0] if top else ext[k][1]
+            through = (far <= lo[x] + h) if top else (far >= hi[x] - h)
+            rec.update(group=int(q), W_diss=float(G[lab == q].sum()), extent_mm=ext,
+                       axis="xyz"[x], reaches_mm=float(far), through=bool(through))
+        out.append(rec)
+    groups = [r["group"] for r in out if r["group"] is not None]
+    for r in out:
+        r["shared"] = r["group"] is not None and groups.count(r["group"]) > 1
+    return out
+
+
+def guard_history(res):
+    """The guard's band energy over the run: its largest share of the dissipated energy (where the dissipated
+    energy exceeds the guard's floor ½ G_t d_a²; the guard trips above ``guard_fraction`` there) and its largest
+    value [N·mm]; None without a guard."""
+    h = res.history
+    if "guard_W_band" not in h:
+        return None
+    wb = np.asarray(h["guard_W_band"], float)
+    wt = np.asarray(h["W_diss_N"], float) + np.asarray(h["W_diss_T"], float)
+    floor = 0.5 * res.built.material.G_t * res.built.mix.da ** 2
+    ok = wb > floor
+    sh = np.where(ok, wb / np.maximum(wt, 1e-300), 0.0)
+    k = int(np.argmax(sh))
+    return {"floor_N_mm": float(floor), "max_share": float(sh[k]), "max_share_at_record": k,
+            "W_band_at_max_share": float(wb[k]), "W_diss_at_max_share": float(wt[k]),
+            "W_band_max": float(wb.max()), "share_end": float(wb[-1] / max(wt[-1], 1e-300))}
+
+
+def crack_png(res, path):
+    """The scene layer's crack map (csl_fem.io.plots.crack_map, the plane of csl_fem.scene.output.crack_plane) of
+    the run's end state, written to ``path``, with the lattice zone's boxes outlined."""
+    from csl_fem.io import plots
+    from csl_fem.io.results import strut_fields
+    from csl_fem.scene.output import crack_plane
+    sc, built = res.scene, res.built
+    lo, hi = (np.asarray(v, float) for v in sc.body.bounds())
+    pl = crack_plane(sc)
+    return plots.crack_map(path, built.meso, strut_fields(built.model, res.S)["dissipated"], plane=pl,
+                           bounds=(lo, hi), title=f"{sc.name} (seed {res.seed}): dissipated energy, end of run")
+
+
+def one(sc, seed, smoke, out_json, png=False):
     res = run(sc, seed=seed, smoke=smoke, log=lambda *a: None)
     s = res.summary()
     drv = f"{sc.driver.name}.F"
@@ -144,7 +236,9 @@ def one(sc, seed, smoke, out_json):
            "n_struts": s["n_struts"], "strut_steps": s["strut_steps"], "wall_s": s["wall_s"],
            "lattice_volume_fraction": s["lattice_volume_fraction"], "stopped_by": s["stopped_by"],
            "guard": s.get("guard"), "auto_zone": s.get("auto_zone"), "energy_balance_error": s["energy_balance_error"],
-           "crack": crack_pattern(res)}
+           "crack": crack_pattern(res), "guard_history": guard_history(res)}
+    if png:
+        rec["crack_map_png"] = os.path.relpath(crack_png(res, out_json[:-5] + ".png"), os.path.dirname(out_json))
     atomic.write_json(out_json, rec)
     return rec
 
@@ -197,8 +291,35 @@ def table(recs):
         rows.append(f"| {scn} | {var}{same} | {len(rs)} | {p.mean():.1f} ± {sd:.1f} | {100 * (p.mean() / pf - 1):+.1f} % | "
                     f"{np.mean([r['W_diss_end'] for r in rs]):.1f} | {np.mean([r['lattice_volume_fraction'] for r in rs]):.2f} | "
                     f"{np.mean([r['n_struts'] for r in rs]) / nf:.2f} | {np.mean([r['strut_steps'] for r in rs]) / sf:.2f} | {np.mean([r['wall_s'] for r in rs]):.0f} | "
-                    f"{sum(bool(r['guard'] and r['guard']['tripped']) for r in rs)}/{len(rs)} tripped | {br} | {at} | {jac} |")
+                    f"{sum(bool(r['guard'] and r['guard']['tripped']) for r in rs)}/{len(rs)} tripped{_reached(rs)} | "
+                    f"{br} | {at} | {jac} |")
     return "\n".join(rows) + "\n"
+
+
+def _reached(rs):
+    """", k reached (guard off)" where a guard that only reports saw the crack reach the interface band."""
+    off = [r for r in rs if r["guard"] and r["guard"]["mode"].startswith("off")]
+    k = sum(bool(r["guard"]["crack_reached_interface"]) for r in off)
+    return f", {k}/{len(off)} reached (guard off)" if off else ""
+
+
+def tips_table(recs):
+    """Per run: the branch at each notch tip (notch_branches) and the guard's largest band share (guard_history)."""
+    rows = ["| scene | variant | seed | peak [N] | notch tip → branch reaches [mm] (through?) | groups shared | "
+            "guard band: max share of W_d (trips at) | stopped by |", "|---|---|---|---|---|---|---|---|"]
+    for r in sorted(recs, key=lambda r: (r.get("key", r["scene"]), r["variant"], r["seed"])):
+        tips = (r.get("crack") or {}).get("notch_tips")
+        if not tips:
+            continue
+        t = " / ".join(f"{q['notch']} {q['tip_mm'][1]:.0f} → " + (f"{q['reaches_mm']:.0f} ({'through' if q['through'] else 'arrested'})"
+                                                               if q.get("reaches_mm") is not None else "none")
+                       for q in tips)
+        sh = "yes" if any(q.get("shared") for q in tips) else "no"
+        g, gh = r.get("guard"), r.get("guard_history")
+        gs = "–" if not gh else f"{100 * gh['max_share']:.1f} % ({100 * g['fraction']:.0f} %)"
+        rows.append(f"| {r.get('key', r['scene'])} | {r['variant']} | {r['seed']} | {r['peak_N']:.0f} | {t} | {sh} | "
+                    f"{gs} | {r['stopped_by'][:70]} |")
+    return "\n".join(rows) + "\n" if len(rows) > 2 else ""
 
 
 def main(argv=None):
@@ -212,6 +333,7 @@ def main(argv=None):
     ap.add_argument("--need-crack", action="store_true",
                     help="run again where the JSON has no crack pattern (else an existing JSON is reused as it is)")
     ap.add_argument("--rerun", action="store_true", help="run again even where a JSON exists")
+    ap.add_argument("--png", action="store_true", help="also draw each run's crack map beside its JSON (.png)")
     a = ap.parse_args(argv)
     recs = []
     for name in a.scenes:
@@ -232,7 +354,7 @@ def main(argv=None):
                         r = dict(r, same_as_full=True, auto_zone=info, wall_s=r["wall_s"] + info["analysis_s"])
                         atomic.write_json(path, r)
                     else:
-                        r = one(scv, s, a.smoke, path)
+                        r = one(scv, s, a.smoke, path, png=a.png)
                 r["variant"] = var
                 r["key"] = name
                 recs.append(r)
@@ -240,8 +362,9 @@ def main(argv=None):
                 print(f"{name} {var} seed {s}: peak {r['peak_N']:.1f} N, {r['wall_s']:.0f} s, {nb} branch(es), "
                       f"{r['stopped_by'][:60]}", flush=True)
     if a.table:
-        atomic.write_text(a.table, table(recs))
-        print(table(recs))
+        txt = table(recs) + ("\n" + tips_table(recs) if tips_table(recs) else "")
+        atomic.write_text(a.table, txt)
+        print(txt)
 
 
 if __name__ == "__main__":
