@@ -830,3 +830,49 @@ def test_four_point_shear_scene_with_fe_on_the_distributed_lattice_matches_seria
     assert m[0] == pytest.approx(s[0], rel=1e-8) and m[1] == pytest.approx(s[1], rel=1e-8)
     assert m[3] < 1e-9 and s[3] < 1e-9
     assert m[4]["ranks"] == ranks and m[4]["fe_coupled_nodes"] > 0
+
+
+@pytest.mark.mpi
+def test_scene_checkpoint_resume_under_mpirun_is_the_uninterrupted_run(tmp_path):
+    """``csl-fem run --checkpoint-every 300`` of the tension prism (smoke, post-peak stop) under mpirun -n 2 on the
+    distributed lattice writes one checkpoint per rank (the last two kept); a run that is left with only the older
+    checkpoints (step 4499 of 5020: as after a kill) and resumed with ``--resume`` on 2 ranks ends at the same step
+    with the same stop and every history column bit for bit — the post-peak criterion replays the restored records,
+    so it knows the peak; its summary says where it resumed. The same serially; a resume on another number of ranks,
+    or serially from the ranks' files, is refused (exit 2) with a message naming both, and computes nothing."""
+    import shutil
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    scene = os.path.join(EXAMPLES, "paper", "tension_prism.toml")
+
+    def cli(out, ranks, *extra):
+        pre = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(ranks)] if ranks else []
+        cmd = pre + [sys.executable, "-m", "csl_fem.cli", "run", scene, "--smoke", "--out", str(out),
+                     "--checkpoint-every", "300", "--json", str(out) + ".json", *extra]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+
+    for ranks, files in ((2, "checkpoint.rank*of2.prev.h5"), (0, "checkpoint.prev.h5")):
+        ref, res = tmp_path / f"ref{ranks}", tmp_path / f"res{ranks}"
+        r = cli(ref, ranks)
+        assert r.returncode == 0, r.stderr[-3000:]
+        res.mkdir()
+        for f in ref.glob(files):                        # keep only the older checkpoint(s), under the current name
+            shutil.copy(f, res / f.name.replace(".prev", ""))
+        r = cli(res, ranks, "--resume")
+        assert r.returncode == 0, r.stderr[-3000:]
+        a, b = np.load(ref / "history.npz"), np.load(res / "history.npz")
+        assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files)
+        ja, jb = json.load(open(str(ref) + ".json")), json.load(open(str(res) + ".json"))
+        assert ja["stopped_by"] == jb["stopped_by"] and ja["stopped_by"].startswith("post-peak drop")
+        assert ja["resumed_from_step"] is None and 0 < jb["resumed_from_step"] < ja["n_steps"] - 300
+    assert np.array_equal(np.load(tmp_path / "ref0" / "history.npz")["top_force"],
+                          np.load(tmp_path / "ref2" / "history.npz")["top_force"])       # distributed = serial
+    for ranks, words in ((3, "written by mpirun -n 2 on the distributed lattice; this run has 3 ranks"),
+                         (0, "written by mpirun -n 2 on the distributed lattice; this run is serial")):
+        bad = tmp_path / f"bad{ranks}"
+        shutil.copytree(tmp_path / "ref2", bad)
+        before = sorted(os.listdir(bad))
+        r = cli(bad, ranks, "--resume")
+        assert r.returncode != 0 and words in r.stderr + r.stdout
+        assert sorted(os.listdir(bad)) == before
+    r = cli(tmp_path / "ref2", 0, "--resume", "--overwrite")
+    assert r.returncode == 2 and "--resume and --overwrite exclude each other" in r.stderr

@@ -31,7 +31,7 @@ import re
 
 import numpy as np
 
-__all__ = ["rank_path", "save", "load", "checkpoint_partition", "FORMAT"]
+__all__ = ["rank_path", "save", "load", "checkpoint_partition", "written_rank_counts", "FORMAT"]
 
 FORMAT = "csl-fem distributed checkpoint 1"
 
@@ -126,7 +126,8 @@ def _step_of(p):
         return None
 
 
-def _written_ranks(path):
+def written_rank_counts(path) -> list:
+    """The rank counts P of the per-rank checkpoint files ``<path>.rank<r>of<P>[.prev].h5`` present (sorted; [] if none)."""
     root, ext = os.path.splitext(os.path.abspath(os.fspath(path)))
     sizes = set()
     for p in glob.glob(f"{glob.escape(root)}.rank*of*{ext or '.h5'}"):
@@ -145,7 +146,7 @@ def _choose(path, comm):
     else:
         mine = True
     if not comm.allreduce(int(mine), op=_mpi().MIN):
-        other = [s for s in _written_ranks(path) if s != P]
+        other = [s for s in written_rank_counts(path) if s != P]
         if other:
             raise ValueError(f"resume_from = {path!r}: the checkpoint was written by {other[0]} rank(s), this run has "
                              f"{P}: resume with mpirun -n {other[0]} (redistributing a checkpoint over another number "
@@ -231,7 +232,7 @@ def checkpoint_partition(path, comm=None):
         comm = _mpi().COMM_WORLD
     part = err = None
     if comm.rank == 0:
-        sizes = _written_ranks(path)
+        sizes = written_rank_counts(path)
         for p in ([rank_path(path, 0, sizes[0]), rank_path(path, 0, sizes[0], prev=True)] if sizes else []):
             if _step_of(p) is not None:
                 with h5py.File(p, "r") as f:

@@ -60,7 +60,7 @@ import numpy as np
 from ..lattice.constitutive import state_fields
 from ..solver import integrator as integ
 from ..solver.explicit import (InstabilityError, Result, damping_work, energy_row, instability_message, plan_steps,
-                               platen_columns, platen_solve, setup_bcs, work_weight)
+                               platen_columns, platen_solve, replay_stop_when, setup_bcs, work_weight)
 from .forces import DistributedForceEvaluator, gather_owned
 from .local import CHUNK
 from .providers import ProviderBridge
@@ -187,6 +187,7 @@ class DistributedExplicitSolver:
         if stop_when is not None and not callable(stop_when):
             raise ValueError(f"stop_when = {stop_when!r} is invalid: a callable(row) → str or None")
         self.stop_when = stop_when
+        self.resumed_step = None       # the checkpoint step a run(resume_from=…) started after
         self.monitor_state = bool(monitor_state)
         self.S_global = None                      # rank 0, with monitor_state: the global state at the last record
         for nm, fn in self.monitors.items():
@@ -576,12 +577,14 @@ class DistributedExplicitSolver:
         if resume_from is not None:
             ck = dck.load(resume_from, self)
             first_step = ck["step"] + 1
+            self.resumed_step = int(ck["step"])
             W, e_scale, E0, pending = ck["W"], ck["e_scale"], ck["E0"], ck["pending"]
             np.copyto(dU_prev, ck["dU_prev"])
             if self.C > 0:
                 np.copyto(Vold, ck["Vold"])
             if self.root:
                 hist.restore(ck["history"])
+                replay_stop_when(self.stop_when, hist.rows)      # the criterion's memory, as the serial solver
             if fields is not None:
                 fields.entries = [tuple(e) for e in ck["fields"]]
         completed = True

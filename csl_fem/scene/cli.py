@@ -1,4 +1,5 @@
-"""``csl-fem run SCENE.toml [--seed N | --seeds N …] [--smoke] --out DIR --json FILE`` (docs/scenes.md).
+"""``csl-fem run SCENE.toml [--seed N | --seeds N …] [--smoke] --out DIR --json FILE [--checkpoint-every N
+[--resume]]`` (docs/scenes.md).
 
 Units: N, mm, s. Everything is checked before any computation: the scene file (every key), the seeds, the output
 directory (created, test-written; a non-empty one is refused unless ``--overwrite``) and the JSON path. One seed
@@ -36,14 +37,29 @@ def cmd_run(a):
     fe = None
     if a.field_every is not None:
         fe = number("--field-every", a.field_every, lo=1, integer=True)
-    out = prepare_output_dir(a.out, overwrite=a.overwrite, name="--out") if parallel.is_root() else a.out
+    ce = None
+    if a.checkpoint_every is not None:
+        ce = number("--checkpoint-every", a.checkpoint_every, lo=1, integer=True)
+    if a.resume:
+        if ce is None:
+            raise InputError("--resume needs --checkpoint-every N (the checkpoint interval of the run it continues)")
+        if a.overwrite:
+            raise InputError("--resume and --overwrite exclude each other: --overwrite would empty the directory "
+                             "that holds the checkpoints")
+        if not os.path.isdir(a.out):
+            raise InputError(f"--out {a.out!r} does not exist: --resume continues the run written there")
+        out = a.out
+    else:
+        out = prepare_output_dir(a.out, overwrite=a.overwrite, name="--out") if parallel.is_root() else a.out
     js = prepare_output_file(a.json, "--json") if (a.json and parallel.is_root()) else None
-    params = {"scene": os.path.abspath(a.scene), "seeds": seeds, "smoke": bool(a.smoke), "field_every": fe}
+    params = {"scene": os.path.abspath(a.scene), "seeds": seeds, "smoke": bool(a.smoke), "field_every": fe,
+              "checkpoint_every": ce, "resume": bool(a.resume)}
     runs = []
     with RunManifest(parallel.root_only(out), params, kind="scene") as man:
         for s in seeds:
             d = out if len(seeds) == 1 else os.path.join(out, f"seed{s}")
-            res = run(scene, seed=s, out=d, smoke=a.smoke, progress=a.progress, field_every=fe, lattice_mpi=lm)
+            res = run(scene, seed=s, out=d, smoke=a.smoke, progress=a.progress, field_every=fe, lattice_mpi=lm,
+                      checkpoint_every=ce, resume=bool(a.resume))
             sm = res.summary()
             runs.append(sm)
             drv = f"{scene.driver.name}.F"
@@ -81,5 +97,9 @@ def add_run_parser(sub):
     r.add_argument("--lattice-mpi", dest="lattice_mpi", help="under mpirun: 'distributed' (each rank owns a part of "
                    "the lattice) or 'replicated' (every rank holds it all); default: the scene's [control] "
                    "lattice_mpi ('distributed')")
+    r.add_argument("--checkpoint-every", dest="checkpoint_every", type=int,
+                   help="steps between checkpoints in --out (the last two are kept; under mpirun one file per rank)")
+    r.add_argument("--resume", action="store_true", help="continue the run in --out from its last complete "
+                   "checkpoint (same scene, options and number of ranks), bit for bit")
     r.set_defaults(func=cmd_run)
     return r

@@ -294,6 +294,18 @@ def instability_message(step, t, err, E0, W_in, W_int, D_N, D_T, Ek_bar, blowup_
             f"History so far: {history}")
 
 
+def replay_stop_when(stop_when, rows):
+    """Feed the records restored from a checkpoint to ``stop_when`` before a resumed run goes on, so that a criterion
+    with memory (the scene's post-peak drop tracks the peak; the interface guard its first warning) is in the state
+    the interrupted run left it in. Returns the first message it gives (None: the interrupted run had not stopped)."""
+    msg = None
+    if stop_when is not None:
+        for r in rows:
+            m = stop_when(r)
+            msg = msg or m
+    return msg
+
+
 def constraining_providers(providers, constrained):
     """The providers that set lattice velocities (``controlled_dofs``), checked: none on a DOF that carries a
     boundary condition (``constrained``, (n, 6) bool), no DOF set by two providers. Raises ValueError naming the
@@ -359,6 +371,7 @@ class ExplicitSolver:
         self.m = model
         self.run_params = dict(run_params or {})
         self.stop_when = stop_when
+        self.resumed_step = None       # the checkpoint step a run(resume_from=…) started after
         self.providers = list(providers)
         self.monitors = dict(monitors or {})
         if checkpoint_every is not None and (int(checkpoint_every) < 1 or not checkpoint_path):
@@ -475,11 +488,13 @@ class ExplicitSolver:
         if resume_from is not None:
             ck = ckpt.load(resume_from, self, record)
             first_step = ck["step"] + 1
+            self.resumed_step = int(ck["step"])
             W_ext, W_damp, e_scale, E0 = ck["W_ext"], ck["W_damp"], ck["e_scale"], ck["E0"]
             np.copyto(dU_prev, ck["dU_prev"])
             if self.C > 0:
                 np.copyto(Vold, ck["Vold"])
             hist.restore(ck["history"])
+            replay_stop_when(self.stop_when, hist.rows)
             if fields is not None:
                 fields.entries = list(ck["fields"])
         nu = self.C * dt / 2
