@@ -49,6 +49,7 @@ import time
 import numpy as np
 
 from csl_fem.experiments import common as su
+from csl_fem.experiments import lattice_mpi as lm
 from csl_fem.lattice.material import CSLMaterial
 
 TESTS = ("elastic", "compression", "tension", "fracture")
@@ -222,10 +223,12 @@ def replot(json_path, out, figures=None, tag=None):
 def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both", mu=None, rate_check=False,
         strength_function=None, material_overrides=(), no_confinement=False, out=None, figures=None,
         json_path=None, argv=None, verbose=True, tag=None, mix=None, soften_to=None, material_file=None,
-        **cfg_overrides):
+        lattice_mpi="distributed", **cfg_overrides):
     """Run one calibration test on the given seeds; returns the summary dict (also written to json_path).
     ``mix``: a MixDesign (default Section 6); ``soften_to``: run until the load has dropped to this fraction of
-    its peak (csl_fem.experiments.material_tests; default: the fixed programme of FULL/SMOKE)."""
+    its peak (csl_fem.experiments.material_tests; default: the fixed programme of FULL/SMOKE). ``lattice_mpi``:
+    the lattice solver under ``mpirun -n P > 1`` ("distributed", default, or "replicated";
+    csl_fem.experiments.lattice_mpi), ignored serially."""
     from csl_fem.validate import prepare_output_file
     if test not in TESTS:
         raise ValueError(f"test = {test!r} is unknown: use one of {TESTS}")
@@ -234,6 +237,7 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
     cfg = dict((SMOKE if smoke else FULL)[test])
     cfg.update({k: v for k, v in cfg_overrides.items() if v is not None})
     check_options(test, cfg, seeds, mass_scale, rate)
+    lm.check_lattice_mpi(lattice_mpi, "lattice_mpi")
     # output paths created and test-written before anything is computed
     if json_path:
         json_path = prepare_output_file(json_path, name="--json")
@@ -249,7 +253,8 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
             name = f"{test}_seed{s}" + (f"_{var}" if var else "")
             o, cv = runner(int(s), cfg, material, mass_scale=mass_scale, rate=rate, lateral=var or "fixed",
                            confinement=not no_confinement, mu=mu,
-                           solver_dir=os.path.join(out, "runs", name) if out else None, mix=mix, soften_to=soften_to)
+                           solver_dir=os.path.join(out, "runs", name) if out else None, mix=mix, soften_to=soften_to,
+                           lattice_mpi=lattice_mpi)
             per_seed.append(o)
             curves.append((label, cv))
             if verbose:
@@ -267,7 +272,7 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
             o2, cv2 = runner(int(seeds[0]), cfg, material, mass_scale=mass_scale, rate=v / 2,
                              lateral=var or "fixed", confinement=not no_confinement, mu=mu,
                              solver_dir=os.path.join(out, "runs", name) if out else None, mix=mix,
-                             soften_to=soften_to)
+                             soften_to=soften_to, lattice_mpi=lattice_mpi)
             key = PAPER[test]["key"]
             o1 = next(p for p in per_seed if p["seed"] == int(seeds[0]) and p.get("lateral") == o2.get("lateral"))
             ch = (o2[key] - o1[key]) / o1[key] * 100
@@ -300,8 +305,8 @@ def run(test, seeds=(1,), smoke=False, mass_scale=1.0, rate=None, lateral="both"
     if soften_to is not None:
         summary["soften_to"] = soften_to
     summary["environment"] = su.environment()
-    from csl_fem.distributed.report import mpi_summary   # issue 12: the mpi block under mpirun (collective; {} serial)
-    summary.update(mpi_summary(per_seed[0]["n_nodes"], per_seed[0]["n_struts"]))
+    # issue 12: the mpi block under mpirun (collective; {} serial): the distributed solver's own, or the replicated one
+    summary.update(lm.mpi_block(per_seed[0]["n_nodes"], per_seed[0]["n_struts"]))
     title = (f"{test}{' (smoke)' if smoke else ''}: " +
              ", ".join(f"{k} = {v:.3g}" + (f" ± {summary['std'][k]:.2g}" if len(seeds) > 1 else "")
                        for k, v in summary["mean"].items()
@@ -430,6 +435,7 @@ def main(argv=None):
                     help="start from the [parameters] of a material file (csl-fem calibrate --out); --material on top")
     ap.add_argument("--soften-to", type=float, dest="soften_to",
                     help="run until the load has dropped to this fraction of its peak (0-1), growing --d-max")
+    lm.add_argument(ap)
     a = ap.parse_args(argv)
     if a.replot:
         if not (a.json and a.out):
@@ -443,7 +449,8 @@ def main(argv=None):
             raise SystemExit("--length applies to --test tension only")
         cfg = (SMOKE if a.smoke else FULL)["tension"]
         over["size"] = (cfg["size"][0], cfg["size"][1], a.length)
-    # under mpirun every rank runs the (deterministic, lattice-only) job; only rank 0 writes and prints
+    # under mpirun each rank integrates its part of the lattice (--lattice-mpi distributed, the default) or the
+    # whole of it (replicated; csl_fem.experiments.lattice_mpi); only rank 0 writes and prints
     from csl_fem.parallel import is_root, root_only
     if a.lateral == "friction" and a.test != "compression":
         raise SystemExit(f"--lateral friction applies to --test compression only (the other tests use glued platens); "
@@ -465,6 +472,7 @@ def main(argv=None):
         cfg = dict((SMOKE if a.smoke else FULL)[a.test])
         cfg.update({k: v for k, v in over.items() if v is not None})
         check_options(a.test, cfg, seeds, a.mass_scale, a.rate)
+        lm.check_lattice_mpi(a.lattice_mpi)
         out = on_root(prepare_output_dir, a.out, overwrite=a.overwrite, name="--out") if a.out else None
     except InputError as e:
         raise SystemExit(f"calibration.py: error: {e}") from None
@@ -476,7 +484,8 @@ def main(argv=None):
                     mu=a.mu, rate_check=a.rate_check, strength_function=a.strength_function,
                     material_overrides=a.material, no_confinement=a.no_confinement, out=root_only(out),
                     figures=root_only(a.figures), json_path=root_only(a.json), argv=argv, tag=a.tag,
-                    verbose=is_root(), mix=mix, soften_to=a.soften_to, material_file=a.material_file, **over)
+                    verbose=is_root(), mix=mix, soften_to=a.soften_to, material_file=a.material_file,
+                    lattice_mpi=a.lattice_mpi, **over)
         except InputError as e:
             raise SystemExit(f"calibration.py: error: {e}") from None
         man.update(**{s["key"]: s["mean"].get(s["key"]), "peak_reached": s.get("peak_reached"), "json": a.json})

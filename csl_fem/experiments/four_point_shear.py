@@ -66,6 +66,7 @@ import time
 
 import numpy as np
 
+from csl_fem.experiments import lattice_mpi as lm
 from csl_fem.io.atomic import atomic_open
 
 __all__ = ["geometry", "build_scene", "run_one", "main", "assemble_condensed", "crack_analysis"]
@@ -341,11 +342,13 @@ def crack_analysis(meso, geo, dissipated, threshold=0.5 * G_T, cell=None):
 def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, zone=None, rate=None,
             t_end=None, n_periods_peak=5.0, damping_ratio=0.05, dt_factor=0.9, output_every=None, field_every=None,
             stop_drop=0.3, stop_after=2.0, out=None, E_ends=None, progress=False, material=None, verbose=True,
-            d0=None, mass_scale=1.0):
+            d0=None, mass_scale=1.0, lattice_mpi="distributed"):
     """One simulation; returns (summary dict, history dict). The speed/accuracy knobs (docs/speed_accuracy.md):
     lattice/zone (extent), d0 (smallest aggregate size), dt_factor, n_periods_peak or rate (loading rate),
     mass_scale (lattice density factor; with a fixed ``rate`` it buys a larger Δt but is exactly a faster loading
-    rate, v √mass_scale, on a stretched time axis), damping_ratio."""
+    rate, v √mass_scale, on a stretched time axis), damping_ratio. ``lattice_mpi``: the lattice solver under
+    ``mpirun -n P > 1`` ("distributed", default: DistributedExplicitSolver, or "replicated"; ignored serially;
+    csl_fem.experiments.lattice_mpi)."""
     from csl_fem.fe.coupling import coupled_static_solution
     from csl_fem.io.results import strut_fields
     from csl_fem.solver.explicit import ExplicitSolver
@@ -404,12 +407,18 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
     fe_every = None
     if field_every:
         fe_every = max(oe, int(round(int(field_every) / oe)) * oe)
-    solver = ExplicitSolver(model, bcs, t_end, dt=dt, damping=damping, providers=providers, output_every=oe,
-                            field_every=fe_every if out else None, out_dir=run_dir, progress=progress,
-                            allow_supercritical=dt > dt_bound)
+    # distributed (mpirun -n P > 1): the monitors run on rank 0 with the global U and strut state (monitor_state);
+    # the watch cannot raise there (the other ranks would wait), it asks the solver to stop after the record
+    # (stop_when) and the record it stopped at is dropped below, as the serial StopRun drops it
+    dist = lm.is_distributed(lattice_mpi)
+    state = {"Fmax": -np.inf, "U": None, "S": None, "t": 0.0, "d_peak": None, "stopped": False}
+    solver = lm.solver(model, bcs, t_end, lattice_mpi, dt=dt, damping=damping, providers=providers, output_every=oe,
+                       field_every=fe_every if out else None, out_dir=run_dir, progress=progress,
+                       allow_supercritical=dt > dt_bound, monitor_state=dist,
+                       stop_when=(lambda row: "post-peak drop (four-point shear watch)" if state["stopped"] else None)
+                       if dist else None)
     sl1 = steel.op.interface_slice("bearing_1")
     i2, recover = sc["delta2_dofs"], sc["recover"]
-    state = {"Fmax": -np.inf, "U": None, "S": None, "t": 0.0, "d_peak": None, "stopped": False}
 
     def d1(U):
         return -float(steel.U3[sl1, 1].mean())
@@ -423,19 +432,25 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
         F = -steel.reaction()
         d = -steel.set1_mean_displacement(1) if steel.n1 else 0.0
         if F > state["Fmax"]:
-            state.update(Fmax=F, U=solver.U.copy(), S=solver.S.copy(), d_peak=d)
+            state.update(Fmax=F, U=U.copy(), S=(solver.S_global if dist else solver.S).copy(), d_peak=d)
         elif (state["d_peak"] and d > stop_after * state["d_peak"] and F < stop_drop * state["Fmax"]):
             state["stopped"] = True
             state["t"] = d
-            raise StopRun()
+            if not dist:
+                raise StopRun()
         return F
     solver.monitors.update({"delta_1": d1, "delta_2": d2, "_watch": watch})
     t3 = time.perf_counter()
     try:
-        res = solver.run()
+        res = lm.run(solver)
         h = res.history
         n_steps = res.n_steps
         U_end, S_end = res.U, res.S
+        if dist:
+            state = _share_watch(solver.comm, state)
+            if state["stopped"]:         # as the serial StopRun: the history ends before the record that stopped
+                h = {kk: v[:-1] for kk, v in h.items()}
+                n_steps = int(h["step"][-1])
     except StopRun:
         z = np.load(os.path.join(run_dir, "history.npz"))
         h = {k: z[k] for k in z.files}
@@ -531,6 +546,11 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
     return summary, cur
 
 
+def _share_watch(comm, state):
+    """The peak watch's state (kept by the monitors, which run on rank 0 in a distributed run) on every rank."""
+    return comm.bcast(state if comm.rank == 0 else None, root=0)
+
+
 def _write_outputs(out, sc, s, cur, h, k, state, fp, fe, crack_pts, U_end, S_end, t):
     from csl_fem.io import plots
     from csl_fem.io.results import FieldWriter
@@ -577,6 +597,7 @@ def check_args(a):
     """Every option checked before anything is computed (issue 13): zero / negative / non-finite values and options
     that do not apply are refused (csl_fem.validate.InputError naming the option), never replaced by defaults."""
     from csl_fem.validate import InputError, non_negative, number, positive
+    lm.check_lattice_mpi(a.lattice_mpi)
     if a.smoke and a.D is not None:
         raise InputError(f"--D = {a.D:g} does not apply with --smoke (the smoke beam has D = {SMOKE['D']:g} mm): "
                          "remove one of them")
@@ -652,9 +673,11 @@ def main(argv=None):
     ap.add_argument("--replot", nargs="+", metavar="RUN_DIR", help="only redraw the crack maps of finished runs")
     ap.add_argument("--compare", nargs="+", metavar="RUN_DIR", help="only draw comparison figures of finished runs")
     ap.add_argument("--fig-prefix", dest="fig_prefix", default="fps_", help="file prefix of the --compare figures")
+    lm.add_argument(ap)
     a = ap.parse_args(argv)
-    # under mpirun every rank runs the (deterministic) lattice loop and FE regions are condensed over COMM_WORLD;
-    # only rank 0 writes files (csl_fem.parallel)
+    # under mpirun each rank integrates its part of the lattice (--lattice-mpi distributed, the default) or the whole
+    # of it (replicated; csl_fem.experiments.lattice_mpi), FE regions are condensed over COMM_WORLD; only rank 0
+    # writes files (csl_fem.parallel)
     from csl_fem.parallel import is_root, root_only
     if a.compare or a.replot:
         a.out, a.json = root_only(a.out), root_only(a.json)
@@ -702,7 +725,8 @@ def _main_runs(a, argv, D, thick):
             s, _ = run_one(D, a.c_over_D, a.lattice, seed, thick, a.zone, rate=a.rate, t_end=a.t_end,
                            n_periods_peak=a.periods, damping_ratio=a.damping_ratio, dt_factor=a.dt_factor,
                            field_every=a.field_every, stop_drop=a.stop_drop, out=out, E_ends=a.E_ends,
-                           progress=a.progress, d0=a.d0, mass_scale=a.mass_scale, verbose=is_root())
+                           progress=a.progress, d0=a.d0, mass_scale=a.mass_scale, verbose=is_root(),
+                           lattice_mpi=a.lattice_mpi)
         except InstabilityError as e:
             # the solver's runtime detector stopped the run (e.g. --dt-factor above 1: Δt above 2/ω_max)
             print_(f"[fps] seed {seed}: unstable: {e}", flush=True)
@@ -733,8 +757,8 @@ def _main_runs(a, argv, D, thick):
                                 "F": summary["peak_F_kN"]["mean"]}
     summary["peak_drop_fraction"] = PEAK_DROP
     summary["peak_reached"] = bool(all(r["peak_reached"] for r in rows))
-    from csl_fem.distributed.report import mpi_summary   # issue 12: the mpi block under mpirun (collective; {} serial)
-    summary.update(mpi_summary(rows[0]["n_nodes"], rows[0]["n_struts"]))
+    # issue 12: the mpi block under mpirun (collective; {} serial): the distributed solver's own, or the replicated one
+    summary.update(lm.mpi_block(rows[0]["n_nodes"], rows[0]["n_struts"]))
     print_(f"[fps] {len(rows)} run(s): peak F = {summary['peak_F_kN']['mean']:.2f} ± {summary['peak_F_kN']['std']:.2f} kN, "
           f"σ_N = {summary['nominal_strength_MPa']['mean']:.3f} MPa, {summary['wall_s']:.0f} s", flush=True)
     if a.json:

@@ -31,6 +31,8 @@ reached before that, ``d_max`` grows by ``SOFTEN_GROWTH`` and the test is rerun 
 old ``d_max`` is the same, so is the history), at most ``SOFTEN_MAX_EXTENSIONS`` times; the summary then reports
 ``soften_to``, ``softening_established``, ``d_final_mm`` (displacement at the last record), ``d_max_mm`` (the last
 programmed ceiling) and ``n_extensions``. ``soften_to=None`` (default) runs the fixed programme of ``cfg``.
+``lattice_mpi`` ("distributed", default, or "replicated"): the lattice solver under ``mpirun -n P > 1``
+(csl_fem.experiments.lattice_mpi: the distributed lattice gives the serial history bit for bit); ignored serially.
 """
 from __future__ import annotations
 
@@ -46,8 +48,8 @@ from ..io.results import peak_status
 from ..lattice.material import P_E, CSLMaterial
 from ..lattice.model import build_model
 from ..solver.bcs import Fixed, Platen
-from ..solver.explicit import ExplicitSolver
 from ..solver.loading import PiecewiseLinear
+from . import lattice_mpi as lm
 
 __all__ = [
     "FULL", "SMALL", "SMOKE", "SPECIMEN_SETS", "HIST_KEYS", "RUNNERS", "TESTS", "PEAK_DROP", "SOFTEN_GROWTH",
@@ -359,7 +361,8 @@ def _quasi_static(hist, k, t_peak, transit):
             "transits_to_peak": float(t_peak / transit)}
 
 
-def run_elastic(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True, solver_dir=None, mix=None, **_):
+def run_elastic(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True, solver_dir=None, mix=None,
+                lattice_mpi="distributed", **_):
     """E [GPa] and ν of a cube (``cfg["size"]`` mm) compressed to ``cfg["strain"]`` between frictionless platens
     and relaxed (mass-proportional damping) to the static state. Keys: ``E_GPa``, ``nu`` (interior affine fit),
     ``E_layers_GPa``, ``E_platen_GPa``, ``E_affine_GPa``, ``nu_affine``, … Units: N, mm, s, tonne."""
@@ -380,8 +383,7 @@ def run_elastic(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True
     # mass-proportional damping ≈ half-critical for the fundamental axial mode (ω_1 = π c / L):
     # the hold phase relaxes to the static solution (damping does no work at rest).
     damping = math.pi * c / Lz
-    solver = ExplicitSolver(model, bcs, t_end, damping=damping, output_every=50, out_dir=solver_dir)
-    res = solver.run()
+    res = lm.run(lm.solver(model, bcs, t_end, lattice_mpi, damping=damping, output_every=50, out_dir=solver_dir))
     h = res.history
     delta, F = platen_curve(h)
     A = Lx * Ly
@@ -436,7 +438,7 @@ def run_elastic(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True
 
 
 def run_compression(seed, cfg, material, mass_scale=1.0, rate=None, lateral="fixed", confinement=True,
-                    solver_dir=None, mu=None, mix=None, soften_to=None, **_):
+                    solver_dir=None, mu=None, mix=None, soften_to=None, lattice_mpi="distributed", **_):
     """f_c [MPa] of a cube (``cfg["size"]`` mm) between rigid platens under displacement control (speed
     ``cfg["rate"]`` mm/s to ``cfg["d_max"]`` mm); ``lateral`` "fixed" (glued), "free" or "friction" (``mu``).
     Units: N, mm, s, tonne."""
@@ -449,7 +451,8 @@ def run_compression(seed, cfg, material, mass_scale=1.0, rate=None, lateral="fix
         hist_top, t_end = velocity_programme([(-v, -d_max)], transit, cfg["ramp_transits"])
         bcs = platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral=lateral,
                           mu=mu if lateral == "friction" else None)
-        return ExplicitSolver(model, bcs, t_end, output_every=100, out_dir=solver_dir, stop_when=stop_when).run()
+        return lm.run(lm.solver(model, bcs, t_end, lattice_mpi, output_every=100, out_dir=solver_dir,
+                                stop_when=stop_when))
 
     res, d_max, soft = _until_softening(attempt, cfg["d_max"], soften_to, 0.25 * cfg["d_max"], sign=-1.0)
     h = res.history
@@ -470,7 +473,7 @@ def run_compression(seed, cfg, material, mass_scale=1.0, rate=None, lateral="fix
 
 
 def run_tension(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True, solver_dir=None, mix=None,
-                soften_to=None, elastic_ends=None, **_):
+                soften_to=None, elastic_ends=None, lattice_mpi="distributed", **_):
     """f_t [MPa] of a prism (``cfg["size"]`` mm, length along z) between glued platens with locked rotation
     (speed ``cfg["rate"]`` mm/s to ``cfg["d_max"]`` mm): f_t = peak force / cross-section. Units: N, mm, s, tonne.
 
@@ -491,7 +494,8 @@ def run_tension(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True
     def attempt(d_max, stop_when):
         hist_top, t_end = velocity_programme([(v, d_max)], transit, cfg["ramp_transits"])
         bcs = platen_pair(model, meso.nodes_on("z0"), meso.nodes_on("z1"), 2, hist_top, lateral="fixed")
-        return ExplicitSolver(model, bcs, t_end, output_every=50, out_dir=solver_dir, stop_when=stop_when).run()
+        return lm.run(lm.solver(model, bcs, t_end, lattice_mpi, output_every=50, out_dir=solver_dir,
+                                stop_when=stop_when))
 
     res, d_max, soft = _until_softening(attempt, cfg["d_max"], soften_to, 0.25 * cfg["d_max"])
     h = res.history
@@ -517,7 +521,7 @@ def run_tension(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True
 
 
 def run_dogbone(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True, solver_dir=None, mix=None,
-                soften_to=None, elastic_ends=None, **_):
+                soften_to=None, elastic_ends=None, lattice_mpi="distributed", **_):
     """Interior tensile strength f_t [MPa] of the tension prism (``cfg``: the ``"tension"`` entry of FULL / SMALL /
     SMOKE) between glued platens with locked rotation, the struts within ``elastic_ends`` mm of each platen kept
     linear elastic — a numerical dogbone: the layer between the rigidly moved surface nodes and the first
@@ -532,12 +536,13 @@ def run_dogbone(seed, cfg, material, mass_scale=1.0, rate=None, confinement=True
         cfg.get("elastic_ends", (mix if mix is not None else MixDesign()).da)
     run_cfg = {k: v for k, v in cfg.items() if k != "elastic_ends"}
     out, curve = run_tension(seed, run_cfg, material, mass_scale=mass_scale, rate=rate, confinement=confinement,
-                             solver_dir=solver_dir, mix=mix, soften_to=soften_to, elastic_ends=e)
+                             solver_dir=solver_dir, mix=mix, soften_to=soften_to, elastic_ends=e,
+                             lattice_mpi=lattice_mpi)
     return {"test": "dogbone", **out}, curve
 
 
 def run_fracture(seed, cfg, material, mass_scale=1.0, rate=None, drop=0.02, confinement=True, solver_dir=None,
-                 mix=None, soften_to=None, **_):
+                 mix=None, soften_to=None, lattice_mpi="distributed", **_):
     """G_F [N/m] of a notched cylinder (``cfg``: diameter, height, notch_depth, notch_width mm) in direct tension
     between glued platens: ``cfg["rate"]`` mm/s to ``cfg["d_slow"]``, then ``tail_factor`` × faster to
     ``cfg["d_max"]``; G_F = ∫F dδ up to the force staying below ``drop`` × peak, over the ligament π(R − a)².
@@ -555,7 +560,8 @@ def run_fracture(seed, cfg, material, mass_scale=1.0, rate=None, drop=0.02, conf
         hist_top, t_end = velocity_programme([(v0, cfg["d_slow"]), (v0 * cfg["tail_factor"], d_max)],
                                              transit, cfg["ramp_transits"])
         bcs = platen_pair(model, meso.nodes_on("bottom"), meso.nodes_on("top"), 2, hist_top, lateral="fixed")
-        return ExplicitSolver(model, bcs, t_end, output_every=50, out_dir=solver_dir, stop_when=stop_when).run()
+        return lm.run(lm.solver(model, bcs, t_end, lattice_mpi, output_every=50, out_dir=solver_dir,
+                                stop_when=stop_when))
 
     res, d_max, soft = _until_softening(attempt, cfg["d_max"], None if soften_to is None else min(soften_to, drop),
                                         0.25 * cfg["d_slow"])

@@ -49,16 +49,16 @@ import time
 
 import numpy as np
 
+from csl_fem.experiments import lattice_mpi as lm
 from csl_fem.geometry.mesostructure import GenerationOptions, generate
 from csl_fem.geometry.shapes import nooru_mohamed_plate
 from csl_fem.geometry.sieve import mix_for_d0
-from csl_fem.io import checkpoint, plots
+from csl_fem.io import plots
 from csl_fem.io.atomic import write_json
 from csl_fem.io.manifest import RunManifest
 from csl_fem.io.results import peak_status, strut_fields
 from csl_fem.lattice.model import build_model
 from csl_fem.solver.bcs import Fixed, Platen, Segment
-from csl_fem.solver.explicit import ExplicitSolver
 from csl_fem.solver.loading import PiecewiseLinear
 
 PATH_SHEAR = {"4a": 5e3, "4b": 10e3, "4c": 27.38e3}     # N, held shear force of paths 4
@@ -283,12 +283,16 @@ def loading(path, v, t_end, force_scale=1.0):
 
 def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progress=False, damping=0.0,
              force_scale=1.0, checkpoint_every=None, resume=False, dt_estimate="bound", frame_model="sliding",
-             grip=None, dt_factor=0.9, fe_ops=None, run_params=None, checkpoint_dir=None):
+             grip=None, dt_factor=0.9, fe_ops=None, run_params=None, checkpoint_dir=None, lattice_mpi="distributed"):
     """One loading path; force_scale scales the held shear forces of paths 4 (ligament area ratio for the smoke plate).
 
     ``run_params``: the script's complete parameter set, stored in the checkpoints (a resume with other options is
     refused, listing them). ``checkpoint_dir``: where the checkpoint is read from (default ``out``); under MPI every
     rank reads it (ranks > 0 have ``out`` None: only rank 0 writes).
+
+    ``lattice_mpi``: the lattice solver under ``mpirun -n P > 1`` ("distributed", default: DistributedExplicitSolver,
+    its checkpoints one file per rank, resumed on the same P only; or "replicated"; ignored serially;
+    csl_fem.experiments.lattice_mpi).
 
     ``fe_ops``: the condensed FE blocks of the partial mode ({name: CondensedOperator}, :func:`condense_blocks`;
     None: full lattice).  With FE blocks, ``dt_estimate="power"`` takes ω_max of the coupled elastic system by ARPACK
@@ -317,12 +321,14 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
             dt = dt_factor * max(dt_bound, 2.0 / (1.05 * w_max))
             sup = dt > dt_bound
             dt_estimate = "bound"        # the solver's own check uses the bound; the step is given
-    solver = ExplicitSolver(model, bcs, t_end=t_stop, damping=damping, output_every=output_every,
-                            monitors={"delta_T": extensometer(meso, size, base=ext_base)}, out_dir=out,
-                            progress=progress, field_every=None, checkpoint_every=checkpoint_every if ck else None,
-                            checkpoint_path=ck, dt_estimate=dt_estimate, dt_factor=dt_factor, dt=dt,
-                            providers=providers, allow_supercritical=sup, run_params=run_params)
-    res = solver.run(resume_from=ck if (resume and ck and checkpoint.exists(ck)) else None)
+    ck_from = lm.resume_from(ck, resume, lattice_mpi)
+    solver = lm.solver(model, bcs, t_stop, lattice_mpi, resume_from=ck_from, run_params=run_params,
+                       damping=damping, output_every=output_every,
+                       monitors={"delta_T": extensometer(meso, size, base=ext_base)}, out_dir=out,
+                       progress=progress, field_every=None, checkpoint_every=checkpoint_every if ck else None,
+                       checkpoint_path=ck, dt_estimate=dt_estimate, dt_factor=dt_factor, dt=dt,
+                       providers=providers, allow_supercritical=sup)
+    res = lm.run(solver, resume_from=ck_from)
     h = res.history
     d = {"path": path, "frames": frame_model, "grip_mm": GRIP if grip is None else grip,
          "n_steps": int(res.n_steps), "wall_s": res.wall_s, "dt_s": res.dt, "dt_critical_s": float(res.dt_critical),
@@ -414,9 +420,11 @@ def main(argv=None):
     ap.add_argument("--band", type=float, default=None,
                     help=f"half-height H of the lattice band of --lattice partial, mm (default {BAND_DEFAULT:g} for the "
                          f"200 mm plate, {BAND_DEFAULT_SMOKE:g} with --smoke); valid range: see band_range")
+    lm.add_argument(ap)
     a = ap.parse_args(argv)
-    # under mpirun every rank runs the (deterministic) lattice loop and FE regions are condensed over COMM_WORLD;
-    # only rank 0 writes files and prints (csl_fem.parallel); every rank reads the checkpoints (--resume)
+    # under mpirun each rank integrates its part of the lattice (--lattice-mpi distributed, the default; checkpoints
+    # one file per rank) or the whole of it (replicated; csl_fem.experiments.lattice_mpi), FE regions are condensed
+    # over COMM_WORLD; only rank 0 writes files and prints (csl_fem.parallel); every rank reads the checkpoints
     from csl_fem.parallel import is_root, root_only
     from csl_fem.validate import on_root, prepare_output_dir, prepare_output_file
     size, thick, nd, rate, t_end = check_args(a)     # InputError (a ValueError) naming the option
@@ -463,6 +471,7 @@ def check_args(a):
     """Every option checked before anything is computed (issue 13); returns (size, thick, notch depth, rate, t_end).
     Raises csl_fem.validate.InputError naming the option, the value and the valid range."""
     from csl_fem.validate import InputError, choice, non_negative, number, positive
+    lm.check_lattice_mpi(a.lattice_mpi)
     for p in (a.path if a.path != ["all"] else []):
         choice("--path", p, ALL_PATHS)
     for s in (a.seeds or [a.seed]):
@@ -513,7 +522,7 @@ def _run(a, params, size, thick, nd, rate, t_end, band, skin_mm, out_all, say):
                               force_scale=(size * thick) / (200.0 * 50.0), checkpoint_every=a.checkpoint_every,
                               resume=a.resume, dt_estimate=a.dt_estimate,
                               frame_model=a.frames, grip=a.grip, dt_factor=a.dt_factor, fe_ops=fe_ops,
-                              run_params=run_params, checkpoint_dir=ck_dir)
+                              run_params=run_params, checkpoint_dir=ck_dir, lattice_mpi=a.lattice_mpi)
             d.update(seed=seed, n_struts=model.n_struts, t_end_s=t_p)
             rows.append(d)
             say(f"[nooru-mohamed] path {p:5s} seed {seed}: peak F_T = {d['peak_T_kN']:.2f} kN, peak F_S = "
@@ -537,8 +546,8 @@ def _run(a, params, size, thick, nd, rate, t_end, band, skin_mm, out_all, say):
                "wall_s": time.perf_counter() - t0, "n_struts": rows[0]["n_struts"] if rows else 0,
                "n_steps": int(sum(r["n_steps"] for r in rows)),
                "energy_balance_error": max((r["energy_balance_error"] for r in rows), default=0.0)}
-    from csl_fem.distributed.report import mpi_summary   # issue 12: the mpi block under mpirun (collective; {} serial)
-    summary.update(mpi_summary(model.n_nodes, model.n_struts) if rows else {})
+    # issue 12: the mpi block under mpirun (collective; {} serial): the distributed solver's own, or the replicated one
+    summary.update(lm.mpi_block(model.n_nodes, model.n_struts) if rows else {})
     stats = {}
     for p in paths:
         pr = [r for r in rows if r["path"] == p]
