@@ -8,7 +8,7 @@ product done in the slave basis (``--space slave``: n_3² per step, the case of 
 face) or the cheaper one (``auto``). A tension ramp on the FE end, ``--steps`` steps after a warm-up run; each time is
 the best of ``--repeat``. For each configuration: wall per step (max over the ranks), the provider product's share
 (timed around the bridge), the history's equality with the serial run (bit for bit expected: each row is the same BLAS
-dot product wherever it is computed; the FE half is condensed once, collectively, and every run is coupled to that
+dot product wherever it is computed; the FE half is condensed once, serially, and every run is coupled to that
 operator — a parallel condensation differs from call to call at round-off), and the per-rank peak RSS.
 
     .venv/bin/python benchmarks/bench_mpi_fe.py measure --lc-interface 2.5 --space slave --steps 200 \\
@@ -29,13 +29,19 @@ import numpy as np
 
 
 def build(a):
+    """(meso, model, providers()) of the case; the FE half is condensed once (serially, ``--op``: cached as .npz) and
+    every run of every process is coupled to that operator — condensations differ from call to call at round-off
+    under MPI, which would hide the bit-identity of the row split."""
     from csl_fem.experiments import partial_prism as pp
+    from csl_fem.fe.condensation import CondensedOperator
     from csl_fem.fe.coupling import couple
     meso, model = pp.lattice_half(200.0, 100.0, 100.0, seed=1)
-    spec = pp.fe_half_spec(200.0, 100.0, 100.0, 3.0e4, 0.19, lc=20.0, lc_interface=a.lc_interface)
-
     kw = dict(kinematic_history=[(0.0, 0.0), (1.0, 1e-3)], axis=0, name="fe", space=a.space)
-    op = couple(meso, spec, "interface_x1", **kw).op       # condensed once (collective): the same operator for all runs
+    if not os.path.exists(a.op):
+        spec = pp.fe_half_spec(200.0, 100.0, 100.0, 3.0e4, 0.19, lc=20.0, lc_interface=a.lc_interface)
+        from mpi4py import MPI
+        couple(meso, spec, "interface_x1", comm=MPI.COMM_SELF, **kw).op.save_npz(a.op)
+    op = CondensedOperator.load_npz(a.op)
 
     def providers():
         return [couple(meso, op, "interface_x1", **kw)]
@@ -126,7 +132,7 @@ def cmd_measure(a):
                OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     hist = os.path.abspath(a.json + ".serial_history.npz")
     base = [sys.executable, os.path.abspath(__file__), "worker", "--steps", str(a.steps), "--repeat", str(a.repeat),
-            "--lc-interface", str(a.lc_interface), "--space", a.space, "--history", hist]
+            "--lc-interface", str(a.lc_interface), "--space", a.space, "--history", hist, "--op", a.op]
     runs = [("serial", base + ["--serial"])]
     for P in (1, 2):
         for mode in ("replicated", "split"):
@@ -164,6 +170,8 @@ def main(argv=None):
         q.add_argument("--repeat", type=int, default=2)
         q.add_argument("--lc-interface", type=float, default=2.5, help="FE mesh size on the interface [mm]")
         q.add_argument("--space", choices=("auto", "slave", "master"), default="slave")
+        q.add_argument("--op", default=None, help="the condensed operator's .npz (made if missing; default: in "
+                       "/tmp/csl_fem_bench, named by --lc-interface)")
         if nm == "measure":
             q.add_argument("--json", required=True)
         else:
@@ -171,6 +179,9 @@ def main(argv=None):
             q.add_argument("--fe-matvec", choices=("split", "replicated"), default="split")
             q.add_argument("--history", required=True)
     a = ap.parse_args(argv)
+    if a.op is None:
+        os.makedirs("/tmp/csl_fem_bench", exist_ok=True)
+        a.op = f"/tmp/csl_fem_bench/prism_fe_half_lci{a.lc_interface:g}.npz"
     if a.steps < 1:
         raise SystemExit(f"--steps = {a.steps} is invalid: it must be ≥ 1")
     (cmd_measure if a.cmd == "measure" else cmd_worker)(a)
