@@ -72,7 +72,7 @@ def test_calibration_tension_smoke_mpi_equals_serial(tmp_path):
     assert m["per_seed"][0]["W_diss_end_Nmm"] == s["per_seed"][0]["W_diss_end_Nmm"]
     assert mout.count("[tension] f_t_MPa:") == 1                                 # rank 0 alone reports
     assert "mpi" not in s                                                        # serial summary unchanged
-    _assert_distributed_block(m, s["n_struts"])
+    _assert_distributed_block(m, s["per_seed"][0]["n_struts"])
 
 
 @pytest.mark.mpi
@@ -164,6 +164,8 @@ def test_nooru_mohamed_distributed_checkpoint_resume(tmp_path):
     a, b = json.loads(first.read_text()), json.loads(again.read_text())
     assert b["runs"][0]["peak_T_kN"] == a["runs"][0]["peak_T_kN"]
     assert b["runs"][0]["W_diss_N"] == a["runs"][0]["W_diss_N"] and b["n_steps"] == a["n_steps"]
+    assert "resumed_from_step" not in a["runs"][0]
+    assert b["runs"][0]["resumed_from_step"] == 400 * (a["n_steps"] // 400) - 1    # the last checkpoint
     for cmd, want in ((base + ["--resume"], "written by mpirun -n 2 on the distributed lattice; this run is serial"),
                       (_mpirun(3) + base + ["--resume"], "written by mpirun -n 2 on the distributed lattice; this run "
                                                           "has 3 ranks"),

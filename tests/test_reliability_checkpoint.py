@@ -220,7 +220,8 @@ def test_case6_resume_under_mpirun(nm_killed, tmp_path):
     run = tmp_path / "r"
     shutil.copytree(snap, run)
     cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", "2", sys.executable, NM, "--smoke", "--path", "0",
-           "--t-end", "3e-3", "--out", str(run), "--checkpoint-every", "500", "--damping", "1000", "--resume"]
+           "--t-end", "3e-3", "--out", str(run), "--checkpoint-every", "500", "--damping", "1000", "--resume",
+           "--lattice-mpi", "replicated"]     # a serial checkpoint: the replicated lattice resumes it (issue 12)
     p = subprocess.run(cmd, env=ENV, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     assert p.stdout.count("[nooru-mohamed] path 0") == 1                       # rank 0 alone prints

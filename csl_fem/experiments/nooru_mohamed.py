@@ -336,6 +336,8 @@ def run_path(meso, model, size, path, v, t_end, out=None, output_every=50, progr
          "peak_T_kN": float(h["T_force"].max()) / 1e3, "peak_S_kN": float(h["S_force"].max()) / 1e3,
          "min_T_kN_post_peak": float(h["T_force"][np.argmax(h["T_force"]):].min()) / 1e3,
          "W_diss_N": float(h["W_diss_N"][-1]), "W_diss_T": float(h["W_diss_T"][-1])}
+    if solver.resumed_step is not None:        # only in a resumed run (the summary of a fresh run is unchanged)
+        d["resumed_from_step"] = int(solver.resumed_step)
     if fe_ops:
         d["lattice"] = "partial"
         d["omega_max_coupled"] = w_max
