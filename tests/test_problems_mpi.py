@@ -174,3 +174,20 @@ def test_nooru_mohamed_distributed_checkpoint_resume(tmp_path):
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env, cwd=ROOT)
         assert r.returncode != 0
         assert want in r.stdout + r.stderr, (cmd, (r.stdout + r.stderr)[-3000:])
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("script, keys", [
+    ("partial_prism.py", ("force_interface_N", "force_lattice_end_N", "u_interface")),
+    ("partial_notched_beam.py", ("actuator_force_N", "bearing_1_N", "bearing_2_N")),
+])
+def test_partial_scripts_smoke_mpi_distributed(tmp_path, script, keys):
+    """The elastic partial scenes (lattice + condensed FE ends, no lattice BC on the beam): the distributed lattice
+    on 2 ranks gives the serial forces to the round-off of the FE condensed over the ranks (seen ~1e-13 relative;
+    asserted to 1e-6 as four-point shear), and the JSON carries the distributed mpi block."""
+    res = _serial_and_mpi(script, [], tmp_path)
+    (s, _), (m, _) = res["serial"], res["mpi"]
+    for k in keys:
+        assert m[k] == pytest.approx(s[k], rel=1e-6), k
+    assert m["n_steps"] == s["n_steps"] and "mpi" not in s
+    _assert_distributed_block(m, s["lattice"]["n_struts"])

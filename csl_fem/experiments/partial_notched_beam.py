@@ -35,6 +35,7 @@ import time
 
 import numpy as np
 
+from csl_fem.experiments import lattice_mpi as lm
 from csl_fem.fe.coupling import coupled_static_solution, couple, frequency_range
 
 __all__ = ["SMOKE", "FULL", "build_scene", "run", "main"]
@@ -89,9 +90,10 @@ def build_scene(L, D, T, Lz, a0, w, s, steel_height, lc_end, lc_steel, lc_patch,
 
 
 def run(size=None, seed=1, E=None, nu=None, ramp_periods=3.0, hold_periods=3.0, damping_factor=1.0,
-        dt_factor=0.9, output_every=50, out=None, static_check=True, verbose=False):
-    """Run the scene ``size`` (SMOKE or FULL, possibly modified); returns a dict of results."""
-    from csl_fem.solver.explicit import ExplicitSolver
+        dt_factor=0.9, output_every=50, out=None, static_check=True, verbose=False, lattice_mpi="distributed"):
+    """Run the scene ``size`` (SMOKE or FULL, possibly modified); returns a dict of results. ``lattice_mpi``: the
+    lattice solver under ``mpirun -n P > 1`` ("distributed", default: DistributedExplicitSolver, or "replicated";
+    ignored serially; csl_fem.experiments.lattice_mpi)."""
     from csl_fem.solver.loading import PiecewiseLinear
     p = dict(SMOKE if size is None else size)
     t0 = time.perf_counter()
@@ -111,10 +113,10 @@ def run(size=None, seed=1, E=None, nu=None, ramp_periods=3.0, hold_periods=3.0, 
     ps = couple(meso, ps0.op, "z1", kinematic_history=PiecewiseLinear((0.0, t_ramp), (0.0, -delta)), axis=2,
                 match="contained", name="steel")
     providers = [pl, pr, ps]
-    solver = ExplicitSolver(model, [], t_end, dt_factor=dt_factor, damping=2.0 * w_min * damping_factor,
-                            output_every=output_every, providers=providers, out_dir=out)
+    solver = lm.solver(model, [], t_end, lattice_mpi, dt_factor=dt_factor, damping=2.0 * w_min * damping_factor,
+                       output_every=output_every, providers=providers, out_dir=out)
     t2 = time.perf_counter()
-    res = solver.run()
+    res = lm.run(solver)
     timing["explicit_s"] = time.perf_counter() - t2
     h = res.history
     F_act = -float(h["steel_reaction"][-1])              # downward actuator force, > 0
@@ -165,6 +167,7 @@ def main(argv=None):
     ap.add_argument("--nu", type=float, default=None, help=f"FE ends' Poisson ratio (default {NU_CONCRETE_DEFAULT})")
     ap.add_argument("--hold-periods", type=float, default=3.0)
     ap.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
+    lm.add_argument(ap)
     a = ap.parse_args(argv)
     from csl_fem.io.atomic import write_text
     from csl_fem.io.manifest import RunManifest
@@ -179,13 +182,17 @@ def main(argv=None):
     if a.nu is not None:
         number("--nu", a.nu, lo=-1, hi=0.5, lo_open=True, hi_open=True)
     positive("--hold-periods", a.hold_periods)
+    lm.check_lattice_mpi(a.lattice_mpi)
     out = on_root(prepare_output_dir, a.out, overwrite=a.overwrite, name="--out") if a.out else None
     js = on_root(prepare_output_file, a.json, name="--json") if a.json else None
     size = dict(SMOKE if a.smoke else FULL)
     if a.delta is not None:
         size["delta"] = a.delta
     with RunManifest(root_only(out), {k: v for k, v in vars(a).items()}, kind="partial-notched-beam"):
-        r = run(size, seed=a.seed, E=a.E, nu=a.nu, hold_periods=a.hold_periods, out=root_only(out))
+        r = run(size, seed=a.seed, E=a.E, nu=a.nu, hold_periods=a.hold_periods, out=root_only(out),
+                lattice_mpi=a.lattice_mpi)
+        # issue 12: the mpi block under mpirun (collective; {} serially: the serial JSON is unchanged)
+        r.update(lm.mpi_block(r["lattice"]["n_nodes"], r["lattice"]["n_struts"]))
         txt = json.dumps({k: v for k, v in r.items() if not k.startswith("_")}, indent=1, default=float)
         if is_root():
             print(txt)

@@ -42,6 +42,7 @@ import time
 
 import numpy as np
 
+from csl_fem.experiments import lattice_mpi as lm
 from csl_fem.fe.coupling import (coupled_static_solution, couple, face_mean, frequency_range,
                                  lattice_stiffness, planar_nodal_weights)
 
@@ -169,15 +170,16 @@ def reference_solution(L, W, H, E, nu, strain=1e-6, lateral="free", lc=None):
 # -------------------------------------------------------------------------------------------------- run
 def run(L=100.0, W=50.0, H=50.0, seed=1, strain=1e-6, lateral="free", E=None, nu=None, lc=None, lc_interface=None,
         xi=0.5, ramp_periods=3.0, hold_periods=5.0, damping_factor=1.0, dt_factor=0.9, output_every=20,
-        out=None, op=None, reference=True, verbose=False, tie="auto", fe_mass=False):
+        out=None, op=None, reference=True, verbose=False, tie="auto", fe_mass=False, lattice_mpi="distributed"):
     """Build and run the coupled prism; returns a dict of results (see the module docstring).
 
     op: an already condensed operator of the FE half (e.g. condensed under MPI), else it is condensed here.
     tie, fe_mass: see :func:`csl_fem.fe.coupling.couple` ("auto": the lattice face is tied to the FE interface when
     the FE interface is much coarser than it).
+    lattice_mpi: the lattice solver under ``mpirun -n P > 1`` ("distributed", default: DistributedExplicitSolver, or
+    "replicated"; ignored serially; csl_fem.experiments.lattice_mpi).
     """
     from csl_fem.solver.bcs import Platen
-    from csl_fem.solver.explicit import ExplicitSolver
     from csl_fem.solver.loading import PiecewiseLinear
     t0 = time.perf_counter()
     meso, model = lattice_half(L, W, H, seed, xi)
@@ -220,10 +222,10 @@ def run(L=100.0, W=50.0, H=50.0, seed=1, strain=1e-6, lateral="free", E=None, nu
     wi = planar_nodal_weights(op.interface_coords, 0)
     u3_st = prov0.ties.phi() @ U_st[:, :3] if ufe_st[0] is None else ufe_st[0]
     u_int_static = float(wi @ u3_st[:, 0] / wi.sum())
-    solver = ExplicitSolver(model, bcs, t_end, dt_factor=dt_factor, damping=C, output_every=output_every,
-                            providers=[prov], out_dir=out)
+    solver = lm.solver(model, bcs, t_end, lattice_mpi, dt_factor=dt_factor, damping=C, output_every=output_every,
+                       providers=[prov], out_dir=out)
     t2 = time.perf_counter()
-    res = solver.run()
+    res = lm.run(solver)
     timing["explicit_s"] = time.perf_counter() - t2
     h = res.history
     u_int = float(wi @ prov.U3[:, 0] / wi.sum())
@@ -293,6 +295,7 @@ def main(argv=None):
     p.add_argument("--tie", choices=("auto", "fe_slaves", "lattice_slaves"), default="auto",
                    help="interface tie direction (auto: lattice face nodes follow a much coarser FE interface)")
     p.add_argument("--fe-mass", action="store_true", help="reverse tie: add the FE interface lumped mass")
+    lm.add_argument(p)
     p.add_argument("--undamped", action="store_true", help="no damping (energy-balance check; no static end state)")
     p.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
     a = p.parse_args(argv)
@@ -310,13 +313,16 @@ def main(argv=None):
         number("--nu", a.nu, lo=-1, hi=0.5, lo_open=True, hi_open=True)
     number("--xi", a.xi, lo=0, hi=2, lo_open=True)
     positive("--hold-periods", a.hold_periods)
+    lm.check_lattice_mpi(a.lattice_mpi)
     out = on_root(prepare_output_dir, a.out, overwrite=a.overwrite, name="--out") if a.out else None
     js = on_root(prepare_output_file, a.json, name="--json") if a.json else None
     size = SMOKE if a.smoke else FULL
     with RunManifest(root_only(out), {k: v for k, v in vars(a).items()}, kind="partial-prism"):
         r = run(**size, seed=a.seed, strain=a.strain, lateral=a.lateral, E=a.E, nu=a.nu, lc=a.lc,
                 lc_interface=a.lc_interface, xi=a.xi, hold_periods=a.hold_periods, out=root_only(out), tie=a.tie,
-                fe_mass=a.fe_mass, damping_factor=0.0 if a.undamped else 1.0)
+                fe_mass=a.fe_mass, damping_factor=0.0 if a.undamped else 1.0, lattice_mpi=a.lattice_mpi)
+        # issue 12: the mpi block under mpirun (collective; {} serially: the serial JSON is unchanged)
+        r.update(lm.mpi_block(r["lattice"]["n_nodes"], r["lattice"]["n_struts"]))
         pub = _public(r)
         txt = json.dumps(pub, indent=1, default=float)
         if is_root():
