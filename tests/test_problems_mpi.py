@@ -86,8 +86,9 @@ def test_four_point_shear_smoke_mpi_equals_serial(tmp_path):
         assert m[k]["mean"] == pytest.approx(s[k]["mean"], rel=1e-6), k
     assert m["n_steps"] == s["n_steps"]
     assert m["runs"][0]["stopped_early"] == s["runs"][0]["stopped_early"]
-    # the crack measures come from the strut state gathered on rank 0 (at the peak and at the end)
-    assert m["runs"][0]["W_diss_end_Nmm"] == pytest.approx(s["runs"][0]["W_diss_end_Nmm"], rel=1e-6)
+    # the crack measures come from the strut state gathered on rank 0 (at the end): the post-peak dissipation
+    # amplifies the condensation's round-off further (seen 1.4e-6 relative, varying from run to run); to 1e-4
+    assert m["runs"][0]["W_diss_end_Nmm"] == pytest.approx(s["runs"][0]["W_diss_end_Nmm"], rel=1e-4)
     _assert_distributed_block(m, s["n_struts"])
     assert m["mpi"]["fe_coupled_nodes"] > 0
 
