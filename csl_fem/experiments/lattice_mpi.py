@@ -32,7 +32,8 @@ __all__ = ["LATTICE_MPI", "check_lattice_mpi", "is_distributed", "solver", "resu
 #: the values of ``--lattice-mpi`` (as the scenes' ``[control] lattice_mpi``)
 LATTICE_MPI = ("distributed", "replicated")
 
-#: the mpi block of the last distributed run of this process (set by :func:`run` on rank 0)
+#: whether this process ran a distributed lattice, and the mpi block of its last such run (rank 0; None elsewhere),
+#: set by :func:`finish`
 _LAST = {"distributed": False, "report": None}
 
 
