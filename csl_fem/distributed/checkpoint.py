@@ -31,7 +31,7 @@ import re
 
 import numpy as np
 
-__all__ = ["rank_path", "save", "load", "checkpoint_partition", "written_rank_counts", "FORMAT"]
+__all__ = ["rank_path", "save", "load", "checkpoint_partition", "written_rank_counts", "resume_checkpoint", "FORMAT"]
 
 FORMAT = "csl-fem distributed checkpoint 1"
 
@@ -244,3 +244,34 @@ def checkpoint_partition(path, comm=None):
     if err:
         raise ValueError(err)
     return part
+
+
+def resume_checkpoint(ck, resume, distributed):
+    """The checkpoint a run resumes from — ``ck`` (the serial file name; the distributed solver writes
+    ``<ck>.rank<r>of<P>.h5`` beside it), or None for a fresh start — when ``resume`` is asked; the same answer on
+    every rank. ``distributed``: whether this run is the distributed lattice (mpirun -n P > 1). A checkpoint of the
+    other kind, or of another number of ranks, is refused (:class:`csl_fem.validate.InputError` naming both), never
+    silently ignored: the serial (and replicated-lattice) solver resumes ``ck``, the distributed one its P files."""
+    from .. import parallel
+    from ..io import checkpoint as sck
+    from ..validate import InputError
+    if not (resume and ck):
+        return None
+    P = parallel.size()
+    sizes = written_rank_counts(ck)
+    serial = sck.exists(ck)
+    where = os.path.dirname(os.path.abspath(ck))
+    if distributed and P not in sizes and (sizes or serial):
+        was = f"mpirun -n {sizes[0]} on the distributed lattice" if sizes else "a serial (or replicated-lattice) run"
+        raise InputError(f"resume: the checkpoint in {where} was written by {was}; this run has {P} ranks on the "
+                         "distributed lattice. Resume it the way it was run (redistributing a checkpoint over another "
+                         "number of ranks is not supported), or start afresh in a new output directory")
+    if not distributed and sizes and not serial:
+        raise InputError(f"resume: the checkpoint in {where} was written by mpirun -n {sizes[0]} on the distributed "
+                         f"lattice; this run is {'serial' if P == 1 else 'on the replicated lattice'}. Resume it with "
+                         f"mpirun -n {sizes[0]} (lattice_mpi = \"distributed\", --lattice-mpi distributed), or start "
+                         "afresh in a new output directory")
+    have = (P in sizes) if distributed else serial
+    if P > 1:
+        have = _mpi().COMM_WORLD.bcast(bool(have), root=0)
+    return ck if have else None

@@ -61,34 +61,10 @@ def is_distributed(lattice_mpi="distributed") -> bool:
 
 def resume_from(ck, resume, lattice_mpi="distributed"):
     """The checkpoint to resume from (``ck``, or None for a fresh start) when ``resume`` is asked; the same answer
-    on every rank. The serial (and replicated) solver writes ``ck`` itself, the distributed one
-    ``ck.rank<r>of<P>.h5`` per rank: a checkpoint of the other kind, or of another number of ranks, is refused
-    (csl_fem.validate.InputError naming both), never silently ignored."""
-    from .. import parallel
-    from ..distributed import checkpoint as dck
-    from ..io import checkpoint as sck
-    from ..validate import InputError
-    if not (resume and ck):
-        return None
-    dist = is_distributed(lattice_mpi)
-    P = parallel.size()
-    sizes = dck.written_rank_counts(ck)
-    serial = sck.exists(ck)
-    where = os.path.dirname(os.path.abspath(ck))
-    if dist and P not in sizes and (sizes or serial):
-        was = f"mpirun -n {sizes[0]} on the distributed lattice" if sizes else "a serial (or replicated-lattice) run"
-        raise InputError(f"--resume: the checkpoint in {where} was written by {was}; this run has {P} ranks on the "
-                         "distributed lattice. Resume it the way it was run (redistributing a checkpoint over another "
-                         "number of ranks is not supported), or start afresh in a new --out")
-    if not dist and sizes and not serial:
-        raise InputError(f"--resume: the checkpoint in {where} was written by mpirun -n {sizes[0]} on the distributed "
-                         f"lattice; this run is {'serial' if P == 1 else 'on the replicated lattice'}. Resume it with "
-                         f"mpirun -n {sizes[0]} (--lattice-mpi distributed), or start afresh in a new --out")
-    have = (P in sizes) if dist else serial
-    if P > 1:
-        from mpi4py import MPI
-        have = MPI.COMM_WORLD.bcast(bool(have), root=0)
-    return ck if have else None
+    on every rank; a checkpoint of the other kind or of another number of ranks is refused naming both
+    (:func:`csl_fem.distributed.checkpoint.resume_checkpoint`)."""
+    from ..distributed.checkpoint import resume_checkpoint
+    return resume_checkpoint(ck, resume, is_distributed(lattice_mpi))
 
 
 def solver(model, bcs, t_end, lattice_mpi="distributed", resume_from=None, run_params=None, monitor_state=False,

@@ -556,20 +556,16 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
     if field_every and (out if distributed else out_dir):    # distributed: every rank writes its own piece
         fe_every = max(oe, int(round(field_every / oe)) * oe)
     ck = os.path.join(out, "checkpoint.h5") if (checkpoint_every and out) else None
-    if resume and ck is not None:
-        _check_resume_ranks(ck, distributed)
+    from ..distributed.checkpoint import resume_checkpoint
+    resume_from = resume_checkpoint(ck, resume, distributed)    # refuses a checkpoint of another kind or P
     common = dict(dt_factor=ctl.dt_factor, damping=2.0 * ctl.damping_ratio * el.omega_1, providers=providers,
                   monitors=monitors, output_every=oe, field_every=fe_every, progress=progress and parallel.is_root(),
                   stop_when=crit, checkpoint_every=checkpoint_every if ck else None, checkpoint_path=ck)
     if distributed:
         # issue 12: the lattice split over the ranks (the model every rank built is cut into parts); "exact"
         # energies: the serial history bit for bit; the guard reads the state gathered on rank 0 at each record
-        from mpi4py import MPI
         from ..distributed import checkpoint as dck
         from ..distributed.solver import DistributedExplicitSolver
-        have = ck is not None and (os.path.exists(dck.rank_path(ck, 0, parallel.size()))
-                                   or os.path.exists(dck.rank_path(ck, 0, parallel.size(), prev=True)))
-        resume_from = ck if MPI.COMM_WORLD.bcast(bool(resume and have), root=0) else None
         solver = DistributedExplicitSolver(model, bcs, t_end, out_dir=out, energies="exact",
                                            monitor_state=guard is not None,
                                            partition=dck.checkpoint_partition(ck) if resume_from else "ptscotch",
@@ -578,7 +574,6 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
     else:
         solver = ExplicitSolver(model, bcs, t_end, out_dir=out_dir, **common)
         holder["state"] = lambda: solver.S
-        resume_from = ck if (resume and ck and os.path.exists(ck)) else None
     res = solver.run(resume_from=resume_from)
     U_end, S_end = res.U, res.S
     if distributed:                             # the outputs (crack map, meso-structure VTU) need them on rank 0
@@ -640,27 +635,6 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
         from .output import write_outputs
         write_outputs(sr, out_dir)
     return sr
-
-
-def _check_resume_ranks(ck, distributed):
-    """A resume finds the checkpoint of the same kind of run, or says why not (never a silent fresh start): the
-    distributed lattice writes one file per rank (``checkpoint.rank<r>of<P>.h5``) and resumes on the same P; the
-    serial solver (and ``lattice_mpi = "replicated"``) writes ``checkpoint.h5``."""
-    from .. import parallel
-    from ..distributed import checkpoint as dck
-    sizes = dck.written_rank_counts(ck)
-    serial = os.path.exists(ck) or os.path.exists(os.path.splitext(ck)[0] + ".prev.h5")
-    P = parallel.size()
-    where = os.path.dirname(ck)
-    if distributed and P not in sizes and (sizes or serial):
-        was = f"mpirun -n {sizes[0]} on the distributed lattice" if sizes else "a serial (or replicated-lattice) run"
-        raise InputError(f"resume: the checkpoint in {where} was written by {was}; this run has {P} ranks on the "
-                         "distributed lattice. Resume it the way it was run (redistributing a checkpoint over another "
-                         "number of ranks is not supported), or start afresh in a new --out")
-    if not distributed and sizes and not serial:
-        raise InputError(f"resume: the checkpoint in {where} was written by mpirun -n {sizes[0]} on the distributed "
-                         f"lattice; this run is {'serial' if P == 1 else 'on the replicated lattice'}. Resume it with "
-                         f"mpirun -n {sizes[0]} (lattice_mpi = \"distributed\"), or start afresh in a new --out")
 
 
 def _box_of(region):
