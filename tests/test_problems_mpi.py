@@ -10,6 +10,7 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -91,6 +92,13 @@ def test_four_point_shear_smoke_mpi_equals_serial(tmp_path):
     assert m["runs"][0]["W_diss_end_Nmm"] == pytest.approx(s["runs"][0]["W_diss_end_Nmm"], rel=1e-4)
     _assert_distributed_block(m, s["n_struts"])
     assert m["mpi"]["fe_coupled_nodes"] > 0
+    # the history files end where the serial ones do (the watch's stopping record dropped from them too)
+    hs = sorted((tmp_path / "out_serial").rglob("history.npz"))
+    hm = sorted((tmp_path / "out_mpi").rglob("history.npz"))
+    assert len(hs) == len(hm) >= 1
+    for a, b in zip(hs, hm):
+        za, zb = np.load(a), np.load(b)
+        assert np.array_equal(za["step"], zb["step"]) and za.files == zb.files
 
 
 @pytest.mark.mpi

@@ -451,6 +451,12 @@ def run_one(D=100.0, c_over_D=0.2, lattice="full", seed=1, thickness=THICKNESS, 
             if state["stopped"]:         # as the serial StopRun: the history ends before the record that stopped
                 h = {kk: v[:-1] for kk, v in h.items()}
                 n_steps = int(h["step"][-1])
+                if solver.root and os.path.exists(os.path.join(run_dir, "history.npz")):   # and so do its files
+                    from csl_fem.io.results import HistoryWriter
+                    cols = {kk: v.tolist() for kk, v in h.items()}
+                    w = HistoryWriter(os.path.join(run_dir, "history.csv"))
+                    w.restore([{kk: c[i] for kk, c in cols.items()} for i in range(len(h["step"]))])
+                    w.close(os.path.join(run_dir, "history.npz"))
     except StopRun:
         z = np.load(os.path.join(run_dir, "history.npz"))
         h = {k: z[k] for k in z.files}
