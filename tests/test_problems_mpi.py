@@ -167,7 +167,6 @@ def test_nooru_mohamed_distributed_checkpoint_resume(tmp_path):
     d = out / "path_0_seed1"
     assert sorted(p.name for p in d.glob("checkpoint.rank*of2.h5")) == ["checkpoint.rank0of2.h5",
                                                                           "checkpoint.rank1of2.h5"]
-    assert (d / "checkpoint.run_params.json").exists()
     again = tmp_path / "again.json"
     _run(_mpirun(2) + base + ["--resume", "--json", str(again)], env)
     a, b = json.loads(first.read_text()), json.loads(again.read_text())
@@ -178,8 +177,8 @@ def test_nooru_mohamed_distributed_checkpoint_resume(tmp_path):
     for cmd, want in ((base + ["--resume"], "written by mpirun -n 2 on the distributed lattice; this run is serial"),
                       (_mpirun(3) + base + ["--resume"], "written by mpirun -n 2 on the distributed lattice; this run "
                                                           "has 3 ranks"),
-                      (_mpirun(2) + base + ["--resume", "--rate", "50"], "belongs to a run with other parameters: "
-                                                                          "rate_mm_s: checkpoint 40.0, this run 50.0")):
+                      (_mpirun(2) + base + ["--resume", "--rate", "50"], "belongs to another run: "
+                                                                          "run.rate_mm_s: checkpoint 40.0, this run 50.0")):
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env, cwd=ROOT)
         assert r.returncode != 0
         assert want in r.stdout + r.stderr, (cmd, (r.stdout + r.stderr)[-3000:])

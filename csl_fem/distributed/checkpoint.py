@@ -55,7 +55,8 @@ def _record(solver) -> dict:
             "energies": solver.energies, "platens": [ps.platen.name for ps in solver.platens],
             "providers": [[type(pv).__name__, getattr(pv, "name", None)] for pv in solver.providers],
             "monitors": sorted(solver.monitors), "field_every": solver.field_every,
-            "partition_sha256": _sha(solver.partition.part)}
+            "partition_sha256": _sha(solver.partition.part),
+            **{f"run.{k}": v for k, v in getattr(solver, "run_params", {}).items()}}
 
 
 def save(path, solver, step, loop, hist) -> None:
@@ -187,8 +188,9 @@ def load(path, solver) -> dict:
         part_ok = rec.get("partition_sha256") == now["partition_sha256"] and own_ok
         msgs = comm.allgather((diffs, part_ok))
         if any(d for d, _ in msgs):
-            raise ValueError(f"resume_from = {path!r} belongs to another run: " + "; ".join(msgs[0][0] or
-                             next(d for d, _ in msgs if d)))
+            from ..io.checkpoint import CheckpointMismatch
+            raise CheckpointMismatch(f"resume_from = {path!r} belongs to another run: " + "; ".join(
+                msgs[0][0] or next(d for d, _ in msgs if d)))
         if not all(ok for _, ok in msgs):
             raise ValueError(f"resume_from = {path!r}: the checkpoint was written with another partition of the nodes "
                              "(ptscotch is not reproducible between calls): build the solver with "

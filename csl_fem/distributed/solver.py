@@ -149,6 +149,8 @@ class DistributedExplicitSolver:
         output step; energies and reactions to round-off) — module docstring.
     providers : ForceProvider objects (condensed FE regions, :mod:`csl_fem.fe.providers`), built identically on
         every rank; they need a LatticeModel (not a file). Run replicated (``providers.py``): the serial values.
+    run_params : the caller's complete parameter set (JSON-able mapping), stored in every checkpoint: a resume with
+        any differing entry is refused listing them (as ExplicitSolver's ``run_params``).
     fe_matvec : "split" (default: each rank computes a block of rows of every condensed provider's per-step product
         P = A [h; x], one Allgatherv of P per provider and step) or "replicated" (the whole product on every rank) —
         ``providers.py``; both give the serial forces.
@@ -173,7 +175,7 @@ class DistributedExplicitSolver:
                  checkpoint_every=None, checkpoint_path=None, blowup_tol=0.5, allow_supercritical=False,
                  progress=False, comm=None, partition="ptscotch", exchange="neighbor", energies="exact",
                  material=None, mass_scale=1.0, use_confinement=True, stop_when=None, monitor_state=False,
-                 fe_matvec="split"):
+                 fe_matvec="split", run_params=None):
         if fe_matvec not in FE_MATVEC_MODES:
             raise ValueError(f"fe_matvec = {fe_matvec!r} is invalid: use one of {FE_MATVEC_MODES}")
         self.fe_matvec = fe_matvec
@@ -188,6 +190,10 @@ class DistributedExplicitSolver:
             raise ValueError(f"stop_when = {stop_when!r} is invalid: a callable(row) → str or None")
         self.stop_when = stop_when
         self.resumed_step = None       # the checkpoint step a run(resume_from=…) started after
+        import json
+        from ..io.atomic import json_default
+        #: the caller's parameter set, bound to the checkpoints (a resume with any difference is refused, listed)
+        self.run_params = json.loads(json.dumps(dict(run_params or {}), default=json_default))
         self.monitor_state = bool(monitor_state)
         self.S_global = None                      # rank 0, with monitor_state: the global state at the last record
         for nm, fn in self.monitors.items():

@@ -19,7 +19,7 @@ same code on every rank and serially; only rank 0 writes files (the scripts' ``r
 serially (csl_fem.distributed.report.mpi_summary).
 
 Public API: ``LATTICE_MPI``, ``check_lattice_mpi``, ``is_distributed``, ``solver``, ``resume_from``, ``run``,
-``finish``, ``mpi_block``, ``add_argument``, ``params_path``.
+``finish``, ``mpi_block``, ``add_argument``.
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ import dataclasses
 import os
 
 __all__ = ["LATTICE_MPI", "check_lattice_mpi", "is_distributed", "solver", "resume_from", "run", "finish",
-           "mpi_block", "add_argument", "params_path"]
+           "mpi_block", "add_argument"]
 
 #: the values of ``--lattice-mpi`` (as the scenes' ``[control] lattice_mpi``)
 LATTICE_MPI = ("distributed", "replicated")
@@ -75,10 +75,9 @@ def solver(model, bcs, t_end, lattice_mpi="distributed", resume_from=None, run_p
 
     resume_from : the checkpoint the run will resume from (:func:`resume_from`): the distributed solver is built
         on that checkpoint's partition (ptscotch is not reproducible from call to call).
-    run_params : the script's parameter set bound to the checkpoint: stored in it by ExplicitSolver; beside the
-        distributed per-rank files in ``<checkpoint>.run_params.json`` (:func:`params_path`, rank 0). A resume with
-        any difference is refused with the list (the distributed checkpoint itself binds Δt, steps, damping,
-        t_end, the output interval, platens, providers and monitors).
+    run_params : the script's parameter set bound to the checkpoint (stored in it by either solver; a resume with
+        any difference is refused with the list; the distributed checkpoint also binds Δt, steps, damping, t_end,
+        the output interval, platens, providers and monitors).
     monitor_state : distributed only: gather the global strut state on rank 0 into ``solver.S_global`` at every
         record, before the monitors run (for monitors that keep the state at the peak).
     Distributed: rank 0's ``out_dir`` and ``field_every`` are used by every rank (the scripts give the output
@@ -92,43 +91,8 @@ def solver(model, bcs, t_end, lattice_mpi="distributed", resume_from=None, run_p
     comm = MPI.COMM_WORLD
     kw["out_dir"], kw["field_every"] = comm.bcast((kw.get("out_dir"), kw.get("field_every")), root=0)
     part = dck.checkpoint_partition(resume_from) if resume_from else "ptscotch"
-    if run_params is not None and kw.get("checkpoint_path"):
-        _bind_run_params(comm, kw["checkpoint_path"], run_params, resume_from is not None)
     return DistributedExplicitSolver(model, bcs, t_end, energies="exact", partition=part,
-                                     monitor_state=monitor_state, **kw)
-
-
-def params_path(ck) -> str:
-    """``ck.h5`` → ``ck.run_params.json``: the script's parameters of a distributed checkpoint set (rank 0)."""
-    return os.path.splitext(os.path.abspath(os.fspath(ck)))[0] + ".run_params.json"
-
-
-def _bind_run_params(comm, ck, run_params, resuming):
-    """Distributed checkpoints: rank 0 stores the script's ``run_params`` beside the per-rank files (a fresh run) or
-    compares them (a resume: any difference refused with the list, as the serial checkpoint does)."""
-    import json
-    from ..io.atomic import json_default, write_text
-    from ..validate import InputError
-    err = None
-    if comm.rank == 0:
-        now = json.loads(json.dumps(run_params, default=json_default))
-        path = params_path(ck)
-        if resuming:
-            if not os.path.exists(path):
-                err = f"--resume: {path} is missing: the run parameters of the checkpoint cannot be compared"
-            else:
-                with open(path) as f:
-                    was = json.load(f)
-                diffs = [f"{k}: checkpoint {was.get(k)!r}, this run {now.get(k)!r}"
-                         for k in sorted(set(was) | set(now)) if was.get(k) != now.get(k)]
-                if diffs:
-                    err = (f"--resume: the checkpoint in {os.path.dirname(path)} belongs to a run with other "
-                           "parameters: " + "; ".join(diffs))
-        else:
-            write_text(path, json.dumps(now, indent=1, sort_keys=True))
-    err = comm.bcast(err, root=0)
-    if err:
-        raise InputError(err)
+                                     monitor_state=monitor_state, run_params=run_params, **kw)
 
 
 def run(solver, resume_from=None, max_steps=None):
