@@ -194,7 +194,9 @@ def measure(material: CSLMaterial, props=("E", "f_t", "G_F"), mix: MixDesign | N
                 cfg["d_max"] = cfg["d_max"] * D_MAX_CEILING[t]
             if t == "compression":
                 kw["lateral"] = "fixed"
-            o, _ = mt.RUNNERS[t](int(s), cfg, material, mix=mix, **kw)
+            # each its own serial run: calibration is not MPI-aware (and may fork workers), so never the
+            # distributed lattice even under mpirun
+            o, _ = mt.RUNNERS[t](int(s), cfg, material, mix=mix, lattice_mpi="replicated", **kw)
             outs[t] = o
             runs.append({"seed": int(s), "test": t, "wall_s": o["wall_s"], "n_steps": o["n_steps"],
                          "n_struts": o["n_struts"], "energy_balance_error": o["energy_balance_error"],
