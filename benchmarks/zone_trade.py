@@ -304,9 +304,11 @@ def _reached(rs):
 
 
 def tips_table(recs):
-    """Per run: the branch at each notch tip (notch_branches) and the guard's largest band share (guard_history)."""
+    """Per run: the branch at each notch tip (notch_branches), the ratio of the two tips' branch energies (two equal
+    cracks ≈ 1, one dominant crack ≫ 1) and the guard's largest band share (guard_history)."""
     rows = ["| scene | variant | seed | peak [N] | notch tip → branch reaches [mm] (through?) | groups shared | "
-            "guard band: max share of W_d (trips at) | stopped by |", "|---|---|---|---|---|---|---|---|"]
+            "W_d of the tips' branches, larger/smaller | guard band: max share of W_d (trips at) | stopped by |",
+            "|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(recs, key=lambda r: (r.get("key", r["scene"]), r["variant"], r["seed"])):
         tips = (r.get("crack") or {}).get("notch_tips")
         if not tips:
@@ -315,10 +317,12 @@ def tips_table(recs):
                                                                if q.get("reaches_mm") is not None else "none")
                        for q in tips)
         sh = "yes" if any(q.get("shared") for q in tips) else "no"
+        w = sorted((q["W_diss"] for q in tips if q.get("W_diss") is not None), reverse=True)
+        ratio = f"{w[0] / w[1]:.2f}" if len(w) > 1 and sh == "no" and w[1] > 0 else "–"
         g, gh = r.get("guard"), r.get("guard_history")
         gs = "–" if not gh else f"{100 * gh['max_share']:.1f} % ({100 * g['fraction']:.0f} %)"
         rows.append(f"| {r.get('key', r['scene'])} | {r['variant']} | {r['seed']} | {r['peak_N']:.0f} | {t} | {sh} | "
-                    f"{gs} | {r['stopped_by'][:70]} |")
+                    f"{ratio} | {gs} | {r['stopped_by'][:70]} |")
     return "\n".join(rows) + "\n" if len(rows) > 2 else ""
 
 
