@@ -43,6 +43,7 @@ SCENES = {
     "three_point_bending": ("three_point_bending.toml", None),
     "l_panel": ("l_panel.toml", None),
     "nooru_mohamed_path0": ("paper/nooru_mohamed_path0.toml", "paper/nooru_mohamed_path0_partial.toml"),
+    "nooru_mohamed_path4b": ("paper/nooru_mohamed_path4b.toml", "paper/nooru_mohamed_path4b_partial.toml"),
     "four_point_shear": ("paper/four_point_shear.toml", None),
     "four_point_shear_D200_c04": ("paper/four_point_shear_D200_c04.toml",
                                   "paper/four_point_shear_D200_c04_partial.toml"),
