@@ -16,7 +16,9 @@ without a zone of its own gets E = 35000 MPa, skin = 5 mm), ``auto@T`` (threshol
 zone, or the ``*_partial.toml`` beside it). When the automatic zone is the whole body the auto run *is* the full
 lattice run (same model, same seed): its record is the full one, marked ``same_as_full``, and is not run again.
 Writes one JSON per run (benchmarks/results/zone_trade/; an existing one is reused, ``--need-crack`` reruns those
-without a crack pattern, ``--rerun`` all) and a Markdown table (--table).
+without a crack pattern, ``--rerun`` all, ``--no-run`` runs nothing and tables what is there), with ``--png`` each
+run's crack map beside it, and a Markdown table (--table; with a second table of the notch-tip branches and the
+guard's band share where the scene has notches).
 
     NUMBA_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/zone_trade.py \\
         --scenes three_point_bending l_panel nooru_mohamed_path0 --seeds 1 2 3 --smoke \\
@@ -339,6 +341,8 @@ def main(argv=None):
                     help="run again where the JSON has no crack pattern (else an existing JSON is reused as it is)")
     ap.add_argument("--rerun", action="store_true", help="run again even where a JSON exists")
     ap.add_argument("--png", action="store_true", help="also draw each run's crack map beside its JSON (.png)")
+    ap.add_argument("--no-run", action="store_true",
+                    help="run nothing: the table of the JSONs there are (a missing run is left out, and said so)")
     a = ap.parse_args(argv)
     recs = []
     for name in a.scenes:
@@ -348,7 +352,10 @@ def main(argv=None):
             for s in a.seeds:
                 path = os.path.join(a.out, f"{name}_{var}_s{s}{'_smoke' if a.smoke else ''}.json")
                 r = json.load(open(path)) if os.path.exists(path) else None
-                if r is None or a.rerun or (a.need_crack and "crack" not in r):
+                if r is None and a.no_run:
+                    print(f"{name} {var} seed {s}: not run ({os.path.basename(path)} missing)", flush=True)
+                    continue
+                if not a.no_run and (r is None or a.rerun or (a.need_crack and "crack" not in r)):
                     whole = False
                     if var.startswith("auto"):
                         sm = scv.for_smoke() if a.smoke else scv
