@@ -316,7 +316,8 @@ def tips_table(recs):
         tips = (r.get("crack") or {}).get("notch_tips")
         if not tips:
             continue
-        t = " / ".join(f"{q['notch']} {q['tip_mm'][1]:.0f} → " + (f"{q['reaches_mm']:.0f} ({'through' if q['through'] else 'arrested'})"
+        pl = r["crack"]["plane"]
+        t = " / ".join(f"{q['notch']} {q['axis'] if q.get('axis') else ''} {q['tip_mm'][pl.index(q['axis']) if q.get('axis') in pl else 1]:.0f} → " + (f"{q['reaches_mm']:.0f} ({'through' if q['through'] else 'arrested'})"
                                                                if q.get("reaches_mm") is not None else "none")
                        for q in tips)
         sh = "yes" if any(q.get("shared") for q in tips) else "no"
