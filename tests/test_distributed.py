@@ -186,3 +186,16 @@ def test_split_matvec_rows_are_the_full_products_bits():
         assert parts[0].record() == full.record()
     with pytest.raises(ValueError, match="split_matvec rows 5:2"):
         couple(meso, full.op, "interface_x1", **kw).split_matvec(5, 2, gather(0))
+
+
+def test_checkpoint_record_reals_compare_to_round_off_only():
+    """A resumed run's Δt, damping and t_end may differ from the checkpoint's in the last bits (a scene with FE
+    regions derives them from an FE condensation over the ranks, not reproducible bit for bit): accepted to 1e-9
+    relative, refused beyond; integers, names and lists compare exactly."""
+    from csl_fem.distributed.checkpoint import REL_TOL, same_value
+    assert same_value(818.462074363413, 818.4620743634656)           # the two runs of a user's 3PB scene, -n 2
+    assert same_value(0.06294991684122409, 0.06294991684122003)
+    assert not same_value(818.46, 818.46 * (1 + 10 * REL_TOL))
+    assert same_value(0.0, 0.0) and not same_value(0.0, 1e-300)
+    assert not same_value(400, 401) and same_value("exact", "exact") and not same_value(["a"], ["b"])
+    assert not same_value(True, 1.0 + 1e-12)

@@ -876,3 +876,6 @@ def test_scene_checkpoint_resume_under_mpirun_is_the_uninterrupted_run(tmp_path)
         assert sorted(os.listdir(bad)) == before
     r = cli(tmp_path / "ref2", 0, "--resume", "--overwrite")
     assert r.returncode == 2 and "--resume and --overwrite exclude each other" in r.stderr
+    (tmp_path / "empty").mkdir()                           # a mistyped --out: no silent fresh start
+    r = cli(tmp_path / "empty", 0, "--resume")
+    assert r.returncode == 2 and "holds no checkpoint" in r.stderr and os.listdir(tmp_path / "empty") == []

@@ -31,7 +31,8 @@ import re
 
 import numpy as np
 
-__all__ = ["rank_path", "save", "load", "checkpoint_partition", "written_rank_counts", "resume_checkpoint", "FORMAT"]
+__all__ = ["rank_path", "save", "load", "checkpoint_partition", "written_rank_counts", "resume_checkpoint",
+           "same_value", "REL_TOL", "FORMAT"]
 
 FORMAT = "csl-fem distributed checkpoint 1"
 
@@ -57,6 +58,20 @@ def _record(solver) -> dict:
             "monitors": sorted(solver.monitors), "field_every": solver.field_every,
             "partition_sha256": _sha(solver.partition.part),
             **{f"run.{k}": v for k, v in getattr(solver, "run_params", {}).items()}}
+
+
+#: relative tolerance on the real-valued run parameters of a checkpoint record (Δt, damping, t_end): a scene with FE
+#: regions derives them from an elastic analysis whose FE condensation over the ranks is not reproducible in the last
+#: bits (≈ 1e-15 relative between two runs), so an exact test would refuse every resume of such a run
+REL_TOL = 1e-9
+
+
+def same_value(a, b) -> bool:
+    """Whether two record entries agree: reals (not bools) to REL_TOL relative, everything else exactly."""
+    real = (float, np.floating)
+    if isinstance(a, real) and isinstance(b, real) and not isinstance(a, bool) and not isinstance(b, bool):
+        return abs(float(a) - float(b)) <= REL_TOL * max(abs(float(a)), abs(float(b)))
+    return a == b
 
 
 def save(path, solver, step, loop, hist) -> None:
@@ -184,7 +199,7 @@ def load(path, solver) -> dict:
         own_ok = f.attrs["owned_sha256"] == _sha(L.owned)
         now = _record(solver)
         diffs = [f"{k}: checkpoint {rec.get(k)!r}, this run {now[k]!r}" for k in now
-                 if k != "partition_sha256" and rec.get(k) != now[k]]
+                 if k != "partition_sha256" and not same_value(rec.get(k), now[k])]
         part_ok = rec.get("partition_sha256") == now["partition_sha256"] and own_ok
         msgs = comm.allgather((diffs, part_ok))
         if any(d for d, _ in msgs):

@@ -48,6 +48,11 @@ def cmd_run(a):
                              "that holds the checkpoints")
         if not os.path.isdir(a.out):
             raise InputError(f"--out {a.out!r} does not exist: --resume continues the run written there")
+        import glob
+        if not glob.glob(os.path.join(glob.escape(a.out), "**", "checkpoint*.h5"), recursive=True):
+            raise InputError(f"--resume: {a.out!r} holds no checkpoint (checkpoint.h5, or checkpoint.rank<r>of<P>.h5 "
+                             "under mpirun) to continue from: give the --out of the interrupted run, or run without "
+                             "--resume to start afresh")
         out = a.out
     else:
         out = prepare_output_dir(a.out, overwrite=a.overwrite, name="--out") if parallel.is_root() else a.out
