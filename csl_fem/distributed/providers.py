@@ -146,7 +146,6 @@ class ProviderBridge:
             c = row_blocks(pv.matvec_rows, comm.size)
             pv.split_matvec(c[comm.rank], c[comm.rank + 1], _RowGather(comm, c))
             self.matvec_rows.append((int(c[comm.rank]), int(c[comm.rank + 1]), int(c[-1])))
-        self.split = bool(split and comm.size > 1)
         if self._constraining:
             self.V, self.Vn, self.F, self.Fext = (np.zeros((n, 6)) for _ in range(4))
             self._gv = _Gather(comm, local, self.nodes, 24)
