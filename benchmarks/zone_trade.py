@@ -46,7 +46,8 @@ SCENES = {
     "l_panel": ("l_panel.toml", None),
     "nooru_mohamed_path0": ("paper/nooru_mohamed_path0.toml", "paper/nooru_mohamed_path0_partial.toml"),
     "nooru_mohamed_path4b": ("paper/nooru_mohamed_path4b.toml", "paper/nooru_mohamed_path4b_partial.toml"),
-    "four_point_shear": ("paper/four_point_shear.toml", None),
+    "four_point_shear": ("paper/four_point_shear.toml", "paper/four_point_shear_partial.toml"),
+    "four_point_shear_c04": ("paper/four_point_shear_c04.toml", "paper/four_point_shear_c04_partial.toml"),
     "four_point_shear_D200_c04": ("paper/four_point_shear_D200_c04.toml",
                                   "paper/four_point_shear_D200_c04_partial.toml"),
 }
@@ -199,15 +200,16 @@ def notch_branches(body, lab, G, lo, hi, a, b, h):
 
 
 def guard_history(res):
-    """The guard's band energy over the run: its largest share of the dissipated energy (where the dissipated
-    energy exceeds the guard's floor ½ G_t d_a²; the guard trips above ``guard_fraction`` there) and its largest
-    value [N·mm]; None without a guard."""
+    """The guard's band energy over the run: its largest share of the dissipated energy (where the band energy
+    exceeds the guard's floor — the run's ``guard.floor_N_mm``, ½ G_t d_a² in the runs before the floor became
+    ``guard_floor``; the guard trips above ``guard_fraction`` there) and its largest value [N·mm]; None without a
+    guard."""
     h = res.history
     if "guard_W_band" not in h:
         return None
     wb = np.asarray(h["guard_W_band"], float)
     wt = np.asarray(h["W_diss_N"], float) + np.asarray(h["W_diss_T"], float)
-    floor = 0.5 * res.built.material.G_t * res.built.mix.da ** 2
+    floor = (res.info.get("guard") or {}).get("floor_N_mm", 0.5 * res.built.material.G_t * res.built.mix.da ** 2)
     ok = wb > floor
     sh = np.where(ok, wb / np.maximum(wt, 1e-300), 0.0)
     k = int(np.argmax(sh))

@@ -487,6 +487,29 @@ def test_guard_stops_a_run_whose_zone_is_too_small():
     assert "interface" in res.stopped_by and res.info["guard"]["tripped"]
 
 
+def test_guard_floor_crack_waits_for_a_crack_across_the_band():
+    """guard_floor: "crack" (default) trips only once the band holds G_t × band × thickness (one crack across the band
+    through the 40 mm beam), "facet" at ½ G_t d_a² — earlier, on the first damaged facets; a floor above anything the
+    band can hold never trips. On the too-small zone both rules trip, "facet" first (docs/speed_accuracy.md §8:
+    "facet" also stopped right zones on their diffuse pre-peak damage)."""
+    zone = {"lattice": "region", "add": [{"box": {"lo": [62, -1, -1], "hi": [88, 51, 41]}}], "E": 35000.0}
+    crack = run(scene_from_dict(_tpb_doc(zone)), smoke=True, log=lambda *a: None)
+    facet = run(scene_from_dict(_tpb_doc(dict(zone, guard_floor="facet"))), smoke=True, log=lambda *a: None)
+    gc, gf = crack.info["guard"], facet.info["guard"]
+    mat, da = crack.built.material, crack.built.mix.da
+    assert gc["floor_rule"] == "crack" and gc["floor_N_mm"] == pytest.approx(mat.G_t * gc["band_mm"] * 40.0)
+    assert gf["floor_rule"] == "facet" and gf["floor_N_mm"] == pytest.approx(0.5 * mat.G_t * da ** 2)
+    assert gc["tripped"] and gf["tripped"]
+    assert facet.n_steps < crack.n_steps
+    assert gf["W_band_end"] < gc["floor_N_mm"] < gc["W_band_end"]       # facet tripped before a crack's worth
+    never = run(scene_from_dict(_tpb_doc(dict(zone, guard_floor=1e9, guard="off"))), smoke=True, log=lambda *a: None)
+    assert not never.info["guard"]["crack_reached_interface"]
+    with pytest.raises(InputError, match=r"guard_floor = 'crak'.*'crack'"):
+        scene_from_dict(_tpb_doc(dict(zone, guard_floor="crak")))
+    with pytest.raises(InputError, match=r"guard_floor"):
+        scene_from_dict(_tpb_doc(dict(zone, guard_floor=-1.0)))
+
+
 def test_guard_off_runs_on_and_reports_that_the_crack_reached_the_interface():
     """guard = 'off' on the too-small zone: the run is not stopped by the guard, but its summary (and the log) say
     that the crack reached the lattice–FE interface, with the message guard = 'stop' would have given."""

@@ -667,7 +667,10 @@ class _Guard:
     """Watches the dissipated energy in a band beside the lattice–FE interface (the lattice side; the skin, which
     stays elastic, excluded): a crack that reaches the interface would go on in the elastic FE part, where it cannot
     form — the result is then no longer the full-lattice one. Trips when the band holds more than ``guard_fraction``
-    of the dissipated energy and at least ½ G_t d_a² (one facet's worth)."""
+    of the dissipated energy and more than the floor ``guard_floor``: "crack" (default) G_t × band × t, the energy of
+    one crack across the band through the body's thickness t (its smallest bounding-box extent) at the facets'
+    fracture energy G_t, never below one facet's worth; "facet" ½ G_t d_a² (one facet's worth: trips on the diffuse
+    pre-peak damage of a right zone, docs/speed_accuracy.md §8); or a number [N·mm]. Units: N, mm."""
 
     def __init__(self, built, zone, holder):
         from .build import interface_skin
@@ -678,7 +681,14 @@ class _Guard:
         self.model = built.model
         self.vol = built.model.volume[self.mask]
         self.frac = zone.guard_fraction
-        self.floor = 0.5 * built.material.G_t * da * da
+        from .spec import guard_floor_of
+        fl = guard_floor_of(zone.guard_floor, "Zone.guard_floor")
+        facet = 0.5 * built.material.G_t * da * da
+        lo, hi = (np.asarray(v, float) for v in built.scene.body.bounds())
+        self.thickness = float(np.min(hi - lo))
+        self.floor = (max(facet, built.material.G_t * self.band * self.thickness) if fl == "crack" else
+                      facet if fl == "facet" else float(fl))
+        self.floor_rule = fl
         self.holder = holder
         self.C = built.meso.contact_point[self.mask]
         self.tripped_at = None
@@ -717,7 +727,8 @@ class _Guard:
 
     def report(self, stopped_by):
         return {"mode": self.mode if self.stops else "off (reports only)", "band_mm": self.band,
-                "fraction": self.frac, "struts_in_band": int(self.mask.sum()),
+                "fraction": self.frac, "floor_N_mm": self.floor, "floor_rule": self.floor_rule,
+                "struts_in_band": int(self.mask.sum()),
                 "tripped": bool(stopped_by.startswith("guard")), "crack_reached_interface": self.first_message is not None,
                 "message": self.first_message, "W_band_end": self.last,
                 "at": None if self.tripped_at is None else self.tripped_at.tolist()}

@@ -37,11 +37,24 @@ class Zone:
     auto: object = None
     #: what the run does when a crack reaches the lattice–FE interface: "stop", "grow" (enlarge the zone by
     #: ``margin`` and start again) or "off"; ``guard_band`` [mm] the band beside the interface that is watched
-    #: (default 1.5 d_a), ``guard_fraction`` the share of the dissipated energy in it that trips the guard
+    #: (default 1.5 d_a), ``guard_fraction`` the share of the dissipated energy in it that trips the guard,
+    #: ``guard_floor`` the least band energy that trips it: "crack" (G_t × band × the body's thickness — one crack
+    #: across the band), "facet" (½ G_t d_a², one facet's worth) or a number [N·mm] (docs/scenes.md)
     guard: str = "stop"
     guard_band: float | None = None
     guard_fraction: float = 0.1
+    guard_floor: object = "crack"
     max_grow: int = 3
+
+
+GUARD_FLOORS = ("crack", "facet")
+
+
+def guard_floor_of(v, where="[zone] guard_floor"):
+    """``guard_floor`` checked: "crack", "facet" or a number ≥ 0 [N·mm]."""
+    if isinstance(v, str):
+        return choice(where, v, list(GUARD_FLOORS))
+    return non_negative(where, v, "N·mm")
 
 
 @dataclass(frozen=True)
@@ -537,7 +550,7 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
     z = d.get("zone", {})
     check_keys(z, ("lattice", "add", "cut", "E", "nu", "density", "mesh_size", "interface_mesh_size", "skin",
                    "threshold", "margin", "max_fraction", "islands", "merge_gap", "guard", "guard_band",
-                   "guard_fraction", "max_grow"),
+                   "guard_fraction", "guard_floor", "max_grow"),
                "[zone]")
     lat = choice("[zone] lattice", z.get("lattice", "all"), ["all", "region", "auto"])
     if lat != "auto":
@@ -571,6 +584,7 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
                     guard_band=positive("[zone] guard_band", z["guard_band"], "mm") if "guard_band" in z else None,
                     guard_fraction=number("[zone] guard_fraction", z.get("guard_fraction", 0.1), lo=0, hi=1,
                                           lo_open=True, hi_open=True),
+                    guard_floor=guard_floor_of(z.get("guard_floor", "crack")),
                     max_grow=number("[zone] max_grow", z.get("max_grow", 3), lo=0, integer=True),
                     E=positive("[zone] E", z["E"], "MPa") if "E" in z else None,
                     nu=number("[zone] nu", z.get("nu", 0.19), lo=-1, hi=0.5, lo_open=True, hi_open=True),
