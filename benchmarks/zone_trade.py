@@ -48,6 +48,7 @@ SCENES = {
     "nooru_mohamed_path4b": ("paper/nooru_mohamed_path4b.toml", "paper/nooru_mohamed_path4b_partial.toml"),
     "four_point_shear": ("paper/four_point_shear.toml", "paper/four_point_shear_partial.toml"),
     "four_point_shear_c04": ("paper/four_point_shear_c04.toml", "paper/four_point_shear_c04_partial.toml"),
+    "four_point_shear_D200": ("paper/four_point_shear_D200.toml", "paper/four_point_shear_D200_partial.toml"),
     "four_point_shear_D200_c04": ("paper/four_point_shear_D200_c04.toml",
                                   "paper/four_point_shear_D200_c04_partial.toml"),
 }
