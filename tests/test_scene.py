@@ -118,7 +118,7 @@ def _with(**kw):
     (_with(body={"add": [{"box": {"lo": [0, 0, 0], "hi": [100, -5, 40]}}]}), ["every hi must exceed its lo"]),
     (_with(body={"add": [{"cylinder": {"center": [0, 0, 0], "axis": "w", "radius": 5, "length": 3}}]}), ["axis"]),
     (_with(mix={"d_0": 8, "sise": 3}), ["sise"]),
-    (_with(zone={"lattice": "all", "E": 3e4}), ["apply to lattice = 'region' only"]),
+    (_with(zone={"lattice": "all", "E": 3e4}), ["apply to lattice = 'region' or 'auto' only"]),
     (_with(stop={"drop": 1.5}), ["[stop] drop", "(0, 1)"]),
     (_with(fixture=[BASE["fixture"][0], dict(LEVER, actuator=5.0)]), ["actuator = 5 mm", "strictly between"]),
     (_with(fixture=[BASE["fixture"][0], dict(LEVER, hinges=["roller", "roller"])]), ["make one pad a pin",
@@ -479,12 +479,82 @@ def test_auto_zone_of_a_notched_beam_holds_the_notch_tip_and_not_the_ends():
     assert 0.2 < info["zone_volume_fraction_estimate"] < 0.8
 
 
-def test_guard_stops_a_run_whose_zone_is_too_small():
-    sc = scene_from_dict(_tpb_doc({"lattice": "region", "add": [{"box": {"lo": [62, -1, -1], "hi": [88, 51, 41]}}],
-                                   "E": 35000.0, "guard": "stop"}))
-    res = run(sc, smoke=True)
+_TPB_SMALL_TOML = """
+[scene]
+name = "3PB zone test"
+[body]
+add = [{ box = { lo = [0, 0, 0], hi = [150, 50, 40] } }]
+cut = [{ name = "notch", box = { lo = [73.5, -1, -1], hi = [76.5, 25, 41] } }]
+[zone]
+lattice = "region"
+add = [{ box = { lo = [62, -1, -1], hi = [88, 51, 41] } }]
+E = 35000.0
+guard = "stop"
+[[fixture]]
+name = "load"
+type = "pad"
+face = "y1"
+along = "z"
+at = 75.0
+width = 10.0
+control = "displacement"
+[[fixture]]
+name = "left"
+type = "line"
+face = "y0"
+along = "z"
+at = 12.5
+hold = "pin"
+[[fixture]]
+name = "right"
+type = "line"
+face = "y0"
+along = "z"
+at = 137.5
+"""
+
+
+def test_guard_stops_a_run_whose_zone_is_too_small(tmp_path):
+    """The 26 mm zone: the guard stops the run, and says at the start that the zone is narrower than 2 × the band
+    (every lattice strut is in the band). The CLI writes the files and exits 4 with the reason on stderr."""
+    doc = _tpb_doc({"lattice": "region", "add": [{"box": {"lo": [62, -1, -1], "hi": [88, 51, 41]}}],
+                    "E": 35000.0, "guard": "stop"})
+    logged = []
+    res = run(scene_from_dict(doc), smoke=True, log=lambda *a, **k: logged.append(" ".join(map(str, a))))
     assert res.stopped_by.startswith("guard"), res.stopped_by
-    assert "interface" in res.stopped_by and res.info["guard"]["tripped"]
+    g = res.info["guard"]
+    assert "interface" in res.stopped_by and g["tripped"]
+    assert g["band_share_of_lattice_struts"] > 0.9 and "too narrow" in g["narrow_zone"]
+    assert any("warning: guard:" in m and "too narrow" in m for m in logged)
+    f = tmp_path / "small.toml"
+    f.write_text(_TPB_SMALL_TOML)
+    r = subprocess.run([sys.executable, "-m", "csl_fem.cli", "run", str(f), "--smoke", "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=600, env=dict(os.environ, NUMBA_NUM_THREADS="1"))
+    assert r.returncode == 4, r.stderr[-2000:]
+    assert "stopped by the interface guard" in r.stderr
+    man = json.load(open(tmp_path / "o" / "run.json"))
+    assert man["results"]["stopped_by"]["1"].startswith("guard")
+    assert (tmp_path / "o" / "summary.json").exists()
+
+
+def test_a_zone_outside_the_body_is_refused_before_computing():
+    doc = _tpb_doc({"lattice": "region", "add": [{"box": {"lo": [500, -1, -1], "hi": [560, 51, 41]}}], "E": 35000.0})
+    from csl_fem.scene import build
+    with pytest.raises(InputError, match=r"bounds \[500.0.*does not overlap the body"):
+        build(scene_from_dict(doc).for_smoke(), log=lambda *a: None)
+
+
+def test_guard_grow_grows_the_zone_as_written_not_the_pad_islands():
+    """A pad outside the hand zone gets a lattice island from the build; the guard's growth starts from the zone as
+    written (grown by 2 d_a), and the next build adds the island again — not the bounding box of zone + island."""
+    from csl_fem.scene import build
+    from csl_fem.scene.run import _grow
+    doc = _tpb_doc({"lattice": "region", "add": [{"box": {"lo": [95, -1, -1], "hi": [125, 51, 41]}}], "E": 35000.0})
+    b = build(scene_from_dict(doc).for_smoke(), log=lambda *a: None)
+    assert b.fe_info["pad_islands"]                           # the load pad at x = 75 sits on the FE part
+    lo, hi = (np.asarray(v) for v in _grow(b.scene, b).bounds())
+    da = b.mix.da
+    assert lo[0] == pytest.approx(95 - 2 * da) and hi[0] == pytest.approx(125 + 2 * da)
 
 
 def test_guard_floor_crack_waits_for_a_crack_across_the_band():

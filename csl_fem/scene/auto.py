@@ -365,10 +365,13 @@ def _figure(path, scene, cen, s1, ref, thr, boxes, whole, hot):
     ax.set_xlabel("xyz"[a] + " [mm]")
     ax.set_ylabel("xyz"[b] + " [mm]")
     ax.set_aspect("equal")
+    import textwrap
     nb = f"{len(boxes)} box{'es' if len(boxes) > 1 else ''}"
-    ax.set_title(f"{scene.name}: automatic lattice zone = " + (f"whole body ({nb} over max_fraction, dashed)" if whole
-                                                               else nb)
-                 + f"\no: hot cells (σ₁ ≥ {thr:g} σ_ref); boxes: their connected regions + margin", fontsize=9)
+    title = (f"{scene.name}: automatic lattice zone = " + (f"whole body ({nb} over max_fraction, dashed)" if whole
+                                                            else nb)
+             + f"\no: hot cells (σ₁ ≥ {thr:g} σ_ref); boxes: their connected regions, the fixtures' contact zones, "
+               "+ margin")
+    ax.set_title("\n".join(textwrap.fill(t, 80) for t in title.split("\n")), fontsize=8)
     fig.tight_layout()
     savefig(fig, path)
     plt.close(fig)

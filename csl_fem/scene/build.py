@@ -218,6 +218,8 @@ def build(scene: Scene, seed: int | None = None, progress=None, log=print, auto_
         scene = replace(scene, zone=replace(scene.zone, region=region, auto=None))
     pad_islands = []
     if scene.zone.region is not None:
+        if auto_info is None:
+            _zone_overlaps_body(scene)
         scene, pad_islands = _pad_islands(scene, mix, log)
     shape = BodyShape(scene.body, scene.faces, scene.zone.region, name=scene.name)
     meso = generate(shape, mix, GenerationOptions(seed=seed))
@@ -266,6 +268,25 @@ def build(scene: Scene, seed: int | None = None, progress=None, log=print, auto_
         built.gauges[g.name] = _gauge_nodes(meso, g, spacing)
     built.timing["build_s"] = time.perf_counter() - t0
     return built
+
+
+def _zone_overlaps_body(scene: Scene):
+    """InputError unless the hand-chosen lattice zone overlaps the body: its bounding box must meet the body's, and
+    of a 20³ grid of points over the two boxes' intersection some must lie in both the body and the zone [mm]."""
+    from ..validate import InputError
+    blo, bhi = (np.asarray(v, float) for v in scene.body.bounds())
+    zlo, zhi = (np.asarray(v, float) for v in scene.zone.region.bounds())
+    lo, hi = np.maximum(blo, zlo), np.minimum(bhi, zhi)
+    ok = bool(np.all(hi > lo))
+    if ok:
+        g = [np.linspace(a, b, 20) for a, b in zip(lo, hi)]
+        P = np.stack(np.meshgrid(*g, indexing="ij"), axis=-1).reshape(-1, 3)
+        ok = bool(np.any(scene.body.contains(P) & scene.zone.region.contains(P)))
+    if not ok:
+        r = lambda v: [round(float(x), 3) for x in v]           # noqa: E731
+        raise InputError(f"[zone] of scene '{scene.name}': the lattice zone (bounds {r(zlo)} … {r(zhi)} mm) does not "
+                         f"overlap the body (bounds {r(blo)} … {r(bhi)} mm): the whole specimen would be elastic FE; "
+                         "give a zone inside the body where the crack goes (or lattice = 'auto')")
 
 
 def _pad_islands(scene: Scene, mix: MixDesign, log):

@@ -4,7 +4,9 @@
 Units: N, mm, s. Everything is checked before any computation: the scene file (every key), the seeds, the output
 directory (created, test-written; a non-empty one is refused unless ``--overwrite``) and the JSON path. One seed
 writes its files to DIR; several seeds to DIR/seed<N>/. The JSON holds the run summary (one seed) or
-``{"scene", "seeds", "runs": [...], "stats": {channel: {"mean", "sd", "unit"}}}``.
+``{"scene", "seeds", "runs": [...], "stats": {channel: {"mean", "sd", "unit"}}}``. Exit status 0; 2 bad input;
+4 when the interface guard stopped a run (``guard = "stop"``, or ``"grow"`` after ``max_grow`` enlargements): its
+files are written, ``run.json`` has ``stopped_by``, and stderr says why.
 """
 from __future__ import annotations
 
@@ -84,7 +86,17 @@ def cmd_run(a):
             doc = {"scene": scene.name, "seeds": seeds, "runs": runs, "stats": stats}
         if js:
             atomic.write_json(js, doc)
-        man.update(peaks={k: v["value"] for k, v in runs[0]["peaks"].items()})
+        guarded = [(s, r["stopped_by"]) for s, r in zip(seeds, runs) if r["stopped_by"].startswith("guard")]
+        man.update(peaks={k: v["value"] for k, v in runs[0]["peaks"].items()},
+                   stopped_by={str(s): r["stopped_by"] for s, r in zip(seeds, runs)})
+    if guarded:
+        # the run ended as asked, but its result is not the full-lattice one: say so, and exit 4 (scripts can tell)
+        if parallel.is_root():
+            import sys
+            for s, why in guarded:
+                print(f"csl-fem: seed {s} stopped by the interface guard, the result is not valid: {why}",
+                      file=sys.stderr)
+        return 4
     return 0
 
 

@@ -346,7 +346,7 @@ class _StopCriterion:
 
 
 def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, field_every=None,
-        checkpoint_every=None, resume=False, lattice_mpi=None, _tried=None) -> SceneResult:
+        checkpoint_every=None, resume=False, lattice_mpi=None, _tried=None, _auto_info=None) -> SceneResult:
     """Build (if needed) and run a scene; write its outputs to ``out`` (rank 0) when given. Returns a SceneResult.
 
     lattice_mpi : under ``mpirun -n P`` with P > 1, "distributed" (csl_fem.distributed.DistributedExplicitSolver:
@@ -544,6 +544,8 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
     guard = None
     if any(r[0] == "fe" for r in regions):
         guard = _Guard(built, scene.zone, holder)         # guard = "off": watches and reports, never stops
+        if guard.narrow and parallel.is_root():
+            log(f"[csl-fem] warning: {guard.narrow}")
         monitors["guard_W_band"] = guard.band_dissipation
         crit = _Chain(crit, guard)
     out_dir = parallel.root_only(out)
@@ -593,6 +595,8 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
             "resumed_from_step": getattr(solver, "resumed_step", None)}
     if built.auto_info is not None:
         info["auto_zone"] = built.auto_info
+    elif _auto_info is not None:                    # the guard grew the automatic zone: what it first chose
+        info["auto_zone"] = dict(_auto_info, grown_by_guard=True)
     if lever_checks:
         info["levers_check"] = lever_checks
     from ..distributed.report import mpi_summary    # issue 12: the mpi block under mpirun (collective; {} serial)
@@ -608,7 +612,9 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
                      n_steps=int(h["step"][-1]), wall_s=time.perf_counter() - t_wall, out_dir=out_dir,
                      U=U_end, S=S_end, built=built)
     if guard is not None and res.stopped_by.startswith("guard") and scene.zone.guard == "grow":
-        tried = list(_tried or []) + [dict(info["guard"], zone_box=_box_of(scene.zone.region))]
+        tried = list(_tried or []) + [dict(info["guard"], zone_box=_box_of(scene.zone.region),
+                                           zone_boxes=_boxes_of(scene.zone.region),
+                                           lattice_volume_fraction=built.lattice_volume_fraction)]
         if len(tried) > scene.zone.max_grow and parallel.is_root():
             log(f"[csl-fem] guard: the crack still reaches the lattice–FE interface after {len(tried) - 1} "
                 f"enlargements of the zone; stopping (max_grow = {scene.zone.max_grow})")
@@ -619,17 +625,20 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
             glo, ghi = (np.asarray(v, float) for v in grown.bounds())
             blo, bhi = (np.asarray(v, float) for v in scene.body.bounds())
             if parallel.is_root():
-                log(f"[csl-fem] guard: {res.stopped_by}; the zone grows to {_box_of(grown)} and the run starts again")
+                log(f"[csl-fem] {res.stopped_by}; the zone grows to {_boxes_of(grown)} and the run starts again")
             if np.all(glo <= blo) and np.all(ghi >= bhi):      # the whole body: no FE part left
                 sc2 = replace(scene, zone=Zone())
             else:
                 sc2 = replace(scene, zone=replace(scene.zone, region=grown))
             return run(sc2, seed=seed, out=out, smoke=False, progress=progress, log=log, field_every=field_every,
-                       checkpoint_every=checkpoint_every, resume=False, lattice_mpi=mode, _tried=tried)
+                       checkpoint_every=checkpoint_every, resume=False, lattice_mpi=mode, _tried=tried,
+                       _auto_info=built.auto_info or _auto_info)
         sr.info["guard"]["zones_tried"] = tried
     elif _tried:
         last = dict(info.get("guard", {"tripped": False}),
-                    zone_box=_box_of(scene.zone.region) if scene.zone.region is not None else "whole body")
+                    zone_box=_box_of(scene.zone.region) if scene.zone.region is not None else "whole body",
+                    zone_boxes=_boxes_of(scene.zone.region) if scene.zone.region is not None else "whole body",
+                    lattice_volume_fraction=built.lattice_volume_fraction)
         sr.info.setdefault("guard", dict(last))["zones_tried"] = list(_tried) + [last]
     if out_dir:
         from .output import write_outputs
@@ -642,11 +651,26 @@ def _box_of(region):
     return [np.round(np.asarray(lo, float), 3).tolist(), np.round(np.asarray(hi, float), 3).tolist()]
 
 
+def _boxes_of(region):
+    """[[lo, hi], …] [mm] of a zone made of boxes (a Box, a Union of boxes, nested), else [its bounding box]."""
+    from .csg import Box, Union
+    if isinstance(region, Union):
+        return [b for p in region.parts for b in _boxes_of(p)]
+    if isinstance(region, Box):
+        return [_box_of(region)]
+    return [_box_of(region)]
+
+
 def _grow(scene, built):
     """The zone grown by 2 d_a on every side, box by box for a union of boxes (an automatic zone's islands), else
-    its bounding box (clipped 1 mm beyond the body; csl_fem.scene.auto.grow_zone)."""
+    its bounding box (clipped 1 mm beyond the body; csl_fem.scene.auto.grow_zone). The lattice islands the build
+    added under pads (``fe_info["pad_islands"]``) are left out: the zone as written grows, and the next build adds
+    the islands a pad still needs."""
     from .auto import grow_zone
-    return grow_zone(scene.zone.region, scene.body, 2.0 * built.mix.da)
+    region = scene.zone.region
+    if built.fe_info.get("pad_islands"):
+        region = region.parts[0]                   # build: Union((the zone as written,) + islands)
+    return grow_zone(region, scene.body, 2.0 * built.mix.da)
 
 
 class _Chain:
@@ -689,6 +713,15 @@ class _Guard:
         self.floor = (max(facet, built.material.G_t * self.band * self.thickness) if fl == "crack" else
                       facet if fl == "facet" else float(fl))
         self.floor_rule = fl
+        # a zone hardly wider than twice (skin + band): (nearly) every lattice strut is in the band, so any damage
+        # trips the guard — it cannot tell a crack reaching the interface from one in the middle of the zone
+        lat = ~inner
+        self.band_share = float(self.mask.sum() / max(int(lat.sum()), 1))
+        self.narrow = (f"guard: {100 * self.band_share:.0f} % of the lattice struts (outside the elastic skin) lie in "
+                       f"the {self.band:g} mm band beside the lattice–FE interface: the zone is too narrow for the "
+                       f"guard to tell a crack reaching the interface from any damage — make it wider than "
+                       f"2 × (skin + guard_band) = {2 * (zone.skin + self.band):g} mm where the crack goes, or set "
+                       "guard_band") if self.band_share > 0.5 else None
         self.holder = holder
         self.C = built.meso.contact_point[self.mask]
         self.tripped_at = None
@@ -718,9 +751,13 @@ class _Guard:
             if self.first_message is not None and not self.stops:
                 return None
             self.tripped_at = c
+            todo = {"stop": "enlarge the lattice zone (or guard = 'grow')", "grow": "the zone is enlarged",
+                    "off": "enlarge the lattice zone"}[self.mode]
             msg = (f"guard: {wb:.3g} N·mm ({100 * wb / wt:.0f} % of the dissipated energy) dissipated within "
-                   f"{self.band:g} mm of the lattice–FE interface, centred at ({c[0]:.1f}, {c[1]:.1f}, {c[2]:.1f}) mm: "
-                   "the crack reaches the elastic FE part — enlarge the lattice zone (or guard = 'grow')")
+                   f"{self.band:g} mm of the lattice–FE interface, centred at ({c[0]:.1f}, {c[1]:.1f}, {c[2]:.1f}) mm "
+                   f"(floor {self.floor:.3g} N·mm, {self.floor_rule}): the crack reaches the elastic FE part — {todo}"
+                   + (" (the zone is narrower than 2 × (skin + band): see the warning at the start)"
+                      if self.narrow else ""))
             self.first_message = self.first_message or msg
             return msg if self.stops else None
         return None
@@ -728,6 +765,7 @@ class _Guard:
     def report(self, stopped_by):
         return {"mode": self.mode if self.stops else "off (reports only)", "band_mm": self.band,
                 "fraction": self.frac, "floor_N_mm": self.floor, "floor_rule": self.floor_rule,
+                "band_share_of_lattice_struts": self.band_share, "narrow_zone": self.narrow,
                 "struts_in_band": int(self.mask.sum()),
                 "tripped": bool(stopped_by.startswith("guard")), "crack_reached_interface": self.first_message is not None,
                 "message": self.first_message, "W_band_end": self.last,

@@ -53,7 +53,12 @@ GUARD_FLOORS = ("crack", "facet")
 def guard_floor_of(v, where="[zone] guard_floor"):
     """``guard_floor`` checked: "crack", "facet" or a number ≥ 0 [N·mm]."""
     if isinstance(v, str):
-        return choice(where, v, list(GUARD_FLOORS))
+        if v not in GUARD_FLOORS:
+            from ..validate import suggest
+            hint = suggest(v, GUARD_FLOORS)
+            raise InputError(f"{where} = {v!r} is invalid{f' (did you mean {hint!r}?)' if hint else ''}: valid "
+                             "values are 'crack', 'facet' or a number ≥ 0 [N·mm]")
+        return v
     return non_negative(where, v, "N·mm")
 
 
@@ -564,7 +569,8 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
     if lat == "all":
         extra = [k for k in z if k not in ("lattice",)]
         if extra:
-            raise InputError(f"[zone]: {extra} apply to lattice = 'region' only (the whole body is lattice)")
+            raise InputError(f"[zone]: {extra} apply to lattice = 'region' or 'auto' only (lattice = 'all': the "
+                             "whole body is lattice)")
         zone = Zone()
     else:
         region = None
