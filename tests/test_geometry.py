@@ -419,7 +419,11 @@ def test_same_geometry_on_every_mpi_rank(tmp_path):
         # any rank prints anything (no traceback, no signal report) — an environment failure, not a result
         pytest.skip("mpirun exited 1 three times without any output (launcher failure)")
     assert out.returncode == 0, f"mpirun failed: stdout={out.stdout!r} stderr={out.stderr!r}"
-    hashes = {line.split()[1] for line in out.stdout.strip().splitlines()}
+    # the ranks' lines "<rank> <sha256>" (a launcher or library notice on stdout is not a rank's result)
+    import re
+    lines = [ln.split() for ln in out.stdout.splitlines() if re.fullmatch(r"\d+ [0-9a-f]{64}", ln.strip())]
+    assert sorted(int(a) for a, _ in lines) == [0, 1], f"stdout={out.stdout!r} stderr={out.stderr[-2000:]!r}"
+    hashes = {h for _, h in lines}
     import hashlib
     m = generate(nooru_mohamed_plate(), options=GenerationOptions(seed=11))
     serial = hashlib.sha256(m.x.tobytes() + m.struts.tobytes() + m.area.tobytes()).hexdigest()
