@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import textwrap
 
 import numpy as np
 
@@ -365,7 +366,6 @@ def _figure(path, scene, cen, s1, ref, thr, boxes, whole, hot):
     ax.set_xlabel("xyz"[a] + " [mm]")
     ax.set_ylabel("xyz"[b] + " [mm]")
     ax.set_aspect("equal")
-    import textwrap
     nb = f"{len(boxes)} box{'es' if len(boxes) > 1 else ''}"
     title = (f"{scene.name}: automatic lattice zone = " + (f"whole body ({nb} over max_fraction, dashed)" if whole
                                                             else nb)

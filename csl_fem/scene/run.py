@@ -652,12 +652,10 @@ def _box_of(region):
 
 
 def _boxes_of(region):
-    """[[lo, hi], …] [mm] of a zone made of boxes (a Box, a Union of boxes, nested), else [its bounding box]."""
-    from .csg import Box, Union
+    """[[lo, hi], …] [mm]: the parts of a union (nested), each as its bounding box (a Box: itself)."""
+    from .csg import Union
     if isinstance(region, Union):
         return [b for p in region.parts for b in _boxes_of(p)]
-    if isinstance(region, Box):
-        return [_box_of(region)]
     return [_box_of(region)]
 
 
