@@ -107,7 +107,7 @@ def trips(r):
     return out
 
 
-def verdict(case, recs_case):
+def verdict(case):
     """The full lattice's peak (mean, sd over its seeds) from zone_trade's JSONs of the same mix, or None."""
     name, smoke, _ = CASES[case]
     ps = []
@@ -123,7 +123,7 @@ def table(recs):
             "floors facet / crack [N·mm] | " + " | ".join(f"`{r}` trips at (F/F_peak)" for r in RULES) + " |",
             "|---|---|---|---|---|---|---|" + "---|" * len(RULES)]
     for r in sorted(recs, key=lambda r: (r["case"], r["seed"])):
-        v = verdict(r["case"], recs)
+        v = verdict(r["case"])
         fl = floors(r)
         t = trips(r)
         cell = []
