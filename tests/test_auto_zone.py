@@ -218,3 +218,17 @@ def test_union_zone_under_mpi_equals_serial():
     (fs, ns, ps), (fm, nm, pm) = out
     assert ps == pm == 2 and ns == nm
     assert fm == pytest.approx(fs, rel=1e-8) and abs(fs) > 1.0
+
+
+def test_fixture_marks_trace_the_contact_zones_in_the_figure_plane():
+    """The automatic zone's figure draws each fixture where it acts: the load pad's 10 mm base on the top face
+    around x = 160, the two knife edges as points on the bottom face at x = 10 and 310 (plane x–y); in the plane
+    x–z (the faces y0/y1 parallel to it) nothing is drawn."""
+    from csl_fem.scene.auto import fixture_marks
+    sc = scene_from_dict(_two_notch_doc(AUTO))
+    marks = {name: seg for name, kind, seg in fixture_marks(sc, 0, 1)}
+    assert set(marks) == {"load", "left", "right"}
+    np.testing.assert_allclose(marks["load"], [[155.0, 50.0], [165.0, 50.0]])
+    np.testing.assert_allclose(marks["left"], [[10.0, 0.0], [10.0, 0.0]])
+    np.testing.assert_allclose(marks["right"], [[310.0, 0.0], [310.0, 0.0]])
+    assert fixture_marks(sc, 0, 2) == []
