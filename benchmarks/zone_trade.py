@@ -220,16 +220,12 @@ def guard_history(res):
 
 
 def crack_png(res, path):
-    """The scene layer's crack map (csl_fem.io.plots.crack_map, the plane of csl_fem.scene.output.crack_plane) of
-    the run's end state, written to ``path``, with the lattice zone's boxes outlined."""
-    from csl_fem.io import plots
+    """The scene layer's crack map (csl_fem.scene.output.crack_map_png: the plane of its crack_plane, the body's
+    section, the lattice zone's boxes dashed, the fixtures) of the run's end state, written to ``path``."""
     from csl_fem.io.results import strut_fields
-    from csl_fem.scene.output import crack_plane
-    sc, built = res.scene, res.built
-    lo, hi = (np.asarray(v, float) for v in sc.body.bounds())
-    pl = crack_plane(sc)
-    return plots.crack_map(path, built.meso, strut_fields(built.model, res.S)["dissipated"], plane=pl,
-                           bounds=(lo, hi), title=f"{sc.name} (seed {res.seed}): dissipated energy, end of run")
+    from csl_fem.scene.output import crack_map_png
+    return crack_map_png(path, res.scene, res.built, strut_fields(res.built.model, res.S)["dissipated"],
+                         f"{res.scene.name} (seed {res.seed}): dissipated energy, end of run")
 
 
 def one(sc, seed, smoke, out_json, png=False):

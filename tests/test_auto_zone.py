@@ -223,8 +223,8 @@ def test_union_zone_under_mpi_equals_serial():
 def test_fixture_marks_trace_the_contact_zones_in_the_figure_plane():
     """The automatic zone's figure draws each fixture where it acts: the load pad's 10 mm base on the top face
     around x = 160, the two knife edges as points on the bottom face at x = 10 and 310 (plane x–y); in the plane
-    x–z (the faces y0/y1 parallel to it) nothing is drawn."""
-    from csl_fem.scene.auto import fixture_marks
+    x–z (the faces y0/y1 parallel to it) nothing is drawn; the L-panel's base platen only where y = 0 is its face."""
+    from csl_fem.scene.marks import fixture_marks
     sc = scene_from_dict(_two_notch_doc(AUTO))
     marks = {name: seg for name, kind, seg in fixture_marks(sc, 0, 1)}
     assert set(marks) == {"load", "left", "right"}
@@ -232,3 +232,26 @@ def test_fixture_marks_trace_the_contact_zones_in_the_figure_plane():
     np.testing.assert_allclose(marks["left"], [[10.0, 0.0], [10.0, 0.0]])
     np.testing.assert_allclose(marks["right"], [[310.0, 0.0], [310.0, 0.0]])
     assert fixture_marks(sc, 0, 2) == []
+    from csl_fem.scene import load_scene
+    lp = load_scene(os.path.join(os.path.dirname(__file__), "..", "examples", "l_panel.toml"))
+    m = {name: seg for name, kind, seg in fixture_marks(lp, 0, 1)}
+    np.testing.assert_allclose(m["base"], [[0.0, 0.0], [50.0, 0.0]], atol=0.2)   # y = 0 is the body's face at x ≤ 50
+    np.testing.assert_allclose(m["load"], [[90.0, 50.0], [90.0, 50.0]])
+
+
+def test_zone_outlines_are_the_zone_boxes_clipped_to_the_body():
+    """The crack map draws the lattice zone: every box of a Union of boxes, clipped to the body's bounding box
+    (a zone side beyond the body is not an interface); no outline for the whole-body lattice; the body's section
+    at mid-depth (its outline with the notches)."""
+    from csl_fem.scene.marks import zone_outlines
+    sc = scene_from_dict(_two_notch_doc(AUTO))
+    z = Union((Box((27.0, -1.0, -1.0), (96.0, 51.0, 31.0)), Box((119.0, 30.0, -1.0), (202.0, 51.0, 31.0))))
+    out = zone_outlines(z, sc.body)
+    np.testing.assert_allclose([np.r_[l, h] for l, h in out], [[27, 0, 0, 96, 50, 30], [119, 30, 0, 202, 50, 30]])
+    assert zone_outlines(None, sc.body) == []
+    from csl_fem.scene.marks import body_section
+    X, Y, inside = body_section(sc.body, 0, 1)
+    at = lambda x, y: inside[np.abs(Y[:, 0] - y).argmin(), np.abs(X[0] - x).argmin()]
+    assert not at(60.0, 20.0) and not at(160.0, 10.0)        # in the two notches (mid-depth z = 15)
+    assert at(60.0, 40.0) and at(160.0, 30.0) and at(110.0, 5.0)   # above their tips, the beam between them
+    assert not at(-0.5, 25.0) and not at(320.5, 25.0)        # the grid reaches one cell beyond the body

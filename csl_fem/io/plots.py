@@ -64,11 +64,28 @@ def energies(path, history, x, xlabel, title=""):
                          (x, h["E_kin"], "kinetic")], xlabel, "energy [N·mm]", title)
 
 
-def crack_map(path, meso, dissipated, plane=(0, 1), title="", threshold=0.02, ax=None, notch_boxes=(), bounds=None):
+def draw_fixture_marks(ax, marks):
+    """Draw fixture contact segments [mm] (csl_fem.scene.marks.fixture_marks: (name, kind, ((p0, p1), (q0, q1))))
+    as thick green lines with a marker (triangle: a line, pad or lever; square: a platen), each name once."""
+    seen = set()
+    for name, kind, ((p0, p1), (q0, q1)) in marks:
+        ax.plot([p0, q0], [p1, q1], "-", color="tab:green", lw=4, solid_capstyle="butt", zorder=5)
+        m = (0.5 * (p0 + q0), 0.5 * (p1 + q1))
+        ax.plot([m[0]], [m[1]], "^" if kind in ("line", "pad", "lever") else "s", color="tab:green", ms=5, zorder=6)
+        if name not in seen:
+            seen.add(name)
+            ax.annotate(name, m, xytext=(3, 3), textcoords="offset points", fontsize=7, color="darkgreen", zorder=7)
+
+
+def crack_map(path, meso, dissipated, plane=(0, 1), title="", threshold=0.02, ax=None, notch_boxes=(), bounds=None,
+              zone_boxes=(), marks=(), section=None):
     """Crack path as the contact points of the struts that dissipated energy, projected on a coordinate plane
     (paper Fig. 14b: "zones in which energy is dissipated"), shaded by dissipated energy per unit contact area.
     ``bounds`` = (lo, hi) [mm]: the outline drawn (default: the lattice's bounding box); the figure takes its
-    aspect ratio."""
+    aspect ratio. ``zone_boxes``: (lo, hi) boxes of the lattice zone, drawn dashed blue (their sides inside the
+    body are the lattice–FE interfaces); ``marks``: fixture segments (:func:`draw_fixture_marks`); ``section`` =
+    (X, Y, inside) grids (csl_fem.scene.marks.body_section): the body's outline drawn from it, the part of the
+    bounding box outside the body (notches, cut-outs) grey, instead of the bounding box."""
     plt = _plt()
     own = ax is None
     a, b = plane
@@ -81,11 +98,24 @@ def crack_map(path, meso, dissipated, plane=(0, 1), title="", threshold=0.02, ax
     ref = d.max() if d.size and d.max() > 0 else 1.0
     sel = d > threshold * ref
     P = meso.contact_point
-    ax.plot([lo[a], hi[a], hi[a], lo[a], lo[a]], [lo[b], lo[b], hi[b], hi[b], lo[b]], "k-", lw=0.8)
+    if section is None:
+        ax.plot([lo[a], hi[a], hi[a], lo[a], lo[a]], [lo[b], lo[b], hi[b], hi[b], lo[b]], "k-", lw=0.8)
+    else:
+        X, Y, inside = section
+        box = (X >= lo[a]) & (X <= hi[a]) & (Y >= lo[b]) & (Y <= hi[b])
+        ax.contourf(X, Y, (box & ~inside).astype(float), levels=[0.5, 1.5], colors=["0.85"])
+        ax.contour(X, Y, inside.astype(float), levels=[0.5], colors="k", linewidths=0.8)
+        m = 0.04 * max(hi[a] - lo[a], hi[b] - lo[b])
+        ax.set_xlim(lo[a] - m, hi[a] + m)
+        ax.set_ylim(lo[b] - m, hi[b] + m)
     for blo, bhi in notch_boxes:
         ax.fill([blo[a], bhi[a], bhi[a], blo[a]], [blo[b], blo[b], bhi[b], bhi[b]], color="0.85")
+    for zlo, zhi in zone_boxes:
+        ax.plot([zlo[a], zhi[a], zhi[a], zlo[a], zlo[a]], [zlo[b], zlo[b], zhi[b], zhi[b], zlo[b]], "--",
+                color="tab:blue", lw=1.0)
     order = np.argsort(d[sel])
     ax.scatter(P[sel, a][order], P[sel, b][order], c=d[sel][order], s=6, cmap="Greys", vmin=0, vmax=ref)
+    draw_fixture_marks(ax, marks)
     ax.set_aspect("equal")
     ax.set_xlabel("xyz"[a] + " [mm]")
     ax.set_ylabel("xyz"[b] + " [mm]")

@@ -90,7 +90,7 @@ def elastic_body_analysis(scene, E, nu, lc):
     from mpi4py import MPI
     from .. import compat
     from ..fe.region import ElasticRegionSpec, FERegion
-    from .build import FixtureDofs, _inward
+    from .build import _inward
     from .fe_part import build_fe_part, face_plane
 
     class _B:
@@ -349,44 +349,9 @@ def auto_zone(scene, mix, options: AutoZoneOptions, E=35000.0, nu=0.19, figure=N
     return (None if whole else _solid_of(boxes)), info
 
 
-def fixture_marks(scene, a, b):
-    """Where the fixtures act, drawn in the plane of axes (a, b) [mm]: a list of (name, kind, (p, q)) with p, q the
-    ends of the contact segment in that plane — a line's or pad's contact width (a point for a knife edge: p = q),
-    each pad of a lever, a platen's face (or its ``within`` box) — on the trace of the fixture's face. Fixtures on a
-    face parallel to the plane (its normal neither a nor b) have no trace and are left out."""
-    from .fe_part import face_plane
-    lo, hi = (np.asarray(v, float) for v in scene.body.bounds())
-    out = []
-    for fx in scene.fixtures:
-        for face in (fx.face,) + tuple(fx.also or ()):
-            try:
-                axis, c = face_plane(face, scene.body, scene.faces)
-            except ValueError:
-                continue
-            if axis not in (a, b):
-                continue
-            o = b if axis == a else a                      # the in-plane axis along the face's trace
-            if fx.kind in ("line", "pad", "lever") and fx.along is not None:
-                along = axis_index(fx.along)
-                if 3 - axis - along != o:                  # the line runs along o: its trace is the whole face
-                    spans = [(lo[o], hi[o])]
-                else:
-                    w = 0.0 if fx.kind == "line" else 0.5 * (fx.width or 0.0)
-                    spans = [(p - w, p + w) for p in (fx.pads if fx.kind == "lever" else (fx.at,))]
-            else:
-                wl, wh = (np.asarray(fx.within[0], float), np.asarray(fx.within[1], float)) if fx.within \
-                    else (lo, hi)
-                spans = [(max(lo[o], wl[o]), min(hi[o], wh[o]))]
-            for s, e in spans:
-                P, Q = np.zeros(3), np.zeros(3)
-                P[axis] = Q[axis] = c
-                P[o], Q[o] = s, e
-                out.append((fx.name, fx.kind, ((P[a], P[b]), (Q[a], Q[b]))))
-    return out
-
-
 def _figure(path, scene, cen, s1, ref, thr, boxes, whole, hot):
-    from ..io.plots import pyplot, savefig
+    from ..io.plots import draw_fixture_marks, pyplot, savefig
+    from .marks import fixture_marks
     plt = pyplot()
     blo, bhi = (np.asarray(v, float) for v in scene.body.bounds())
     ext = bhi - blo
@@ -399,15 +364,7 @@ def _figure(path, scene, cen, s1, ref, thr, boxes, whole, hot):
     ls = "--" if whole else "-"
     for zlo, zhi in boxes:
         ax.plot([zlo[a], zhi[a], zhi[a], zlo[a], zlo[a]], [zlo[b], zlo[b], zhi[b], zhi[b], zlo[b]], "k" + ls, lw=1.5)
-    seen = set()
-    for name, kind, ((p0, p1), (q0, q1)) in fixture_marks(scene, a, b):
-        ax.plot([p0, q0], [p1, q1], "-", color="tab:green", lw=4, solid_capstyle="butt", zorder=5)
-        ax.plot([0.5 * (p0 + q0)], [0.5 * (p1 + q1)], "^" if kind in ("line", "pad", "lever") else "s",
-                color="tab:green", ms=5, zorder=6)
-        if name not in seen:
-            seen.add(name)
-            ax.annotate(name, (0.5 * (p0 + q0), 0.5 * (p1 + q1)), xytext=(3, 3), textcoords="offset points",
-                        fontsize=7, color="darkgreen", zorder=7)
+    draw_fixture_marks(ax, fixture_marks(scene, a, b))
     ax.set_xlabel("xyz"[a] + " [mm]")
     ax.set_ylabel("xyz"[b] + " [mm]")
     ax.set_aspect("equal")

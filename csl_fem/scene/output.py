@@ -3,7 +3,7 @@
 ``curves.csv`` (time and every channel, with a units row), ``summary.json`` (SceneResult.summary()),
 ``load_displacement.png`` (the driver's force against its displacement, and against each gauge),
 ``energies.png``, ``crack_map.png`` (contact points of the struts that dissipated energy, in the plane of the
-two largest extents of the body), ``mesostructure/`` (ParaView: particles, facets, struts with damage, crack
+two largest extents of the body, with the lattice zone's boxes dashed and the fixtures in green), ``mesostructure/`` (ParaView: particles, facets, struts with damage, crack
 opening and dissipated energy at the end of the run), beside the solver's ``history.csv``/``history.npz``.
 """
 from __future__ import annotations
@@ -15,8 +15,9 @@ import numpy as np
 from ..io import atomic, plots
 from ..io.paraview import write_mesostructure
 from ..io.results import strut_fields
+from .marks import body_section, fixture_marks, zone_outlines
 
-__all__ = ["write_outputs", "write_curves"]
+__all__ = ["write_outputs", "write_curves", "crack_map_png", "crack_plane"]
 
 
 def write_curves(sr, path):
@@ -41,6 +42,18 @@ def crack_plane(scene):
     return tuple(sorted(np.argsort(hi - lo, kind="stable")[::-1][:2]))
 
 
+def crack_map_png(path, scene, built, dissipated, title):
+    """The crack map of a run (csl_fem.io.plots.crack_map) in the plane of :func:`crack_plane`: the struts'
+    dissipated energy ``dissipated`` [N·mm] at their contact points, the body's section (notches and cut-outs grey),
+    the lattice zone that was run (``built.scene``: after a guard's growth) dashed, the fixtures in green."""
+    lo, hi = (np.asarray(v, float) for v in scene.body.bounds())
+    plane = crack_plane(scene)
+    zb = zone_outlines(built.scene.zone.region, built.scene.body)
+    return plots.crack_map(path, built.meso, dissipated, plane=plane, bounds=(lo, hi), zone_boxes=zb,
+                           section=body_section(scene.body, *plane), marks=fixture_marks(scene, *plane),
+                           title=title + ("; dashed: lattice zone" if zb else ""))
+
+
 def write_outputs(sr, out_dir):
     os.makedirs(out_dir, exist_ok=True)
     files = {}
@@ -59,10 +72,8 @@ def write_outputs(sr, out_dir):
     built = sr.built
     if built is not None and sr.S is not None:
         sf = strut_fields(built.model, sr.S)
-        lo, hi = (np.asarray(v, float) for v in sr.scene.body.bounds())
-        files["crack_map"] = plots.crack_map(os.path.join(out_dir, "crack_map.png"), built.meso, sf["dissipated"],
-                                             plane=crack_plane(sr.scene), bounds=(lo, hi),
-                                             title=f"{sr.scene.name}: dissipated energy (end of run)")
+        files["crack_map"] = crack_map_png(os.path.join(out_dir, "crack_map.png"), sr.scene, built, sf["dissipated"],
+                                           f"{sr.scene.name}: dissipated energy (end of run)")
         files.update({f"vtu_{k}": v for k, v in write_mesostructure(built.meso, os.path.join(out_dir, "mesostructure"),
                                                                      strut_fields=sf).items()})
     files["summary"] = atomic.write_json(os.path.join(out_dir, "summary.json"), sr.summary())
