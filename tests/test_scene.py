@@ -972,3 +972,25 @@ def test_scene_checkpoint_resume_under_mpirun_is_the_uninterrupted_run(tmp_path)
     (tmp_path / "empty").mkdir()                           # a mistyped --out: no silent fresh start
     r = cli(tmp_path / "empty", 0, "--resume")
     assert r.returncode == 2 and "holds no checkpoint" in r.stderr and os.listdir(tmp_path / "empty") == []
+
+
+@pytest.mark.parametrize("fx, msg", [
+    # the classic slip: along = "x" for a line across a beam whose span is x — `at` is then a z coordinate
+    ({"name": "left", "type": "line", "face": "y0", "along": "x", "at": 12.5, "hold": "pin"}, None),
+    ({"name": "left", "type": "line", "face": "y0", "along": "x", "at": 137.5, "hold": "pin"},
+     r"fixture 'left': at = 137.5 mm lies outside the body: with along = 'x' on face 'y0' it is the z coordinate, "
+     r"and the body spans z = 0 … 40 mm"),
+    ({"name": "load", "type": "pad", "face": "y1", "along": "z", "at": 151.0, "width": 10.0,
+      "control": "displacement"}, r"fixture 'load': at = 151.0 mm .* x = 0 … 150 mm"),
+])
+def test_a_fixture_position_outside_the_body_names_the_axis_it_is_measured_on(fx, msg):
+    """`at` is measured across the line (along the face's third axis): a position outside the body's extent on that
+    axis is refused with the axis and the valid range, instead of a mesh error later ("no node under its pad")."""
+    d = _tpb_doc({})
+    del d["zone"]
+    d["fixture"] = [f for f in d["fixture"] if f["name"] != fx["name"]] + [fx]
+    if msg is None:
+        scene_from_dict(d)                      # inside 0 … 40 on z: accepted (a valid, if unusual, line along x)
+    else:
+        with pytest.raises(InputError, match=msg):
+            scene_from_dict(d)

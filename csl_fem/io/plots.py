@@ -114,7 +114,9 @@ def crack_map(path, meso, dissipated, plane=(0, 1), title="", threshold=0.02, ax
         ax.plot([zlo[a], zhi[a], zhi[a], zlo[a], zlo[a]], [zlo[b], zlo[b], zhi[b], zhi[b], zlo[b]], "--",
                 color="tab:blue", lw=1.0)
     order = np.argsort(d[sel])
-    ax.scatter(P[sel, a][order], P[sel, b][order], c=d[sel][order], s=6, cmap="Greys", vmin=0, vmax=ref)
+    sc = ax.scatter(P[sel, a][order], P[sel, b][order], c=d[sel][order], s=6, cmap="Greys", vmin=0, vmax=ref)
+    if own:
+        ax.figure.colorbar(sc, ax=ax, label="dissipated energy / facet area [N/mm]", shrink=0.8, pad=0.02)
     draw_fixture_marks(ax, marks)
     ax.set_aspect("equal")
     ax.set_xlabel("xyz"[a] + " [mm]")

@@ -365,6 +365,10 @@ def _figure(path, scene, cen, s1, ref, thr, boxes, whole, hot):
     for zlo, zhi in boxes:
         ax.plot([zlo[a], zhi[a], zhi[a], zlo[a], zlo[a]], [zlo[b], zlo[b], zhi[b], zhi[b], zlo[b]], "k" + ls, lw=1.5)
     draw_fixture_marks(ax, fixture_marks(scene, a, b))
+    if whole:
+        ax.text(0.01, 0.97, "zone used: the whole body (the dashed boxes\nwould cover more than max_fraction)",
+                transform=ax.transAxes, ha="left", va="top", fontsize=7, color="darkred",
+                bbox=dict(boxstyle="round", fc="white", ec="darkred", alpha=0.7), zorder=8)
     ax.set_xlabel("xyz"[a] + " [mm]")
     ax.set_ylabel("xyz"[b] + " [mm]")
     ax.set_aspect("equal")

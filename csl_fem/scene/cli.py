@@ -105,7 +105,7 @@ def add_run_parser(sub):
     r.add_argument("scene", help="scene TOML file")
     r.add_argument("--seed", type=int, help="meso-structure seed (default: the scene's)")
     r.add_argument("--seeds", type=int, nargs="+", help="several seeds: DIR/seed<N>/ each, statistics in the JSON")
-    r.add_argument("--smoke", action="store_true", help="the scene's [smoke] variant (coarse mix, fast; seconds)")
+    r.add_argument("--smoke", action="store_true", help="the scene's [smoke] variant (coarse mix, fast loading: about 10 s to 2 min on one core)")
     r.add_argument("--out", required=True, help="output directory (new or empty; see --overwrite)")
     r.add_argument("--overwrite", action="store_true", help="empty a non-empty --out first")
     r.add_argument("--json", help="write the summary JSON here")

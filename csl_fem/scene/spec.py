@@ -233,6 +233,19 @@ class Scene:
                 if f.along is not None and axis_index(f.along) == normal:
                     raise InputError(f"fixture '{f.name}': along = {f.along!r} is the normal of face {face!r}: the line "
                                      "must lie in the face (one of the two other axes)")
+                if f.along is not None and face == f.face:
+                    perp = 3 - normal - axis_index(f.along)
+                    blo, bhi = (float(v[perp]) for v in self.body.bounds())
+                    pos = [("at", f.at)] if f.kind in ("line", "pad") else \
+                        [("at", tuple(f.pads)), ("actuator", f.actuator)] if f.kind == "lever" else []
+                    for key, v in pos:
+                        vals = v if isinstance(v, tuple) else (v,)
+                        if any(q is not None and not (blo <= q <= bhi) for q in vals):
+                            raise InputError(
+                                f"fixture '{f.name}': {key} = {list(vals) if len(vals) > 1 else vals[0]!r} mm lies "
+                                f"outside the body: with along = {f.along!r} on face {face!r} it is the "
+                                f"{'xyz'[perp]} coordinate, and the body spans {'xyz'[perp]} = {blo:g} … {bhi:g} mm "
+                                f"(along is the line's own direction; at is measured across it)")
         if not self.stages:
             extra = [f.name for f in drivers[1:] if not (f.control == "load" and f.value is None and f.rate is None)]
             if extra:
@@ -265,7 +278,7 @@ class Scene:
         return next(f for f in self.fixtures if f.control != "fixed" and f.follows is None)
 
     def for_smoke(self) -> "Scene":
-        """The scene's ``[smoke]`` variant: a coarser mix, a faster loading, an earlier stop (seconds, for CI)."""
+        """The scene's ``[smoke]`` variant: a coarser mix, a faster loading, an earlier stop (10 s to 2 min on one core, for CI)."""
         sm = dict(self.smoke)
         mix = dict(sm["mix"]) if "mix" in sm else ({"d_0": 8.0} if not self.mix else dict(self.mix))
         ctl = self.control
