@@ -51,7 +51,7 @@ def crack_map_png(path, scene, built, dissipated, title):
     zb = zone_outlines(built.scene.zone.region, built.scene.body)
     return plots.crack_map(path, built.meso, dissipated, plane=plane, bounds=(lo, hi), zone_boxes=zb,
                            section=body_section(scene.body, *plane), marks=fixture_marks(scene, *plane),
-                           title=title + ("; dashed: lattice zone" if zb else ""))
+                           title=title + ("; dashed: lattice zone" if zb else "; lattice: the whole body"))
 
 
 def write_outputs(sr, out_dir):
