@@ -3,8 +3,9 @@
 ``curves.csv`` (time and every channel, with a units row), ``summary.json`` (SceneResult.summary()),
 ``load_displacement.png`` (the driver's force against its displacement, and against each gauge),
 ``energies.png``, ``crack_map.png`` (contact points of the struts that dissipated energy, in the plane of the
-two largest extents of the body, with the lattice zone's boxes dashed and the fixtures in green), ``mesostructure/`` (ParaView: particles, facets, struts with damage, crack
-opening and dissipated energy at the end of the run), beside the solver's ``history.csv``/``history.npz``.
+two largest extents of the body, with the lattice zone's boxes dashed and the fixtures in green),
+``mesostructure/`` (ParaView: particles, facets, struts with damage, crack opening and dissipated energy at the end
+of the run), beside the solver's ``history.csv``/``history.npz``.
 """
 from __future__ import annotations
 

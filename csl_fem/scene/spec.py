@@ -278,7 +278,8 @@ class Scene:
         return next(f for f in self.fixtures if f.control != "fixed" and f.follows is None)
 
     def for_smoke(self) -> "Scene":
-        """The scene's ``[smoke]`` variant: a coarser mix, a faster loading, an earlier stop (10 s to 2 min on one core, for CI)."""
+        """The scene's ``[smoke]`` variant: a coarser mix, a faster loading, an earlier stop (10 s to 2 min on one
+        core, for CI)."""
         sm = dict(self.smoke)
         mix = dict(sm["mix"]) if "mix" in sm else ({"d_0": 8.0} if not self.mix else dict(self.mix))
         ctl = self.control
