@@ -34,20 +34,26 @@ def savefig(fig, path, dpi=120):
     return path
 
 
-def curves(path, series, xlabel, ylabel, title="", hlines=(), figsize=(6, 4.2), legend_size=8):
-    """series: list of (x, y, label); hlines: (y, linestyle, label) reference lines (e.g. a paper's peak load).
-    One axes, one PNG."""
+def curves(path, series, xlabel, ylabel, title="", hlines=(), figsize=(6, 4.2), legend_size=8, points=(), note=None):
+    """series: list of (x, y, label); hlines: (y, linestyle, label) reference lines (e.g. a paper's peak load);
+    points: (x, y, label) marked points (e.g. the peak); note: a line of text under the axes (e.g. why the run
+    stopped). One axes, one PNG."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=figsize)
     for x, y, lab in series:
         ax.plot(x, y, label=lab)
     for y, ls, lab in hlines:
         ax.axhline(y, color="k", ls=ls, lw=0.8, label=lab)
+    for x, y, lab in points:
+        ax.plot([x], [y], "o", color="tab:red", ms=5, label=lab, zorder=5)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
+    if note:
+        import textwrap
+        ax.text(0.0, -0.2, textwrap.fill(note, 95), transform=ax.transAxes, ha="left", va="top", fontsize=7)
     ax.grid(alpha=0.3)
-    if any(lab for _, _, lab in series) or hlines:
+    if any(lab for _, _, lab in series) or hlines or points:
         ax.legend(fontsize=legend_size)
     fig.tight_layout()
     _savefig(fig, path)

@@ -62,8 +62,11 @@ def write_outputs(sr, out_dir):
     drv = sr.scene.driver.name
     F, u = sr.values[f"{drv}.F"], sr.values[f"{drv}.u"]
     series = [(u[1:], F[1:], f"{drv}: F against its displacement")]
+    k = sr.peak(f"{drv}.F")["index"]               # the summary's peak (the t = 0 record skipped)
+    pts = [(u[k], F[k], f"peak {F[k]:.4g} N at u = {u[k]:.4g} mm")] if k is not None else []
     files["load_displacement"] = plots.curves(os.path.join(out_dir, "load_displacement.png"), series,
-                                              f"{drv}.u [mm]", f"{drv}.F [N]", f"{sr.scene.name} (seed {sr.seed})")
+                                              f"{drv}.u [mm]", f"{drv}.F [N]", f"{sr.scene.name} (seed {sr.seed})",
+                                              points=pts, note=f"stopped by: {sr.stopped_by}")
     for g in sr.scene.gauges:
         files[f"load_{g.name}"] = plots.curves(os.path.join(out_dir, f"load_{g.name}.png"),
                                                [(sr.values[g.name][1:], F[1:], "")], f"{g.name} [mm]", f"{drv}.F [N]",
