@@ -57,30 +57,21 @@ def _on_body(body, axis, c, o, k, zk, s, e, n=400):
     t = np.linspace(s, e, n + 1)
     P = np.zeros((len(t), 3))
     P[:, axis], P[:, o], P[:, k] = c, t, zk
-    on = body.contains(P, tol=1e-6 * max(1.0, abs(e - s)))
-    out, i = [], 0
-    while i < len(t):
-        if on[i]:
-            j = i
-            while j + 1 < len(t) and on[j + 1]:
-                j += 1
-            if j > i:
-                out.append((float(t[i]), float(t[j])))
-            i = j + 1
-        else:
-            i += 1
-    return out
+    on = np.concatenate([[False], body.contains(P, tol=1e-6 * max(1.0, abs(e - s))), [False]])
+    starts = np.flatnonzero(~on[:-1] & on[1:])            # runs of points on the body: [start, stop)
+    stops = np.flatnonzero(on[:-1] & ~on[1:])
+    return [(float(t[i]), float(t[j - 1])) for i, j in zip(starts, stops) if j - 1 > i]
 
 
 def zone_outlines(region, body):
     """The lattice zone's boxes [mm] as (lo, hi) pairs clipped to the body's bounding box: every part of a Box or a
-    Union of boxes (the automatic zone's islands, a hand zone); for another solid the bounding box of each of its
-    primitives (an outline, not the exact shape). ``region`` None (the whole body is lattice): no outline."""
+    Union of boxes (the automatic zone's islands, a hand zone); for another solid its bounding box (an outline, not
+    the exact shape). ``region`` None (the whole body is lattice): no outline."""
     if region is None:
         return []
     lo, hi = (np.asarray(v, float) for v in body.bounds())
     parts = region.parts if isinstance(region, Union) else (region,)
-    leaves = [p for p in parts] if all(isinstance(p, Box) for p in parts) else region.leaves()
+    leaves = list(parts) if all(isinstance(p, Box) for p in parts) else [region]
     out = []
     for p in leaves:
         pl, ph = (np.asarray(v, float) for v in p.bounds())
@@ -88,7 +79,6 @@ def zone_outlines(region, body):
         if np.all(ph > pl):
             out.append((pl, ph))
     return out
-
 
 
 def body_section(body, a, b, n=600):
