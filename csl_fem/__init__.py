@@ -6,3 +6,7 @@ Data flows one way: geometry (sieve, placement, tessellation) → lattice (kinem
 forces) → fe (elastic regions, condensation, master–slave) → solver (integrator, BCs, loading) → io.
 """
 __version__ = "0.1.0"
+
+from .threads import pin_blas as _pin_blas
+
+_pin_blas()      # one BLAS thread in this process: results independent of the thread settings (csl_fem.threads)

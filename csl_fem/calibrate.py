@@ -61,6 +61,7 @@ from .experiments import material_tests as mt
 from .geometry.sieve import MixDesign
 from .lattice.material import F_C_PER_SIGMA_S, LINKS, SECTION6_PROPERTIES, CSLMaterial, strut_constants
 from .lattice.material import F_C_PER_SIGMA_T  # noqa: F401  (re-exported: the f_c scalings live with the material)
+from .threads import one_blas_thread
 from .validate import InputError
 
 __all__ = ["calibrate", "measure", "write_material_file", "read_material_file", "CalibrationError",
@@ -167,6 +168,7 @@ def _value(prop, test_out, f_t_test):
     raise KeyError(prop)
 
 
+@one_blas_thread
 def measure(material: CSLMaterial, props=("E", "f_t", "G_F"), mix: MixDesign | None = None, seeds=(1,),
             specimens: dict | None = None, f_t_test: str = DEFAULT_F_T_TEST, bar=None, keep_results=False) -> dict:
     """Measure the macroscopic properties ``props`` (keys of PROPERTIES) of ``material`` with the model's own
@@ -452,6 +454,7 @@ def _initial_jacobian(props, knobs, alpha):
     return J
 
 
+@one_blas_thread
 def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seeds=(1, 2, 3), smoke=False,
               specimens: dict | None = None, f_t_test=DEFAULT_F_T_TEST, start: CSLMaterial | None = None,
               f_c_knob="sigma_s", time_budget=None, max_iter=8, tol=None, out=None, json_path=None,

@@ -316,7 +316,7 @@ def test_mpi_condensation_gives_the_same_history(tmp_path):
     npz = tmp_path / "fe_half_np2.npz"
     cmd = [mpirun, "--allow-run-as-root", "--oversubscribe", "-n", "2", sys.executable, os.path.abspath(__file__),
            "--mpi-worker", str(npz)]
-    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=ROOT)
     assert res.returncode == 0, f"mpirun failed:\nSTDOUT:\n{res.stdout[-3000:]}\nSTDERR:\n{res.stderr[-3000:]}"
     from csl_fem.fe.condensation import CondensedOperator

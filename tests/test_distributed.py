@@ -116,7 +116,7 @@ def test_under_mpirun(P, threads, group):
     bit, another partition and another P refused."""
     if shutil.which("mpirun") is None:
         pytest.skip("mpirun not available")
-    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS=str(threads), OPENBLAS_NUM_THREADS="1",
+    env = dict(os.environ, NUMBA_NUM_THREADS=str(threads),
                OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", str(P), sys.executable, "-m", "pytest", "-q",
            "-p", "no:cacheprovider", "-k", MPI_GROUPS[group], os.path.join("tests", "test_distributed_mpi.py")]

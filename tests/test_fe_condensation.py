@@ -334,7 +334,7 @@ def test_mpi_two_ranks_match_serial(tmp_path):
         pytest.skip("mpirun/mpiexec not found on PATH: cannot run the 2-rank condensation")
     cmd = [mpirun, "--allow-run-as-root", "--oversubscribe", "-n", "2", sys.executable, os.path.abspath(__file__),
            "--mpi-worker", str(tmp_path)]
-    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env = dict(os.environ)
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env,
                          cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     assert res.returncode == 0, f"mpirun failed:\nSTDOUT:\n{res.stdout[-3000:]}\nSTDERR:\n{res.stderr[-3000:]}"

@@ -408,7 +408,7 @@ def test_same_geometry_on_every_mpi_rank(tmp_path):
     script.write_text(code)
     import os
     cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-n", "2", sys.executable, str(script)]
-    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     for attempt in range(3):  # retries: a start-up failure of mpirun on a loaded machine is not our result
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=root)

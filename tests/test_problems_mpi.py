@@ -29,7 +29,7 @@ def _run(cmd, env):
 def _env():
     if shutil.which("mpirun") is None:
         pytest.skip("mpirun not available")
-    return dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    return dict(os.environ, NUMBA_NUM_THREADS="1")
 
 
 def _mpirun(n):
@@ -140,7 +140,7 @@ def test_nooru_mohamed_smoke_replicated_lattice_mpi(tmp_path):
 def test_bad_lattice_mpi_value_is_refused(tmp_path):
     """A wrong --lattice-mpi is refused before anything is built, naming the option, the value and the valid ones
     (serially too: the option is checked even where it has no effect)."""
-    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
     for script, args in (("nooru_mohamed.py", ["--path", "0"]), ("four_point_shear.py", []),
                          ("calibration.py", ["--test", "tension"])):
         out = subprocess.run([sys.executable, os.path.join("problems", script), "--smoke", *args,

@@ -31,7 +31,7 @@ from csl_fem.solver.loading import PiecewiseLinear
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NM = os.path.join(ROOT, "problems", "nooru_mohamed.py")
-ENV = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+ENV = dict(os.environ, NUMBA_NUM_THREADS="1")
 
 
 @pytest.fixture(scope="module")

@@ -24,7 +24,7 @@ from csl_fem.io.manifest import RunManifest, read_manifest
 from csl_fem.io.results import HistoryWriter, peak_status
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-ENV = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
+ENV = dict(os.environ, NUMBA_NUM_THREADS="1")
 
 
 def _wait_for(pred, timeout=120.0, dt=0.005):

@@ -24,7 +24,7 @@ PY = sys.executable
 
 def _script(name, *args, timeout=120):
     """Run problems/<name> as a user would; returns (rc, stderr + stdout, wall seconds)."""
-    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
     t0 = time.perf_counter()
     p = subprocess.run([PY, os.path.join(ROOT, "problems", name), *args], capture_output=True, text=True,
                        timeout=timeout, env=env, cwd=ROOT)

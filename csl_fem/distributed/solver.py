@@ -59,6 +59,7 @@ import numpy as np
 
 from ..lattice.constitutive import state_fields
 from ..solver import integrator as integ
+from ..threads import one_blas_thread
 from ..solver.explicit import (InstabilityError, Result, damping_work, energy_row, instability_message, plan_steps,
                                platen_columns, platen_solve, replay_stop_when, setup_bcs, work_weight)
 from .forces import DistributedForceEvaluator, gather_owned
@@ -170,6 +171,7 @@ class DistributedExplicitSolver:
     platens' nodes only.
     """
 
+    @one_blas_thread
     def __init__(self, model, bcs, t_end, dt=None, dt_factor=0.9, damping=0.0, output_every=100, field_every=None,
                  initial_velocity=None, providers=(), monitors=None, dt_estimate="bound", out_dir=None,
                  checkpoint_every=None, checkpoint_path=None, blowup_tol=0.5, allow_supercritical=False,
@@ -541,6 +543,7 @@ class DistributedExplicitSolver:
         return row, msg, e_scale
 
     # ------------------------------------------------------------------------------------------
+    @one_blas_thread
     def run(self, resume_from=None, max_steps=None) -> Result:
         """Integrate to t_end; every rank returns a Result whose history (rank 0's, broadcast) is the serial one
         (see the module docstring for which columns are bit-identical with ``energies="reduce"``) and whose U, V, S

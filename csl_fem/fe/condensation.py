@@ -47,6 +47,7 @@ from petsc4py import PETSc
 
 from csl_fem import compat
 from csl_fem.fe.region import FERegion
+from csl_fem.threads import one_blas_thread
 
 __all__ = ["CondensedOperator", "DenseBlockMemoryError", "condense", "dense_block_bytes",
            "rigid_body_modes", "DEFAULT_MEMORY_LIMIT"]
@@ -371,6 +372,7 @@ def _factor_k22(K22: PETSc.Mat, kind: str, icntl: typing.Optional[dict] = None):
     return compat.mumps_factor(K22, kind=kind, icntl=icntl)
 
 
+@one_blas_thread
 def condense(region: FERegion, *, memory_limit: int = DEFAULT_MEMORY_LIMIT, chunk: typing.Optional[int] = None,
              order: str = "gmsh", symmetrize: bool = True, factorization: str = "lu",
              mumps_icntl: typing.Optional[dict] = None, verbose: bool = False) -> CondensedOperator:

@@ -29,6 +29,7 @@ import numpy as np
 from ..lattice.material import P_E, P_SCALE
 from ..solver.bcs import Fixed, Platen, Segment
 from ..solver.loading import PiecewiseLinear
+from ..threads import one_blas_thread
 from ..validate import InputError
 from .build import Built, build
 from .csg import axis_index
@@ -345,6 +346,7 @@ class _StopCriterion:
         return None
 
 
+@one_blas_thread
 def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, field_every=None,
         checkpoint_every=None, resume=False, lattice_mpi=None, _tried=None, _auto_info=None) -> SceneResult:
     """Build (if needed) and run a scene; write its outputs to ``out`` (rank 0) when given. Returns a SceneResult.

@@ -26,6 +26,7 @@ import typing
 import numpy as np
 
 from csl_fem.lattice.matrices import lattice_stiffness, mass_inverse_sqrt
+from csl_fem.threads import one_blas_thread
 
 __all__ = ["ReducedSystem", "coupled_stiffness", "reduced_system", "coupled_static_solution", "coupled_omega_max",
            "frequency_range", "is_reverse_tie"]
@@ -143,6 +144,7 @@ def _reduced_fixed(keep, fixed):
     return pos
 
 
+@one_blas_thread
 def coupled_static_solution(model, providers=(), fixed=None, t: float = 0.0, values=None, return_fe: bool = False):
     """Static elastic solution U (n, 6) of the lattice + condensed FE regions at time t.
 

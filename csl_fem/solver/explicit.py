@@ -36,6 +36,7 @@ import numpy as np
 from ..lattice.constitutive import state_fields
 from ..io import checkpoint as ckpt
 from ..lattice.model import ForceEvaluator, LatticeModel
+from ..threads import one_blas_thread
 from . import integrator as integ
 from .bcs import Fixed, Load, Platen, Prescribed
 from .provider import ForceProvider  # noqa: F401  (re-exported: the protocol lives in solver/provider.py)
@@ -364,6 +365,7 @@ class ExplicitSolver:
     allow_supercritical : skip the Δt check (only for testing the runtime detector).
     """
 
+    @one_blas_thread
     def __init__(self, model: LatticeModel, bcs, t_end, dt=None, dt_factor=0.9, damping=0.0, output_every=100,
                  field_every=None, initial_velocity=None, providers=(), monitors=None, dt_estimate="bound", out_dir=None,
                  checkpoint_every=None, checkpoint_path=None,
@@ -449,6 +451,7 @@ class ExplicitSolver:
         return {"Fext": z(), "Ftot": z() if self.providers else None, "R": z(), "Vn": z(), "dU": z(),
                 "dU_prev": z(), "Vold": self.V.copy() if self.C > 0 else np.zeros((0, 6))}
 
+    @one_blas_thread
     def run(self, resume_from=None, max_steps=None) -> Result:
         """Integrate to t_end (or for at most ``max_steps`` steps of this call) and return the :class:`Result`.
 

@@ -1,0 +1,77 @@
+"""One BLAS thread while csl-fem computes: results that do not depend on the machine's thread settings.
+
+A threaded BLAS (OpenBLAS, MKL, BLIS) splits a dot product, a matrix product or a sparse direct solver's dense
+blocks over its threads and adds the partial sums in an order that depends on how many threads it uses. On the
+paths of a run that happens in
+
+* the elastic analysis that derives the loading rate (``scipy.sparse.linalg.spsolve``: SuperLU's dense kernels),
+* the static condensation of the FE regions (MUMPS's frontal matrices),
+* the records (``vol @ w`` energy sums, platen moments) and small platen systems,
+
+so without a limit, ``OPENBLAS_NUM_THREADS=1`` and ``=2`` give results that differ in the last bits, and a run
+under ``mpirun`` (whose ranks use one BLAS thread each) or a resume in another environment does not reproduce the
+serial bits. csl-fem therefore limits every BLAS it finds loaded to **one thread**:
+
+* for the whole process when ``csl_fem`` is imported (:func:`pin_blas`, called by ``csl_fem/__init__.py``), and
+* again on entry to each computation (:func:`one_blas_thread`, a decorator on ``scene.run``, the solvers and the
+  calibration), which also catches a BLAS library loaded after the import.
+
+The lattice kernels (Numba) are race-free gathers (every output is written by one thread, in a fixed order), so
+their result does not depend on ``NUMBA_NUM_THREADS`` either; the MPI reductions are done in rank order. The cost
+of one BLAS thread is small: no BLAS call is on the lattice step itself; the dense FE products the step does use
+are memory-bound (measured in docs/performance.md). OpenMP thread pools are left alone: Numba's ``omp`` threading
+layer runs the lattice kernels on one.
+
+Needs ``threadpoolctl`` (Debian's ``python3-threadpoolctl``, installed by ``scripts/setup.sh``); without it a
+warning says that results may depend on the BLAS thread count.
+"""
+from __future__ import annotations
+
+import functools
+import warnings
+
+_missing_warned = False
+
+
+def _controller():
+    global _missing_warned
+    try:
+        import threadpoolctl
+    except ImportError:
+        if not _missing_warned:
+            _missing_warned = True
+            warnings.warn("threadpoolctl is not installed (Debian: apt-get install python3-threadpoolctl): BLAS is "
+                          "not limited to one thread, so results may differ in the last bits with the BLAS thread "
+                          "count (OPENBLAS_NUM_THREADS, OMP_NUM_THREADS)", RuntimeWarning, stacklevel=3)
+        return None
+    return threadpoolctl
+
+
+def pin_blas() -> None:
+    """Limit every BLAS library loaded in this process to one thread, from now on (numpy's is loaded first)."""
+    import numpy  # noqa: F401  - loads the BLAS numpy links, so the limit applies to it
+    tc = _controller()
+    if tc is not None:
+        tc.threadpool_limits(limits=1, user_api="blas")
+
+
+def blas_threads() -> dict:
+    """{library file: number of threads} of every BLAS library loaded in this process (empty without
+    threadpoolctl or when the BLAS has no thread pool, e.g. the reference BLAS)."""
+    tc = _controller()
+    if tc is None:
+        return {}
+    return {d["filepath"]: int(d["num_threads"]) for d in tc.threadpool_info() if d.get("user_api") == "blas"}
+
+
+def one_blas_thread(fn):
+    """Decorator: run ``fn`` with every BLAS loaded at the call limited to one thread (see the module docstring);
+    nested calls are cheap (the limit is already in force)."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        tc = _controller()
+        if tc is None or all(n == 1 for n in blas_threads().values()):
+            return fn(*args, **kwargs)
+        with tc.threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+    return wrapper
