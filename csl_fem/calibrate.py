@@ -492,6 +492,7 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
     """
     t0 = time.perf_counter()
     from .validate import choice, number
+    from .validate import seed as seed_value
     choice("--f-t-test", f_t_test, tuple(F_T_TESTS))
     choice("f_c_knob", f_c_knob, tuple(F_C_KNOBS))
     targets = {"E": E, "f_t": f_t, "G_F": G_F}
@@ -501,7 +502,7 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
         targets["nu"] = nu
     check_targets(targets)
     targets = {k: float(v) for k, v in targets.items()}
-    seeds = [number("--seeds", s, lo=0, integer=True) for s in seeds]
+    seeds = [seed_value("--seeds", s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise InputError(f"--seeds {seeds}: give one or more different seeds")
     if time_budget is not None:

@@ -123,12 +123,13 @@ def _options_from_args(a, cfg, where="[generation]"):
     import dataclasses
     from .geometry.mesostructure import GenerationOptions
     from .validate import check_keys, number
+    from .validate import seed as seed_value
     oc = dict(cfg.get("generation", {}))
     check_keys(oc, [f.name for f in dataclasses.fields(GenerationOptions)], f"{where} of --config")
     for k, v in list(oc.items()):
         oc[k] = number(f"{where} {k}", v, integer=k in ("seed", "max_tries_factor"))
     if a.seed is not None:
-        oc["seed"] = number("--seed", a.seed, lo=0, integer=True)
+        oc["seed"] = seed_value("--seed", a.seed)
     return GenerationOptions(**oc)
 
 
@@ -203,8 +204,8 @@ def _prepare_demo_dir(out, overwrite):
 def cmd_demo(a):
     from .demo import run_demo
     from .io.manifest import RunManifest
-    from .validate import number
-    seed = number("--seed", a.seed, lo=0, integer=True)
+    from .validate import seed as seed_value
+    seed = seed_value("--seed", a.seed)
     out = _prepare_demo_dir(a.out, a.overwrite)
     with RunManifest(out, {"scene": a.scene, "seed": seed}, kind="demo"):
         s = run_demo(out, scene=a.scene, seed=seed, progress=not a.quiet)

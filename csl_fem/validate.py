@@ -28,12 +28,11 @@ import difflib
 import math
 import numbers
 import os
-import shutil
 import tempfile
 from collections.abc import Iterable, Mapping
 
 __all__ = ["InputError", "check_keys", "number", "positive", "non_negative", "choice", "not_applicable", "dataclass_kwargs",
-           "suggest", "prepare_output_file", "prepare_output_dir", "on_root", "guarded_main", "MANIFEST_NAME"]
+           "seed", "suggest", "prepare_output_file", "prepare_output_dir", "refuse_output_over_input", "on_root", "guarded_main", "MANIFEST_NAME"]
 
 #: name of the run manifest every output directory gets (csl_fem.io.manifest); it does not make a directory
 #: "foreign" for :func:`prepare_output_dir` with ``resume=True``.
@@ -103,6 +102,11 @@ def number(name: str, value, *, lo=None, hi=None, lo_open=False, hi_open=False, 
             raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}".rstrip()) from None
     if not isinstance(value, numbers.Real):
         raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}".rstrip())
+    if integer and isinstance(value, numbers.Integral):     # exact: no detour through float (seeds above 2⁵³)
+        v = int(value)
+        if (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and (v >= hi if hi_open else v > hi)):
+            raise InputError(f"{name} = {value!r} is invalid: it must be {rng}{u}")
+        return v
     v = float(value)
     if not math.isfinite(v):
         raise InputError(f"{name} = {value!r} is invalid: it must be {what} {rng}{u}".rstrip())
@@ -115,6 +119,20 @@ def number(name: str, value, *, lo=None, hi=None, lo_open=False, hi_open=False, 
     if bad:
         raise InputError(f"{name} = {value!r} is invalid: it must be {rng}{u}")
     return v
+
+
+SEED_LIMIT = 2 ** 63
+
+
+def seed(name: str, value) -> int:
+    """A meso-structure seed: an integer in [0, 2⁶³), kept exact (never through float)."""
+    if isinstance(value, float) and value >= 2 ** 53:
+        raise InputError(f"{name} = {value!r} is invalid: a seed must be given as an integer (a float above 2⁵³ "
+                         "has lost its last digits)")
+    if isinstance(value, int) and not isinstance(value, bool) and not 0 <= value < SEED_LIMIT:
+        raise InputError(f"{name} = {value!r} is invalid: a seed must be an integer in [0, 2⁶³) "
+                         f"= [0, {SEED_LIMIT - 1}]")
+    return number(name, value, lo=0, integer=True)
 
 
 def positive(name: str, value, unit: str = "", integer: bool = False):
@@ -215,18 +233,67 @@ def prepare_output_file(path, name: str = "output file") -> str:
     return p
 
 
+LOCK_NAME = ".csl-fem.lock"     # csl_fem.io.lock: not an output, ignored by the "not empty" checks
+#: what a run writes besides the files its manifest lists at the end (a killed run leaves them unlisted)
+_SCRATCH = ("history.partial.csv",)
+
+
 def _entries(p):
-    return [e for e in os.listdir(p)]
+    return [e for e in os.listdir(p) if e != LOCK_NAME]
+
+
+def _inside(path, directory) -> bool:
+    path, directory = os.path.realpath(path), os.path.realpath(directory)
+    return path == directory or path.startswith(directory.rstrip(os.sep) + os.sep)
+
+
+def _is_scratch(rel: str) -> bool:
+    base = os.path.basename(rel)
+    return (base in _SCRATCH or (base.startswith("checkpoint") and base.endswith(".h5"))
+            or (base.startswith(".") and ".tmp" in base) or base.startswith(".csl-write-test-"))
+
+
+def _listed_outputs(p, name, path):
+    """The files of ``p`` that its previous run wrote: those its run.json lists, run.json itself and the run's
+    scratch files; anything else present makes ``--overwrite`` refuse (the user removes it by hand)."""
+    import json
+    man = os.path.join(p, MANIFEST_NAME)
+    if not os.path.isfile(man):
+        raise InputError(f"{name} = {path!r}: --overwrite removes only what an earlier csl-fem run wrote, and this "
+                         f"directory has no {MANIFEST_NAME} saying what that is ({len(_entries(p))} entries, e.g. "
+                         f"{sorted(_entries(p))[0]!r}): remove its contents by hand, or choose another directory")
+    try:
+        with open(man, encoding="utf-8") as f:
+            listed = set(json.load(f).get("files") or {})
+    except (OSError, ValueError, AttributeError) as e:
+        raise InputError(f"{name} = {path!r}: --overwrite cannot read {MANIFEST_NAME} ({e}): remove the directory's "
+                         "contents by hand, or choose another directory") from None
+    found = []
+    for root, dirs, names in os.walk(p):
+        for nm in names:
+            rel = os.path.relpath(os.path.join(root, nm), p)
+            if rel not in (MANIFEST_NAME, LOCK_NAME):
+                found.append(rel)
+    foreign = sorted(r for r in found if r not in listed and not _is_scratch(r))
+    if foreign:
+        more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
+        raise InputError(f"{name} = {path!r}: --overwrite refused: the directory holds files its earlier run did not "
+                         f"write (not in its {MANIFEST_NAME}): {', '.join(repr(f) for f in foreign[:3])}{more}; "
+                         "move or remove them by hand, or choose another directory")
+    return found
 
 
 def prepare_output_dir(path, overwrite: bool = False, resume: bool = False, name: str = "--out",
-                       resumable: bool = False) -> str:
+                       resumable: bool = False, inputs=()) -> str:
     """Create the output directory ``path`` (and its parents) and test-write it, before any computation.
 
-    A directory that exists and is not empty is refused unless ``overwrite`` (its contents are removed first)
-    or ``resume`` (kept as it is: a run continues from its checkpoint). A path that is a file, or a directory
-    that cannot be created or written, is refused. ``resumable``: the command has a ``--resume`` (named in the
-    message). Returns the absolute path.
+    A directory that exists and is not empty is refused unless ``overwrite`` or ``resume`` (kept as it is: a run
+    continues from its checkpoint). ``overwrite`` removes only what the previous run wrote — the files its
+    ``run.json`` lists, ``run.json`` and the run's scratch files (partial history, checkpoints, temporaries) — and
+    refuses a directory holding anything else (the user's notes, a killed run's unlisted files) or any of
+    ``inputs`` (the run's own input files: scene, material file, mesh). A path that is a file, or a directory that
+    cannot be created or written, is refused. ``resumable``: the command has a ``--resume`` (named in the
+    message). The caller holds the directory's lock (csl_fem.io.lock) first. Returns the absolute path.
     """
     if path is None or str(path) == "":
         raise InputError(f"{name} = {path!r} is invalid: give a directory path")
@@ -244,7 +311,7 @@ def prepare_output_dir(path, overwrite: bool = False, resume: bool = False, name
     if ents and not resume:
         if not overwrite:
             raise InputError(f"{name} = {path!r} is not empty ({len(ents)} entries, e.g. {sorted(ents)[0]!r}): "
-                             "results of two runs would mix; use --overwrite to empty it first"
+                             "results of two runs would mix; use --overwrite to remove an earlier run's files first"
                              + (", --resume to continue a checkpointed run" if resumable else "")
                              + ", or another directory")
         cwd = os.path.abspath(os.getcwd())
@@ -252,18 +319,43 @@ def prepare_output_dir(path, overwrite: bool = False, resume: bool = False, name
                 or cwd == p or cwd.startswith(p.rstrip(os.sep) + os.sep):
             raise InputError(f"{name} = {path!r}: --overwrite would empty the file-system root, the home directory "
                              "or the working directory (or one above it): give a dedicated output directory")
-        for e in ents:
-            q = os.path.join(p, e)
+        held = [q for q in inputs if q is not None and _inside(q, p)]
+        if held:
+            raise InputError(f"{name} = {path!r}: --overwrite refused: the directory holds an input of this run "
+                             f"({os.path.relpath(os.path.realpath(held[0]), os.path.realpath(p))!r}); write the "
+                             "results to another directory")
+        for rel in _listed_outputs(p, name, path) + [MANIFEST_NAME]:
+            q = os.path.join(p, rel)
             try:
-                if os.path.isdir(q) and not os.path.islink(q):
-                    shutil.rmtree(q)
-                else:
+                if os.path.lexists(q):
                     os.remove(q)
             except OSError as err:
-                raise InputError(f"{name} = {path!r}: --overwrite cannot remove {e!r} ({err.strerror or err})") \
+                raise InputError(f"{name} = {path!r}: --overwrite cannot remove {rel!r} ({err.strerror or err})") \
                     from None
+        for root, dirs, _ in os.walk(p, topdown=False):      # the now empty sub-directories of the old run
+            for d in dirs:
+                try:
+                    os.rmdir(os.path.join(root, d))
+                except OSError:
+                    pass
     _test_write(p, f"{name} = {path!r}")
     return p
+
+
+def refuse_output_over_input(name: str, path, inputs, writes=()) -> None:
+    """An output file (``--json``, ``--out`` of a file) may not be one of the run's ``inputs`` nor one of the
+    files the run writes itself (``writes``): refuse it before computing, naming both."""
+    if path is None:
+        return
+    p = os.path.realpath(os.fspath(path))
+    for q in inputs:
+        if q is not None and os.path.realpath(os.fspath(q)) == p:
+            raise InputError(f"{name} = {os.fspath(path)!r} is an input of this run: writing it would destroy it; "
+                             "give another file")
+    for q in writes:
+        if q is not None and os.path.realpath(os.fspath(q)) == p:
+            raise InputError(f"{name} = {os.fspath(path)!r} is a file the run writes itself "
+                             f"({os.path.basename(p)}): give another file")
 
 
 # ------------------------------------------------------------------------------------------------

@@ -38,6 +38,7 @@ from .atomic import is_temporary, write_json
 __all__ = ["RunManifest", "read_manifest", "code_version", "MANIFEST_NAME"]
 
 MANIFEST_NAME = "run.json"
+LOCK_NAME = ".csl-fem.lock"      # csl_fem.io.lock (not an output of the run)
 
 
 def _now() -> str:
@@ -81,7 +82,7 @@ def _list_files(out_dir) -> dict:
                 continue
             p = os.path.join(root, nm)
             rel = os.path.relpath(p, out_dir)
-            if rel == MANIFEST_NAME:
+            if rel in (MANIFEST_NAME, LOCK_NAME):
                 continue
             try:
                 files[rel] = os.path.getsize(p)

@@ -10,6 +10,7 @@ out; loading histories are attached by :mod:`csl_fem.scene.run`.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 import math
 import os
@@ -21,7 +22,7 @@ from ..geometry.mesostructure import GenerationOptions, generate
 from ..geometry.sieve import MixDesign, mix_for_d0
 from ..lattice.material import CSLMaterial
 from ..lattice.model import build_model
-from ..validate import InputError
+from ..validate import InputError, check_keys
 from .body import BBOX_FACES, BodyShape
 from .csg import AXES, axis_index
 from .fe_part import face_plane
@@ -54,30 +55,44 @@ def mix_of(mix: dict) -> MixDesign:
     return MixDesign(**m) if m else MixDesign()
 
 
+def material_file_path(material: dict, scene_dir: str | None = None) -> str | None:
+    """The material file a scene's [material] table names (``file``), resolved: beside the scene file
+    (``scene_dir``) first, then in the current directory; None without one. A missing file is refused."""
+    path = material.get("file")
+    if path is None:
+        return None
+    path = os.fspath(path)
+    if not os.path.isabs(path) and scene_dir and os.path.isfile(os.path.join(scene_dir, path)):
+        return os.path.join(scene_dir, path)
+    if not os.path.isfile(path):
+        where = [os.path.join(scene_dir, path)] if (scene_dir and not os.path.isabs(path)) else []
+        raise InputError(f"[material] file = {path!r} not found (looked in {where + [os.path.abspath(path)]}): "
+                         "give a path relative to the scene file or to the current directory, or an absolute one")
+    return path
+
+
 def material_of(material: dict, scene_dir: str | None = None) -> CSLMaterial:
     """The :class:`CSLMaterial` of a scene's [material] table: Section 6 plus the given fields; ``file`` reads the
     ``[parameters]`` table of a material file (csl-fem calibrate) first. A relative ``file`` is looked up beside the
     scene file (``scene_dir``) first, then in the current directory."""
     m = dict(material)
-    path = m.pop("file", None)
+    path = material_file_path(m, scene_dir)
+    m.pop("file", None)
     base = {}
     if path is not None:
         import tomllib
-        path = os.fspath(path)
-        if not os.path.isabs(path) and scene_dir and os.path.isfile(os.path.join(scene_dir, path)):
-            path = os.path.join(scene_dir, path)
-        elif not os.path.isfile(path):
-            where = [os.path.join(scene_dir, path)] if (scene_dir and not os.path.isabs(path)) else []
-            raise InputError(f"[material] file = {path!r} not found (looked in {where + [os.path.abspath(path)]}): "
-                             "give a path relative to the scene file or to the current directory, or an absolute one")
         try:
             with open(path, "rb") as f:
                 doc = tomllib.load(f)
         except OSError as e:
             raise InputError(f"[material] file = {path!r} cannot be read: {e}") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+            raise InputError(f"[material] file = {path!r} is not a TOML material file (csl-fem calibrate writes "
+                             f"them): {e}") from None
         base = dict(doc.get("parameters", {}))
         if not base:
             raise InputError(f"[material] file = {path!r} has no [parameters] table")
+        check_keys(base, [f.name for f in dataclasses.fields(CSLMaterial)], f"[parameters] of {path!r}")
     base.update(m)
     try:
         return CSLMaterial(**base)

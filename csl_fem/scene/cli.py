@@ -19,16 +19,15 @@ __all__ = ["add_run_parser", "cmd_run"]
 
 def cmd_run(a):
     from .. import parallel
-    from ..io import atomic
-    from ..io.manifest import RunManifest
-    from ..validate import InputError, number, prepare_output_dir, prepare_output_file
-    from .run import run
+    from ..io.lock import OutputLock
+    from ..validate import InputError, number, on_root, refuse_output_over_input
+    from ..validate import seed as seed_value
     from .spec import load_scene
     scene = load_scene(a.scene)
     if a.seed is not None and a.seeds:
         raise InputError("give --seed N or --seeds N …, not both")
-    seeds = [number("--seeds", s, lo=0, integer=True) for s in a.seeds] if a.seeds else \
-        [number("--seed", a.seed if a.seed is not None else scene.seed, lo=0, integer=True)]
+    seeds = [seed_value("--seeds", s) for s in a.seeds] if a.seeds else \
+        [seed_value("--seed", a.seed if a.seed is not None else scene.seed)]
     if len(set(seeds)) != len(seeds):
         raise InputError(f"--seeds {seeds}: a seed is repeated")
     lm = None
@@ -50,6 +49,34 @@ def cmd_run(a):
                              "that holds the checkpoints")
         if not os.path.isdir(a.out):
             raise InputError(f"--out {a.out!r} does not exist: --resume continues the run written there")
+    inputs = scene_inputs(scene)
+    refuse_output_over_input("--json", a.json, inputs,
+                             writes=[os.path.join(a.out, f) for f in ("run.json", "summary.json", "history.csv",
+                                                                      "curves.csv", "history.npz")])
+    # the directory's lock first: no other run, resume or --overwrite may touch it while this one lives
+    lock = OutputLock(a.out if parallel.is_root() else None)
+    on_root(lambda: lock.acquire() and None)
+    try:
+        return _run_locked(a, scene, seeds, lm, fe, ce, inputs)
+    finally:
+        lock.release()
+
+
+def scene_inputs(scene) -> list:
+    """The files a scene run reads: the scene file and its material file (absolute paths)."""
+    from .build import material_file_path
+    src = scene.source
+    mat = material_file_path(dict(scene.material), os.path.dirname(os.path.abspath(src)) if src else None)
+    return [os.path.abspath(p) for p in (src, mat) if p is not None]
+
+
+def _run_locked(a, scene, seeds, lm, fe, ce, inputs):
+    from .. import parallel
+    from ..io import atomic
+    from ..io.manifest import RunManifest
+    from ..validate import InputError, prepare_output_dir, prepare_output_file
+    from .run import run
+    if a.resume:
         import glob
         if not glob.glob(os.path.join(glob.escape(a.out), "**", "checkpoint*.h5"), recursive=True):
             raise InputError(f"--resume: {a.out!r} holds no checkpoint (checkpoint.h5, or checkpoint.rank<r>of<P>.h5 "
@@ -57,7 +84,8 @@ def cmd_run(a):
                              "--resume to start afresh")
         out = a.out
     else:
-        out = prepare_output_dir(a.out, overwrite=a.overwrite, name="--out") if parallel.is_root() else a.out
+        out = prepare_output_dir(a.out, overwrite=a.overwrite, name="--out", inputs=inputs) \
+            if parallel.is_root() else a.out
     js = prepare_output_file(a.json, "--json") if (a.json and parallel.is_root()) else None
     params = {"scene": os.path.abspath(a.scene), "seeds": seeds, "smoke": bool(a.smoke), "field_every": fe,
               "checkpoint_every": ce, "resume": bool(a.resume)}

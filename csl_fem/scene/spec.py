@@ -14,6 +14,7 @@ import math
 import os
 
 from ..validate import InputError, check_keys, choice, number, positive, non_negative
+from ..validate import seed as seed_value
 from .body import BBOX_FACES, FaceSelector
 from .csg import AXES, Box, Cylinder, Difference, Prism, Solid, Union, axis_index
 
@@ -545,7 +546,7 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
     sc = d.get("scene", {})
     check_keys(sc, ("name", "seed"), f"{where} [scene]")
     name = str(sc.get("name", os.path.splitext(os.path.basename(source))[0] if source else "scene"))
-    seed = number(f"{where} [scene] seed", sc.get("seed", 1), lo=0, integer=True)
+    seed = seed_value(f"{where} [scene] seed", sc.get("seed", 1))
     if "body" not in d:
         raise InputError(f"{where}: missing [body] (the specimen: [[body.add]] box = {{ lo = […], hi = […] }})")
     body = _solid("[body]", d["body"])
@@ -693,4 +694,8 @@ def load_scene(path) -> Scene:
             d = tomllib.load(f)
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"scene file {path!r} is not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise InputError(f"scene file {path!r} is not a text (UTF-8) TOML file: {e}") from None
+    except OSError as e:
+        raise InputError(f"scene file {path!r} cannot be read: {e.strerror or e}") from None
     return scene_from_dict(d, source=path)
