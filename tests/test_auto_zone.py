@@ -197,6 +197,7 @@ def test_pads_and_lever_pads_are_contact_islands_of_the_four_point_shear_beam():
 
 
 @pytest.mark.mpi
+@pytest.mark.mpi_full
 def test_union_zone_under_mpi_equals_serial():
     """The two-island zone's FE part (three pieces) condensed over 2 ranks: the same steps and, at the end of a short
     run (t_end = 2 ms), the driver's force of the serial run to round-off (measured 1.2e-10 relative)."""

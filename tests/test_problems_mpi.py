@@ -113,6 +113,7 @@ def test_nooru_mohamed_smoke_mpi_equals_serial(tmp_path):
 
 
 @pytest.mark.mpi
+@pytest.mark.mpi_full
 def test_nooru_mohamed_partial_smoke_mpi_equals_serial(tmp_path):
     """Partial lattice: the two FE blocks are condensed over 2 ranks (MUMPS), the lattice loop runs on both: the same
     peak to the round-off of the distributed factorisation (asserted to 1e-6, as four-point shear)."""
@@ -126,6 +127,7 @@ def test_nooru_mohamed_partial_smoke_mpi_equals_serial(tmp_path):
 
 
 @pytest.mark.mpi
+@pytest.mark.mpi_full
 def test_nooru_mohamed_smoke_replicated_lattice_mpi(tmp_path):
     """``--lattice-mpi replicated``: every rank integrates the whole lattice (ExplicitSolver), the same peak bit
     for bit, and the mpi block says so (all nodes and struts on each rank, no ghosts)."""
@@ -185,6 +187,7 @@ def test_nooru_mohamed_distributed_checkpoint_resume(tmp_path):
 
 
 @pytest.mark.mpi
+@pytest.mark.mpi_full
 @pytest.mark.parametrize("script, keys", [
     ("partial_prism.py", ("force_interface_N", "force_lattice_end_N", "u_interface")),
     ("partial_notched_beam.py", ("actuator_force_N", "bearing_1_N", "bearing_2_N")),

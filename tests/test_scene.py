@@ -688,6 +688,7 @@ def test_gauge_across_a_thin_notch_takes_each_face_once():
 
 
 @pytest.mark.mpi
+@pytest.mark.mpi_full
 def test_three_point_bending_smoke_under_mpi_matches_serial(tmp_path, tpb):
     """The shipped 3PB scene (lattice + condensed FE ends + a pad) under mpirun -n 2: the FE parts are condensed over
     the two ranks, the lattice distributed (the default) — the result agrees with the serial run to round-off."""
@@ -714,6 +715,7 @@ if parallel.is_root():
 
 
 @pytest.mark.mpi
+@pytest.mark.mpi_full
 def test_every_shipped_scene_builds_with_smoke_serially_and_under_mpi_alike():
     """Every scene file under examples/ and examples/paper/ builds with --smoke (meso-structure, model, FE regions
     meshed and condensed) serially and under mpirun -n 2; the ranks generate the same lattice (struts, node
@@ -894,7 +896,8 @@ def test_mix_sizes_without_fractions_is_the_fuller_grading_and_material_file_is_
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("ranks", [1, 2, 3, 4])
+@pytest.mark.parametrize("ranks", [pytest.param(1, marks=pytest.mark.mpi_full), 2,
+                                   pytest.param(3, marks=pytest.mark.mpi_full), pytest.param(4, marks=pytest.mark.mpi_full)])
 def test_nooru_mohamed_scene_on_the_distributed_lattice_is_serial_bit_for_bit(tmp_path, ranks):
     """Issue 12's Nooru-Mohamed case: the path-0 plate (lattice only, L-frames glued to two faces each, so the
     platens' nodes lie on several ranks), smoke, on the distributed lattice under mpirun -n 2, 3 and 4 (-n 1 runs the
@@ -910,6 +913,7 @@ def test_nooru_mohamed_scene_on_the_distributed_lattice_is_serial_bit_for_bit(tm
 
 
 @pytest.mark.mpi
+@pytest.mark.mpi_full
 @pytest.mark.parametrize("ranks", [3, 4])
 def test_four_point_shear_scene_with_fe_on_the_distributed_lattice_matches_serial(tmp_path, ranks):
     """Issue 12's four-point-shear case: the D = 50 beam with the steel lever (FE, condensed) and its supports on
@@ -926,6 +930,7 @@ def test_four_point_shear_scene_with_fe_on_the_distributed_lattice_matches_seria
 
 
 @pytest.mark.mpi
+@pytest.mark.mpi_full
 def test_scene_checkpoint_resume_under_mpirun_is_the_uninterrupted_run(tmp_path):
     """``csl-fem run --checkpoint-every 300`` of the tension prism (smoke, post-peak stop) under mpirun -n 2 on the
     distributed lattice writes one checkpoint per rank (the last two kept); a run that is left with only the older

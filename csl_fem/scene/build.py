@@ -244,6 +244,8 @@ def build(scene: Scene, seed: int | None = None, progress=None, log=print, auto_
     if scene.zone.region is not None and scene.zone.skin > 0:
         elastic = interface_skin(meso, scene.zone.skin)
     model = build_model(meso, material, elastic_struts=elastic)
+    if scene.zone.region is None:
+        _refuse_pieces(scene, meso)
     t2 = time.perf_counter()
     fixtures = {}
     for fx in scene.fixtures:
@@ -283,6 +285,26 @@ def build(scene: Scene, seed: int | None = None, progress=None, log=print, auto_
         built.gauges[g.name] = _gauge_nodes(meso, g, spacing)
     built.timing["build_s"] = time.perf_counter() - t0
     return built
+
+
+def _refuse_pieces(scene: Scene, meso) -> None:
+    """InputError when the lattice of the whole body falls apart in several pieces (a cut or notch through the whole
+    section): such a body has no elastic stiffness between its pieces, the derived loading would take ~10¹¹ steps.
+    The pieces are the connected components of the strut graph; their volumes (mm³) are named."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    n = len(meso.x)
+    s = np.asarray(meso.struts)
+    g = sp.coo_matrix((np.ones(len(s)), (s[:, 0], s[:, 1])), shape=(n, n))
+    k, lab = connected_components(g, directed=False)
+    if k <= 1:
+        return
+    vol = np.bincount(lab, weights=np.asarray(meso.cell_volume), minlength=k)
+    order = np.argsort(vol)[::-1]
+    listed = ", ".join(f"{vol[i]:.4g}" for i in order[:5]) + (f" and {k - 5} more" if k > 5 else "")
+    raise InputError(f"scene '{scene.name}': the body is in {k} separate pieces (volumes {listed} mm³ of "
+                     f"{vol.sum():.4g}): a cut or notch runs through the whole section, so nothing connects them; "
+                     "check the [body] cuts (their extent and depth) against the body's faces")
 
 
 def _zone_overlaps_body(scene: Scene):

@@ -24,6 +24,10 @@ def cmd_run(a):
     from ..validate import seed as seed_value
     from .spec import load_scene
     scene = load_scene(a.scene)
+    if a.max_steps is not None:
+        from dataclasses import replace
+        scene = replace(scene, control=replace(scene.control,
+                                               max_steps=number("--max-steps", a.max_steps, lo=1, integer=True)))
     if a.seed is not None and a.seeds:
         raise InputError("give --seed N or --seeds N …, not both")
     seeds = [seed_value("--seeds", s) for s in a.seeds] if a.seeds else \
@@ -144,6 +148,8 @@ def add_run_parser(sub):
                    "lattice_mpi ('distributed')")
     r.add_argument("--checkpoint-every", dest="checkpoint_every", type=int,
                    help="steps between checkpoints in --out (the last two are kept; under mpirun one file per rank)")
+    r.add_argument("--max-steps", dest="max_steps", type=int, help="the largest plan accepted (default: 10⁸ steps "
+                   "and an estimated 24 h; a larger plan is refused before computing)")
     r.add_argument("--resume", action="store_true", help="continue the run in --out from its last complete "
                    "checkpoint (same scene, options and number of ranks), bit for bit")
     r.set_defaults(func=cmd_run)

@@ -154,7 +154,8 @@ class Control:
     time to the estimated peak); ``records`` history records over the run. ``lattice_mpi``: how the lattice runs
     under ``mpirun -n P`` with P > 1 — "distributed" (csl_fem.distributed: each rank owns a part of the nodes, the
     serial history bit for bit) or "replicated" (csl_fem.parallel: every rank holds the whole lattice); ignored
-    serially."""
+    serially. ``max_steps``: the largest plan a run accepts (default: 10⁸ steps and an estimated 24 h of wall time;
+    a larger plan is refused before computing, naming what made it large)."""
     periods_to_peak: float = 5.0
     peak_factor: float = 2.5
     dt_factor: float = 0.9
@@ -163,6 +164,7 @@ class Control:
     records: int = 400
     stop: Stop = field(default_factory=Stop)
     lattice_mpi: str = "distributed"
+    max_steps: int | None = None
 
 
 @dataclass(frozen=True)
@@ -633,7 +635,8 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
                             choice(f"{w}.axis", g["axis"], list(AXES)),
                             positive(f"{w}.radius", g["radius"], "mm") if "radius" in g else None))
     c = d.get("control", {})
-    check_keys(c, ("periods_to_peak", "peak_factor", "dt_factor", "damping_ratio", "t_end", "records", "lattice_mpi"),
+    check_keys(c, ("periods_to_peak", "peak_factor", "dt_factor", "damping_ratio", "t_end", "records", "lattice_mpi",
+                   "max_steps"),
                "[control]")
     s = d.get("stop", {})
     check_keys(s, ("drop", "after", "max_displacement", "max_gauge"), "[stop]")
@@ -654,12 +657,13 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
                 max_gauge=mg)
     control = Control(
         periods_to_peak=positive("[control] periods_to_peak", c.get("periods_to_peak", 5.0)),
-        peak_factor=number("[control] peak_factor", c.get("peak_factor", 2.5), lo=1),
+        peak_factor=number("[control] peak_factor", c.get("peak_factor", 2.5), lo=1, hi=20),
         dt_factor=number("[control] dt_factor", c.get("dt_factor", 0.9), lo=0, hi=1, lo_open=True),
         damping_ratio=non_negative("[control] damping_ratio", c.get("damping_ratio", 0.05)),
         t_end=positive("[control] t_end", c["t_end"], "s") if "t_end" in c else None,
         records=number("[control] records", c.get("records", 400), lo=10, integer=True),
-        stop=stop, lattice_mpi=choice("[control] lattice_mpi", c.get("lattice_mpi", "distributed"), LATTICE_MPI))
+        stop=stop, lattice_mpi=choice("[control] lattice_mpi", c.get("lattice_mpi", "distributed"), LATTICE_MPI),
+        max_steps=number("[control] max_steps", c["max_steps"], lo=1, integer=True) if "max_steps" in c else None)
     smoke = dict(d.get("smoke", {}))
     check_keys(smoke, ("mix", "periods_to_peak", "drop"), "[smoke]")
     if "periods_to_peak" in smoke:
