@@ -221,7 +221,8 @@ def measure(material: CSLMaterial, props=("E", "f_t", "G_F"), mix: MixDesign | N
 # checks of targets and candidates
 # =================================================================================================
 def check_targets(targets):
-    """Refuse bad targets before computing ({prop: value}; E, f_t, f_c MPa > 0, G_F N/mm > 0, ν in (0, 0.25))."""
+    """Refuse bad targets before computing ({prop: value}; E, f_t, f_c MPa > 0, G_F N/mm > 0, ν in (0, 0.25)); warn
+    outside the ordinary range of concrete and refuse what no concrete has (csl_fem.plausible)."""
     from .validate import number
     for k, v in targets.items():
         if k == "nu":
@@ -229,6 +230,8 @@ def check_targets(targets):
                 raise _nu_error(float(v), "it lies outside (0, 0.25)")
         else:
             number(f"--{k.replace('_', '-')}", v, lo=0.0, lo_open=True, unit=PROPERTIES[k][0])
+    from . import plausible
+    plausible.check_targets(targets)       # ordinary-concrete ranges (unit slips), f_t < f_c
 
 
 def _nu_error(nu, what):

@@ -281,9 +281,22 @@ def build_parser():
     return p
 
 
+def _one_line_warnings():
+    """Warnings of csl-fem (a unit slip, a coarse interface) as one line on stderr: ``csl-fem: warning: …``."""
+    import warnings
+    plain = warnings.formatwarning
+
+    def fmt(message, category, filename, lineno, line=None):
+        if category.__module__.startswith("csl_fem") or filename.startswith(os.path.dirname(__file__)):
+            return f"csl-fem: warning: {message}\n"
+        return plain(message, category, filename, lineno, line)
+    warnings.formatwarning = fmt
+
+
 def main(argv=None):
     p = build_parser()
     a = p.parse_args(argv)
+    _one_line_warnings()
     try:
         return a.func(a)
     except (ValueError, RuntimeError) as e:

@@ -4,9 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PKGS="python3-dolfinx python3-petsc4py python3-mpi4py python3-numba python3-gmsh python3-meshio python3-scipy \
-python3-pytest python3-matplotlib python3-h5py python3-tqdm python3-threadpoolctl python3-pytest-xdist libopenblas0-pthread \
-python3-venv
-python3-pip mpi-default-bin"
+python3-pytest python3-pytest-xdist python3-matplotlib python3-h5py python3-tqdm python3-threadpoolctl \
+libopenblas0-pthread python3-venv python3-pip mpi-default-bin"
 missing=""
 for p in $PKGS; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
 if [ -n "$missing" ]; then

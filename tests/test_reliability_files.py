@@ -180,9 +180,10 @@ def test_case3_rerun_into_an_old_folder_killed_leaves_no_mix(tmp_path):
     out = tmp_path / "nm"
     run = out / "path_0_seed1"
     run.mkdir(parents=True)
-    (out / "summary.json").write_text('{"rate_mm_s": 40}')
-    (run / "history.npz").write_bytes(b"old")
-    (run / "history.csv").write_text("old")
+    with RunManifest(str(out), {"rate_mm_s": 40}, handle_sigterm=False):   # the old run, its run.json listing its files
+        (out / "summary.json").write_text('{"rate_mm_s": 40}')
+        (run / "history.npz").write_bytes(b"old")
+        (run / "history.csv").write_text("old")
     cmd = [sys.executable, os.path.join(ROOT, "problems", "nooru_mohamed.py"), "--smoke", "--path", "0", "--rate", "20",
            "--t-end", "3e-3", "--out", str(out)]
     p = subprocess.run(cmd, env=ENV, cwd=ROOT, capture_output=True, text=True, timeout=120)

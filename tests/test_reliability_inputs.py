@@ -78,11 +78,13 @@ def test_dataclass_kwargs_checks_a_table_against_the_fields():
 
 
 def test_output_dir_refused_when_not_empty_unless_overwrite_or_resume(tmp_path, monkeypatch):
+    from csl_fem.io.manifest import RunManifest
     d = tmp_path / "run"
     assert prepare_output_dir(d) == str(d) and d.is_dir()
-    (d / "summary.json").write_text("{}")
-    (d / "sub").mkdir()
-    (d / "sub" / "x").write_text("x")
+    with RunManifest(str(d), {}, handle_sigterm=False):      # an earlier run: its run.json lists what it wrote
+        (d / "summary.json").write_text("{}")
+        (d / "sub").mkdir()
+        (d / "sub" / "x").write_text("x")
     with pytest.raises(InputError, match="is not empty.*--overwrite"):
         prepare_output_dir(d)
     assert prepare_output_dir(d, resume=True) and (d / "summary.json").exists()   # kept as it is

@@ -95,9 +95,12 @@ def material_of(material: dict, scene_dir: str | None = None) -> CSLMaterial:
         check_keys(base, [f.name for f in dataclasses.fields(CSLMaterial)], f"[parameters] of {path!r}")
     base.update(m)
     try:
-        return CSLMaterial(**base)
+        mat = CSLMaterial(**base)
     except TypeError as e:
         raise InputError(f"[material]: {e}") from None
+    from ..plausible import check_meso
+    check_meso(mat, "[material]" if path is None else f"[material] (with file {os.path.basename(path)!r})")
+    return mat
 
 
 @dataclass

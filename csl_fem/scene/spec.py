@@ -15,6 +15,7 @@ import os
 
 from ..validate import InputError, check_keys, choice, number, positive, non_negative
 from ..validate import seed as seed_value
+from ..plausible import check_fe_modulus
 from .body import BBOX_FACES, FaceSelector
 from .csg import AXES, Box, Cylinder, Difference, Prism, Solid, Union, axis_index
 
@@ -468,7 +469,7 @@ def _fixture(i, d, where) -> Fixture:
         kw["at"] = number(f"{w}: at", d["at"], unit="mm")
         kw["width"] = positive(f"{w}: width", d["width"], "mm")
         kw["height"] = positive(f"{w}: height", d.get("height", 0.6 * kw["width"]), "mm")
-        kw["E"] = positive(f"{w}: E", d.get("E", 200000.0), "MPa")
+        kw["E"] = check_fe_modulus(positive(f"{w}: E", d.get("E", 200000.0), "MPa"), f"{w}: E")
         kw["nu"] = number(f"{w}: nu", d.get("nu", 0.3), lo=-1, hi=0.5, lo_open=True, hi_open=True)
         kw["hold"] = choice(f"{w}: hold", d.get("hold", "roller"), ["roller", "pin"])
     elif kind == "lever":
@@ -536,7 +537,7 @@ def _lever_keys(w, d, control) -> dict:
     return dict(along=choice(f"{w}: along", d["along"], list(AXES)), pads=(p1, p2), actuator=a, width=width,
                 height=positive(f"{w}: height", d.get("height", 0.6 * width), "mm"),
                 beam_height=positive(f"{w}: beam_height", d["beam_height"], "mm"),
-                E=positive(f"{w}: E", d.get("E", 200000.0), "MPa"),
+                E=check_fe_modulus(positive(f"{w}: E", d.get("E", 200000.0), "MPa"), f"{w}: E"),
                 nu=number(f"{w}: nu", d.get("nu", 0.3), lo=-1, hi=0.5, lo_open=True, hi_open=True), hinges=hinges,
                 hold=hold)
 
@@ -609,7 +610,7 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
                                           lo_open=True, hi_open=True),
                     guard_floor=guard_floor_of(z.get("guard_floor", "crack")),
                     max_grow=number("[zone] max_grow", z.get("max_grow", 3), lo=0, integer=True),
-                    E=positive("[zone] E", z["E"], "MPa") if "E" in z else None,
+                    E=check_fe_modulus(positive("[zone] E", z["E"], "MPa"), "[zone] E") if "E" in z else None,
                     nu=number("[zone] nu", z.get("nu", 0.19), lo=-1, hi=0.5, lo_open=True, hi_open=True),
                     density=non_negative("[zone] density", z.get("density", 2.4e-9), "t/mm³"),
                     mesh_size=positive("[zone] mesh_size", z["mesh_size"], "mm") if "mesh_size" in z else None,
