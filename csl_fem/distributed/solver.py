@@ -463,7 +463,7 @@ class DistributedExplicitSolver:
             f = state_fields(self.S[k], L.P[k], L.g)
             vol = L.volume[k]
             for j, name in enumerate(("WN", "WT", "DN", "DT")):
-                tot[j] += float(vol @ f[name])
+                tot[j] += integ.dot(vol, np.ascontiguousarray(f[name]))
         return tot
 
     def _record(self, step, t, Vn, R, W, e_scale, E0, E_extra=0.0, W_prov=0.0):
@@ -487,7 +487,7 @@ class DistributedExplicitSolver:
                 fa = np.zeros((len(self._strut_gather), 4))
                 fa[self._strut_gather] = np.concatenate(ff)
                 vol = self._g_volume
-                W_N, W_T, D_N, D_T = (float(vol @ fa[:, i]) for i in range(4))
+                W_N, W_T, D_N, D_T = (integ.dot(vol, np.ascontiguousarray(fa[:, i])) for i in range(4))
                 Ek = integ.kinetic(Vg, Vng, self._g_mass, self._g_inertia)
                 Ek_bar = Ek if step == 0 else integ.mean_kinetic(Vg, Vng, self._g_mass, self._g_inertia)
                 reac = [float(Rg[nodes, d].sum()) for _, nodes, d in self.reaction_cols]

@@ -435,10 +435,10 @@ class ExplicitSolver:
         m = self.m
         vol = m.volume
         f = state_fields(self.S, m.P, m.g)
-        W_N = float(vol @ f["WN"])
-        W_T = float(vol @ f["WT"])
-        D_N = float(vol @ f["DN"])
-        D_T = float(vol @ f["DT"])
+        W_N = integ.dot(vol, f["WN"])
+        W_T = integ.dot(vol, f["WT"])
+        D_N = integ.dot(vol, f["DN"])
+        D_T = integ.dot(vol, f["DT"])
         Ek = integ.kinetic(Va, Va if Vb is None else Vb, m.mass, m.inertia)
         return W_N, W_T, D_N, D_T, Ek
 

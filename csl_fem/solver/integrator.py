@@ -91,6 +91,17 @@ def dot_at(idx, A, B):
     return s
 
 
+@numba.njit(**_JIT)
+def dot(a, b):
+    """Σ_k a_k b_k, left to right: the records' energy sums (N·mm) in one fixed order, whatever BLAS the machine
+    has (a BLAS ``ddot`` adds in an order set by its kernel, its stride and its threads) and the same for the
+    serial and the distributed solver's gathered arrays (docs/solver.md "Threads and reproducible bits")."""
+    s = 0.0
+    for k in range(a.shape[0]):
+        s += a[k] * b[k]
+    return s
+
+
 def dofs_flat(nodes, dofs):
     """Flat indices (node*6 + dof) of a node set × DOF tuple."""
     nodes = np.asarray(nodes, dtype=np.int64)

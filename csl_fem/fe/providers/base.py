@@ -4,7 +4,7 @@ Units: N, mm, s, tonne (stiffness N/mm, energy N·mm).
 
 :class:`CondensedRegionProvider` holds what both tie directions share — the condensed operator, the kinematic set 1
 (zero, a scalar history h(t) d or a full vector history, :meth:`CondensedRegionProvider.U1`), the set-1 followers
-(:class:`~csl_fem.fe.followers.Follower`), the per-step matvec P = A x in one dense ``np.dot`` without allocation,
+(:class:`~csl_fem.fe.followers.Follower`), the per-step matvec P = A x in one dense row-by-row product (``row_dots``, fixed order) without allocation,
 the stored energy E_FE = ½ [U_1; U_3]ᵀ A [U_1; U_3], the trapezoidal work W_1 of the kinematic set, the reactions
 P_1 = A_11 U_1 + A_13 U_3 (eq. (26)) and the history columns.  The two providers are siblings of it:
 
@@ -23,9 +23,50 @@ import typing
 
 import numpy as np
 
+import numba
+
 from csl_fem.fe.followers import Follower
 from csl_fem.fe.master_slave import MasterSlaveTies
 from csl_fem.solver.provider import ForceProvider
+
+
+def _row_dots_source(A, x, out):
+    """out_i = Σ_j A_ij x_j for every row i, each row in one fixed order (four interleaved partial sums over j,
+    added as (s0 + s1) + (s2 + s3), then the remainder): the same bits whichever rows a process holds and whatever
+    BLAS the machine has — a BLAS ``dgemv`` kernel sums a row in an order that can depend on where the row falls in
+    its block (split products under MPI would then differ from the serial one). Memory-bound like ``dgemv``."""
+    n = A.shape[1]
+    m4 = n - n % 4
+    for i in numba.prange(A.shape[0]):
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        for j in range(0, m4, 4):
+            s0 += A[i, j] * x[j]
+            s1 += A[i, j + 1] * x[j + 1]
+            s2 += A[i, j + 2] * x[j + 2]
+            s3 += A[i, j + 3] * x[j + 3]
+        s = (s0 + s1) + (s2 + s3)
+        for j in range(m4, n):
+            s += A[i, j] * x[j]
+        out[i] = s
+
+
+# one source, two compilations (prange runs as range in the serial one): the same bits, the parallel one for
+# matrices large enough to pay for waking the thread team
+_row_dots_serial = numba.njit(cache=True, nogil=True)(_row_dots_source)
+_row_dots_parallel = numba.njit(cache=True, nogil=True, parallel=True)(_row_dots_source)
+_PARALLEL_ENTRIES = 1_000_000
+
+
+def row_dots(A, x, out):
+    """``out = A @ x`` for a C-ordered (m, n) float64 matrix, row by row in a fixed order (see the kernel)."""
+    if A.shape[0] * A.shape[1] >= _PARALLEL_ENTRIES:
+        _row_dots_parallel(A, x, out)
+    else:
+        _row_dots_serial(A, x, out)
+    return out
 
 __all__ = ["CondensedRegionProvider", "COMPONENTS", "as_scalar_history"]
 
@@ -258,7 +299,7 @@ class CondensedRegionProvider(ForceProvider):
         part's ``mine`` (rows lo:hi here) — e.g. an MPI ``Allgatherv`` over ranks that hold consecutive row blocks
         (:class:`csl_fem.distributed.providers.ProviderBridge`).  Forces, E_FE, W_1 and the records are then formed
         from the gathered P as before, so they are unchanged as long as each row's dot product is (a row of a
-        C-ordered matrix times a vector: the same BLAS reduction whichever block the row lies in).  Per-step cost
+        C-ordered matrix times a vector, :func:`row_dots`: the same reduction whichever block the row lies in).  Per-step cost
         (hi − lo) × columns; memory of the matrix likewise.  Irreversible; call it before the first step."""
         lo, hi = int(lo), int(hi)
         if not (0 <= lo <= hi <= self.matvec_rows):
@@ -271,10 +312,10 @@ class CondensedRegionProvider(ForceProvider):
     def _matvec(self) -> None:
         """P = A [head; x] into the buffer ``_pb`` (the step's one dense product; split: this part's rows, gathered)."""
         if self._split is None:
-            np.dot(self._A, self._ub, out=self._pb)
+            row_dots(self._A, self._ub, self._pb)
         else:
             mine, gather = self._split
-            np.dot(self._A, self._ub, out=mine)
+            row_dots(self._A, self._ub, mine)
             gather(mine, self._pb)
 
     # ------------------------------------------------------------------------------------------ state
