@@ -59,3 +59,29 @@ def test_serial_smoke_run_is_bit_identical_whatever_the_thread_variables(tmp_pat
     ref = res[None]
     for n in (1, 2):
         assert res[n] == ref, f"thread variables = {n} differ from the default environment:\n{res[n]}\n{ref}"
+
+
+def test_the_fe_product_is_the_same_bits_for_any_block_of_rows():
+    """The condensed FE product (csl_fem.fe.providers.base.row_dots): a row's value does not depend on which rows
+    are computed with it (an MPI rank's block) nor on the thread count; it equals A @ x to round-off."""
+    import numba
+    import numpy as np
+
+    from csl_fem.fe.providers.base import _row_dots_parallel, _row_dots_serial, row_dots
+    rng = np.random.default_rng(3)
+    A, x = rng.standard_normal((1003, 1201)), rng.standard_normal(1201)
+    full = row_dots(A, x, np.zeros(1003))
+    assert np.allclose(full, A @ x, rtol=1e-12, atol=1e-12 * np.abs(A @ x).max())
+    for lo, hi in ((0, 1003), (1, 1003), (5, 17), (998, 1003), (333, 334)):
+        for f in (_row_dots_serial, _row_dots_parallel):
+            part = np.zeros(hi - lo)
+            f(np.ascontiguousarray(A[lo:hi]), x, part)
+            assert np.array_equal(part, full[lo:hi]), (lo, hi, f)
+    n0 = numba.get_num_threads()
+    out1 = np.zeros(1003)
+    numba.set_num_threads(1)
+    try:
+        _row_dots_parallel(A, x, out1)
+    finally:
+        numba.set_num_threads(n0)
+    assert np.array_equal(out1, full)

@@ -31,26 +31,63 @@ from csl_fem.solver.provider import ForceProvider
 
 
 def _row_dots_source(A, x, out):
-    """out_i = Σ_j A_ij x_j for every row i, each row in one fixed order (four interleaved partial sums over j,
-    added as (s0 + s1) + (s2 + s3), then the remainder): the same bits whichever rows a process holds and whatever
-    BLAS the machine has — a BLAS ``dgemv`` kernel sums a row in an order that can depend on where the row falls in
-    its block (split products under MPI would then differ from the serial one). Memory-bound like ``dgemv``."""
-    n = A.shape[1]
-    m4 = n - n % 4
-    for i in numba.prange(A.shape[0]):
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        s3 = 0.0
-        for j in range(0, m4, 4):
-            s0 += A[i, j] * x[j]
-            s1 += A[i, j + 1] * x[j + 1]
-            s2 += A[i, j + 2] * x[j + 2]
-            s3 += A[i, j + 3] * x[j + 3]
-        s = (s0 + s1) + (s2 + s3)
-        for j in range(m4, n):
-            s += A[i, j] * x[j]
-        out[i] = s
+    """out_i = Σ_j A_ij x_j for every row i, each row in one fixed order — four interleaved partial sums over j,
+    added as (s0 + s1) + (s2 + s3), then the remainder — whichever rows a process holds and whatever BLAS the
+    machine has: a BLAS ``dgemv`` kernel sums a row in an order that depends on where the row falls in its block of
+    rows, so split products under MPI would differ from the serial one. Four rows at a time (x read once for them);
+    memory-bound like ``dgemv`` (docs/performance.md)."""
+    m, n = A.shape
+    n4 = n - n % 4
+    for b in numba.prange((m + 3) // 4):
+        i0 = 4 * b
+        if i0 + 4 <= m:
+            r0, r1, r2, r3 = A[i0], A[i0 + 1], A[i0 + 2], A[i0 + 3]
+            a00 = a01 = a02 = a03 = a10 = a11 = a12 = a13 = 0.0
+            a20 = a21 = a22 = a23 = a30 = a31 = a32 = a33 = 0.0
+            for j in range(0, n4, 4):
+                x0, x1, x2, x3 = x[j], x[j + 1], x[j + 2], x[j + 3]
+                a00 += r0[j] * x0
+                a01 += r0[j + 1] * x1
+                a02 += r0[j + 2] * x2
+                a03 += r0[j + 3] * x3
+                a10 += r1[j] * x0
+                a11 += r1[j + 1] * x1
+                a12 += r1[j + 2] * x2
+                a13 += r1[j + 3] * x3
+                a20 += r2[j] * x0
+                a21 += r2[j + 1] * x1
+                a22 += r2[j + 2] * x2
+                a23 += r2[j + 3] * x3
+                a30 += r3[j] * x0
+                a31 += r3[j + 1] * x1
+                a32 += r3[j + 2] * x2
+                a33 += r3[j + 3] * x3
+            s0 = (a00 + a01) + (a02 + a03)
+            s1 = (a10 + a11) + (a12 + a13)
+            s2 = (a20 + a21) + (a22 + a23)
+            s3 = (a30 + a31) + (a32 + a33)
+            for j in range(n4, n):
+                s0 += r0[j] * x[j]
+                s1 += r1[j] * x[j]
+                s2 += r2[j] * x[j]
+                s3 += r3[j] * x[j]
+            out[i0] = s0
+            out[i0 + 1] = s1
+            out[i0 + 2] = s2
+            out[i0 + 3] = s3
+        else:                       # the last rows: the same order, one row at a time
+            for i in range(i0, m):
+                r = A[i]
+                a0 = a1 = a2 = a3 = 0.0
+                for j in range(0, n4, 4):
+                    a0 += r[j] * x[j]
+                    a1 += r[j + 1] * x[j + 1]
+                    a2 += r[j + 2] * x[j + 2]
+                    a3 += r[j + 3] * x[j + 3]
+                s = (a0 + a1) + (a2 + a3)
+                for j in range(n4, n):
+                    s += r[j] * x[j]
+                out[i] = s
 
 
 # one source, two compilations (prange runs as range in the serial one): the same bits, the parallel one for
