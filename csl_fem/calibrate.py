@@ -64,7 +64,7 @@ from .lattice.material import F_C_PER_SIGMA_T  # noqa: F401  (re-exported: the f
 from .threads import one_blas_thread
 from .validate import InputError
 
-__all__ = ["calibrate", "measure", "write_material_file", "read_material_file", "CalibrationError",
+__all__ = ["calibrate", "measure", "write_material_file", "read_material_file", "unconverged_path", "CalibrationError",
            "round_trip", "PROPERTIES", "F_T_TESTS", "DEFAULT_F_T_TEST", "SOFTEN", "D_MAX_CEILING", "TOL", "KNOBS",
            "SNAPBACK_MAX_FRACTION", "mix_table", "check_targets", "snapback_check", "F_C_KNOBS", "with_sigma_s",
            "link_notes"]
@@ -385,6 +385,12 @@ def write_material_file(path: str, summary: dict) -> str:
     with atomic.atomic_open(path, "w") as f:
         f.write(text)
     return path
+
+
+def unconverged_path(path: str) -> str:
+    """Where an unconverged calibration writes its material file: ``m.toml`` → ``m.unconverged.toml``."""
+    stem, ext = os.path.splitext(os.fspath(path))
+    return f"{stem}.unconverged{ext or '.toml'}"
 
 
 def read_material_file(path: str) -> CSLMaterial:
@@ -739,6 +745,10 @@ def calibrate(E, f_t, G_F, f_c=None, nu=None, mix: MixDesign | None = None, seed
         "wall_s": time.perf_counter() - t0,
     }
     if out:
+        if not converged:       # a file that does not meet its targets never takes the name a scene would load
+            out = unconverged_path(out)
+            messages.append(f"the material file is written as {out} (not converged): a scene loading it warns; "
+                            "resume or re-run the calibration to get the file under its own name")
         write_material_file(out, summary)
         summary["material_file"] = os.path.abspath(out)
     if json_path:

@@ -67,12 +67,15 @@ def cmd_calibrate(a):
     import shlex
 
     from .calibrate import calibrate, check_targets, read_material_file
-    from .validate import InputError, prepare_output_file
+    from .validate import InputError, prepare_output_file, refuse_output_over_input
     check_targets({k: getattr(a, k) for k in ("E", "f_t", "G_F", "f_c", "nu") if getattr(a, k) is not None})
     mix = parse_mix(a.mix)
     if a.seeds is not None and len(set(a.seeds)) != len(a.seeds):
         raise InputError(f"--seeds {a.seeds}: a seed is repeated")
     start = read_material_file(a.start) if a.start else None
+    inputs = [a.start] if a.start else []
+    refuse_output_over_input("--out", a.out, inputs)
+    refuse_output_over_input("--json", a.json, inputs, writes=[a.out])
     out = prepare_output_file(a.out, "--out")
     js = prepare_output_file(a.json, "--json") if a.json else None
     cmd = "csl-fem calibrate " + " ".join(shlex.quote(x) for x in _argv_of(a))
@@ -85,7 +88,7 @@ def cmd_calibrate(a):
                     for p, v in res["achieved"].items())
     print(f"[csl-fem calibrate] {'converged' if res['converged'] else 'NOT converged'} after "
           f"{len(res['iterations'])} evaluations in {res['wall_s']:.1f} s: {ach}; seeds {res['confirmation_seeds']}; "
-          f"material file {out}")
+          f"material file {res.get('material_file', out)}")
     for m in res["messages"]:
         print(f"[csl-fem calibrate] {m}")
     return 0 if res["converged"] else 1

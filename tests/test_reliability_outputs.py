@@ -172,3 +172,26 @@ def test_unreadable_scene_and_material_files_are_named(tmp_path):
     m.write_text("[parameters]\nE_mm = 40000.0\n")
     with pytest.raises(InputError, match=r"unknown key 'E_mm' \(did you mean 'E_m'\?\)"):
         material_of({"file": str(m)})
+
+
+def test_calibrate_json_may_not_replace_its_material_file(tmp_path):
+    m = tmp_path / "m.toml"
+    r = _cli("calibrate", "--E", "36530", "--f-t", "2.18", "--G-F", "0.093", "--smoke", "--out", str(m),
+             "--json", str(m))
+    assert r.returncode == 2 and "--json" in r.stderr and "a file the run writes itself" in r.stderr, r.stderr
+    assert not m.exists()
+
+
+def test_an_unconverged_calibration_writes_a_marked_file_that_a_scene_warns_about(tmp_path):
+    """One smoke evaluation from Section 6 towards E = 25 GPa cannot converge: the file is m.unconverged.toml (m.toml
+    is not written), and a scene loading it warns."""
+    from csl_fem.calibrate import calibrate
+    from csl_fem.scene.build import material_of
+    m = tmp_path / "m.toml"
+    res = calibrate(E=25000.0, f_t=2.18, G_F=0.093, seeds=(1,), smoke=True, max_iter=1, out=str(m), progress=False,
+                    verbose=False)
+    assert not res["converged"]
+    assert not m.exists() and (tmp_path / "m.unconverged.toml").exists()
+    assert res["material_file"] == str(tmp_path / "m.unconverged.toml")
+    with pytest.warns(UserWarning, match="did not converge"):
+        material_of({"file": str(tmp_path / "m.unconverged.toml")})

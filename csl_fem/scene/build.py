@@ -92,6 +92,12 @@ def material_of(material: dict, scene_dir: str | None = None) -> CSLMaterial:
         base = dict(doc.get("parameters", {}))
         if not base:
             raise InputError(f"[material] file = {path!r} has no [parameters] table")
+        cal = doc.get("calibration", {})
+        if isinstance(cal, dict) and cal.get("converged") is False:
+            import warnings
+            warnings.warn(f"[material] file = {path!r} comes from a calibration that did not converge: its "
+                          "parameters miss their targets (its [calibration] table and the calibration's JSON say by "
+                          "how much); resume or re-run csl-fem calibrate", UserWarning, stacklevel=2)
         check_keys(base, [f.name for f in dataclasses.fields(CSLMaterial)], f"[parameters] of {path!r}")
     base.update(m)
     try:
