@@ -195,3 +195,18 @@ def test_an_unconverged_calibration_writes_a_marked_file_that_a_scene_warns_abou
     assert res["material_file"] == str(tmp_path / "m.unconverged.toml")
     with pytest.warns(UserWarning, match="did not converge"):
         material_of({"file": str(tmp_path / "m.unconverged.toml")})
+
+
+def test_a_refused_resume_names_the_scene_key_and_leaves_run_json_as_it_was(tmp_path):
+    s = tmp_path / "s.toml"
+    shutil.copy(SCENE, s)
+    out = tmp_path / "o"
+    r = _cli("run", str(s), "--smoke", "--out", str(out), "--checkpoint-every", "1000")
+    assert r.returncode == 0, r.stderr[-2000:]
+    s.write_text(s.read_text() + "\n[material]\nsigma_t = 2.5\n")
+    before = (out / "run.json").read_bytes()
+    r = _cli("run", str(s), "--smoke", "--out", str(out), "--checkpoint-every", "1000", "--resume")
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "scene.material.sigma_t: <absent> in the checkpoint, 2.5 now" in r.stderr
+    assert "solver entries that follow from them" in r.stderr and "solver.material" not in r.stderr
+    assert (out / "run.json").read_bytes() == before

@@ -228,6 +228,11 @@ def _summarise(d, n=10) -> str:
             parts.append(f"{k}: {_short(x)} in the checkpoint, {_short(y)} now")
         else:
             parts.append(f"{base}: other array")
+    n_run = sum(1 for k, _, _ in d if k.startswith("run."))
+    if n_run:           # the user's own keys and options differ: name those; the solver entries follow from them
+        rest = len(parts) - n_run
+        return "; ".join(parts[:min(n, n_run)]) + (f" (and {n_run - n} more)" if n_run > n else "") + \
+            (f" (and {rest} solver entries that follow from them)" if rest else "")
     more = f" (and {len(parts) - n} more)" if len(parts) > n else ""
     return "; ".join(parts[:n]) + more
 

@@ -127,9 +127,13 @@ class RunManifest:
     kind : a label of the run (e.g. "nooru-mohamed", "generate").
     handle_sigterm : turn SIGTERM into KeyboardInterrupt inside the block (main thread only) so the status
         becomes "interrupted" and ``finally`` clauses (history, checkpoints) run.
+    restore_on : exception classes after which the directory's previous ``run.json`` is put back unchanged (a
+        refused ``--resume``: the interrupted run's record stays as it was).
     """
 
-    def __init__(self, out_dir, params=None, kind: str | None = None, handle_sigterm: bool = True):
+    def __init__(self, out_dir, params=None, kind: str | None = None, handle_sigterm: bool = True, restore_on=()):
+        self.restore_on = tuple(restore_on)
+        self._previous = None
         self.out_dir = None if out_dir is None else os.path.abspath(os.fspath(out_dir))
         self.data = {"status": "new", "kind": kind, "params": dict(params or {}), "code": None,
                      "started": None, "ended": None, "wall_s": None, "argv": list(sys.argv),
@@ -157,6 +161,9 @@ class RunManifest:
 
     def __enter__(self):
         self._t0 = time.perf_counter()
+        if self.restore_on and self.path and os.path.isfile(self.path):
+            with open(self.path, "rb") as f:
+                self._previous = f.read()
         self.data.update(status="running", started=_now(), code=code_version())
         self._write()
         if self.handle_sigterm and threading.current_thread() is threading.main_thread():
@@ -175,6 +182,11 @@ class RunManifest:
             except (ValueError, OSError):
                 pass
             self._old_handler = None
+        if et is not None and self._previous is not None and issubclass(et, self.restore_on):
+            from .atomic import atomic_open
+            with atomic_open(self.path, "wb") as f:      # a refused resume leaves the directory as it was
+                f.write(self._previous)
+            return False
         if et is None or (issubclass(et, SystemExit) and ev.code in (None, 0)):
             status = "complete"
         elif issubclass(et, KeyboardInterrupt):

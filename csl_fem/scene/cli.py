@@ -94,7 +94,9 @@ def _run_locked(a, scene, seeds, lm, fe, ce, inputs):
     params = {"scene": os.path.abspath(a.scene), "seeds": seeds, "smoke": bool(a.smoke), "field_every": fe,
               "checkpoint_every": ce, "resume": bool(a.resume)}
     runs = []
-    with RunManifest(parallel.root_only(out), params, kind="scene") as man:
+    from ..io.checkpoint import CheckpointMismatch
+    with RunManifest(parallel.root_only(out), params, kind="scene",
+                     restore_on=(CheckpointMismatch,) if a.resume else ()) as man:
         for s in seeds:
             d = out if len(seeds) == 1 else os.path.join(out, f"seed{s}")
             res = run(scene, seed=s, out=d, smoke=a.smoke, progress=a.progress, field_every=fe, lattice_mpi=lm,

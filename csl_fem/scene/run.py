@@ -565,7 +565,8 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
     resume_from = resume_checkpoint(ck, resume, distributed)    # refuses a checkpoint of another kind or P
     common = dict(dt_factor=ctl.dt_factor, damping=2.0 * ctl.damping_ratio * el.omega_1, providers=providers,
                   monitors=monitors, output_every=oe, field_every=fe_every, progress=progress and parallel.is_root(),
-                  stop_when=crit, checkpoint_every=checkpoint_every if ck else None, checkpoint_path=ck)
+                  stop_when=crit, checkpoint_every=checkpoint_every if ck else None, checkpoint_path=ck,
+                  run_params=_scene_record(scene, seed, smoke) if ck else None)
     if distributed:
         # issue 12: the lattice split over the ranks (the model every rank built is cut into parts); "exact"
         # energies: the serial history bit for bit; the guard reads the state gathered on rank 0 at each record
@@ -647,6 +648,17 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
         from .output import write_outputs
         write_outputs(sr, out_dir)
     return sr
+
+
+def _scene_record(scene, seed, smoke) -> dict:
+    """What a checkpoint binds a resume to, in the user's words: the scene file's tables (as read), the seed and
+    --smoke; a resume that differs in any is refused naming the scene key first (csl_fem.io.checkpoint)."""
+    rec = {"seed": int(seed), "smoke": bool(smoke)}
+    if scene.source and os.path.isfile(scene.source):
+        import tomllib
+        with open(scene.source, "rb") as f:
+            rec["scene"] = tomllib.load(f)
+    return rec
 
 
 #: strut-steps per second and thread the plan's ETA assumes (the damaged-state kernel rate of docs/performance.md
