@@ -49,6 +49,7 @@ class OutputLock:
         self.what = what
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
         self._fd = None
+        self._created = False
 
     @property
     def path(self):
@@ -59,6 +60,7 @@ class OutputLock:
             return self
         try:
             os.makedirs(self.out_dir, exist_ok=True)
+            self._created = not os.path.exists(self.path)
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as e:
             raise InputError(f"{self.what} = {self.out_dir!r}: cannot create its lock file ({e.strerror or e})") \
@@ -95,6 +97,8 @@ class OutputLock:
             return
         try:
             os.ftruncate(self._fd, 0)          # an empty lock file: nobody holds it (nothing to take over)
+            if self._created and os.listdir(self.out_dir) == [LOCK_NAME]:
+                os.unlink(self.path)           # a run refused in an empty directory leaves it empty
         except OSError:
             pass
         fcntl.flock(self._fd, fcntl.LOCK_UN)
