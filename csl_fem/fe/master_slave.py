@@ -34,6 +34,7 @@ try:  # pragma: no cover - depends on the installation
     import numba as _nb
     HAVE_NUMBA = True
     _prange = _nb.prange
+    from csl_fem.jit import twins
 except Exception:  # pragma: no cover
     _nb = None
     HAVE_NUMBA = False
@@ -299,10 +300,9 @@ def _gather_kernel(master_ids, master_offsets, master_entries, slaves, coeffs, P
 
 if HAVE_NUMBA:  # pragma: no branch
     # one source, two compilations: prange runs as range in the serial one
-    _interp_nb = _nb.njit(parallel=True, cache=True)(_interp_kernel)
-    _gather_nb = _nb.njit(parallel=True, cache=True)(_gather_kernel)
-    _interp_serial = _nb.njit(cache=True)(_interp_kernel)
-    _gather_serial = _nb.njit(cache=True)(_gather_kernel)
+    # (csl_fem.jit.twins: each compilation with its own cache entry)
+    _interp_serial, _interp_nb = twins(_interp_kernel, cache=True)
+    _gather_serial, _gather_nb = twins(_gather_kernel, cache=True)
 
 
 def slave_displacements(ties: MasterSlaveTies, u_nodes: np.ndarray, out: typing.Optional[np.ndarray] = None,

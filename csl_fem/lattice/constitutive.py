@@ -35,10 +35,10 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba import njit, prange
 
+from ..jit import twins
 from . import material as _mat
 
 __all__ = [
@@ -252,8 +252,7 @@ def _update_all(eN, eL, eM, lam, P, g, S, sN, sL, sM):
 
 
 # one source, two compilations: prange runs as range in the serial reference
-stress_update_all = njit(parallel=True, **_JIT)(_update_all)
-stress_update_all_serial = njit(**_JIT)(_update_all)
+stress_update_all_serial, stress_update_all = twins(_update_all, **_JIT)     # (csl_fem.jit: own cache entries)
 
 
 @njit(**_JIT)

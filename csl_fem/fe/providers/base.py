@@ -26,6 +26,7 @@ import numpy as np
 import numba
 
 from csl_fem.fe.followers import Follower
+from csl_fem.jit import twins
 from csl_fem.fe.master_slave import MasterSlaveTies
 from csl_fem.solver.provider import ForceProvider
 
@@ -90,10 +91,9 @@ def _row_dots_source(A, x, out):
                 out[i] = s
 
 
-# one source, two compilations (prange runs as range in the serial one): the same bits, the parallel one for
-# matrices large enough to pay for waking the thread team
-_row_dots_serial = numba.njit(cache=True, nogil=True)(_row_dots_source)
-_row_dots_parallel = numba.njit(cache=True, nogil=True, parallel=True)(_row_dots_source)
+# one source, two compilations (csl_fem.jit.twins): the same bits, the parallel one for matrices large enough to
+# pay for waking the thread team
+_row_dots_serial, _row_dots_parallel = twins(_row_dots_source, cache=True, nogil=True)
 _PARALLEL_ENTRIES = 1_000_000
 
 
