@@ -65,3 +65,22 @@ def test_peak_factor_beyond_20_is_refused():
          "control": {"peak_factor": 1e6}}
     with pytest.raises(InputError, match=r"peak_factor = 1000000.0 is invalid: it must be in \[1, 20\]"):
         scene_from_dict(d)
+
+
+def test_every_summary_reports_the_quasi_static_check_and_a_fast_loading_warns(tmp_path):
+    """A platen rate 100× the derived one peaks 0.26 T₁ after the start with 43 % of the work kinetic: warned;
+    the derived rate peaks ≈ 5.7 T₁ in with 0.17 % kinetic (tension prism smoke)."""
+    import json
+    src = open(os.path.join(ROOT, "examples", "paper", "tension_prism.toml")).read()
+    fast = src.replace("direction = 1\n", "direction = 1\nrate = 3570\n", 1)
+    assert fast != src
+    for text, ok in ((fast, False), (src, True)):
+        r = _cli(tmp_path, text, "--smoke", "--json", str(tmp_path / "s.json"), "--overwrite")
+        assert r.returncode == 0, r.stderr[-2000:]
+        q = json.loads((tmp_path / "s.json").read_text())["quasi_static"]
+        assert q["ok"] is ok, q
+        assert ("may not be quasi-static" in r.stdout) is (not ok)
+        if ok:
+            assert q["time_to_peak_T1"] > 4 and q["kinetic_share_at_peak"] < 0.005
+        else:
+            assert q["time_to_peak_T1"] < 1 and q["kinetic_share_at_peak"] > 0.2

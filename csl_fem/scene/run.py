@@ -597,6 +597,9 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
             "fe": {k: v for k, v in built.fe_info.items() if k != "kinematic_groups"},
             "timing_s": dict(built.timing, total=time.perf_counter() - t_wall),
             "resumed_from_step": getattr(solver, "resumed_step", None)}
+    info["quasi_static"] = _quasi_static(values[f"{drv.name}.F"], h, el.period_1, t_last)
+    if not info["quasi_static"]["ok"] and parallel.is_root():
+        log(f"[csl-fem] warning: {info['quasi_static']['why']}")
     if built.auto_info is not None:
         info["auto_zone"] = built.auto_info
     elif _auto_info is not None:                    # the guard grew the automatic zone: what it first chose
@@ -648,6 +651,32 @@ def run(scene, seed=None, out=None, smoke=False, progress=False, log=print, fiel
         from .output import write_outputs
         write_outputs(sr, out_dir)
     return sr
+
+
+#: the quasi-static check: the driver's peak at least this many fundamental periods T₁ after its stage started,
+#: and the kinetic energy at the peak at most this share of the external work (the shipped scenes: 5–8 T₁, ≤ 0.2 %)
+QS_MIN_PERIODS = 2.0
+QS_MAX_KINETIC = 0.02
+
+
+def _quasi_static(F, h, T1, t_start) -> dict:
+    """Was the loading slow enough to be quasi-static? The driver's force F per record, the history ``h`` (time,
+    E_kin, W_ext), the fundamental period T₁ [s] and the time [s] its stage started. Returns time_to_peak_T1,
+    kinetic_share_at_peak, ok and (when not ok) why."""
+    from ..io.results import peak_status
+    k = peak_status(np.asarray(F), drop=0.10)["peak_index"]
+    if k is None:
+        return {"time_to_peak_T1": None, "kinetic_share_at_peak": None, "ok": True}
+    t = (float(h["time"][k]) - t_start) / T1
+    W = float(h["W_ext"][k])
+    ek = float(h["E_kin"][k]) / W if W > 0 else 0.0
+    out = {"time_to_peak_T1": t, "kinetic_share_at_peak": ek, "ok": t >= QS_MIN_PERIODS and ek <= QS_MAX_KINETIC}
+    if not out["ok"]:
+        out["why"] = (f"the loading may not be quasi-static: the peak came {t:.3g} T₁ after the driver started "
+                      f"(T₁ = {T1:.3g} s; at least {QS_MIN_PERIODS:g} wanted) with the kinetic energy {100 * ek:.2g} % "
+                      f"of the external work (at most {100 * QS_MAX_KINETIC:g} % wanted): inertia adds to the peak; "
+                      "load slower (a lower fixture rate, or [control] periods_to_peak)")
+    return out
 
 
 def _scene_record(scene, seed, smoke) -> dict:
