@@ -32,7 +32,7 @@ import tempfile
 from collections.abc import Iterable, Mapping
 
 __all__ = ["InputError", "check_keys", "number", "positive", "non_negative", "choice", "not_applicable", "dataclass_kwargs",
-           "seed", "suggest", "prepare_output_file", "prepare_output_dir", "refuse_output_over_input", "on_root", "guarded_main", "MANIFEST_NAME"]
+           "seed", "no_text", "suggest", "prepare_output_file", "prepare_output_dir", "refuse_output_over_input", "on_root", "guarded_main", "MANIFEST_NAME"]
 
 #: name of the run manifest every output directory gets (csl_fem.io.manifest); it does not make a directory
 #: "foreign" for :func:`prepare_output_dir` with ``resume=True``.
@@ -119,6 +119,17 @@ def number(name: str, value, *, lo=None, hi=None, lo_open=False, hi_open=False, 
     if bad:
         raise InputError(f"{name} = {value!r} is invalid: it must be {rng}{u}")
     return v
+
+
+def no_text(fn):
+    """``fn`` (:func:`number`, :func:`positive`, …) for values read from a file: a string is refused even where it
+    spells a number (``records = "4000"`` in TOML is text, a typo for ``records = 4000``)."""
+    def checked(name, value, *args, **kw):
+        if isinstance(value, str):
+            raise InputError(f"{name} = {value!r} is invalid: it is text; write the number without quotes")
+        return fn(name, value, *args, **kw)
+    checked.__name__, checked.__doc__ = fn.__name__, fn.__doc__
+    return checked
 
 
 SEED_LIMIT = 2 ** 63

@@ -84,3 +84,22 @@ def test_every_summary_reports_the_quasi_static_check_and_a_fast_loading_warns(t
             assert q["time_to_peak_T1"] > 4 and q["kinetic_share_at_peak"] < 0.005
         else:
             assert q["time_to_peak_T1"] < 1 and q["kinetic_share_at_peak"] > 0.2
+
+
+def _cube(**extra):
+    d = {"scene": {"name": "x"}, "body": {"add": [{"box": {"lo": [0, 0, 0], "hi": [50, 50, 50]}}]},
+         "fixture": [{"name": "b", "type": "platen", "face": "z0"},
+                     {"name": "t", "type": "platen", "face": "z1", "control": "displacement", "direction": 1}]}
+    d.update(extra)
+    return d
+
+
+def test_a_quoted_number_in_a_scene_file_is_refused():
+    with pytest.raises(InputError, match=r"\[control\] records = '4000' is invalid: it is text"):
+        scene_from_dict(_cube(control={"records": "4000"}))
+    scene_from_dict(_cube(control={"records": 4000}))
+
+
+def test_a_faces_plane_outside_the_body_is_refused():
+    with pytest.raises(InputError, match=r"\[faces.mid\].value = 80 is invalid: it must be in \[0, 50\] mm"):
+        scene_from_dict(_cube(faces={"mid": {"axis": "z", "value": 80}}))

@@ -13,8 +13,12 @@ from dataclasses import dataclass, field, replace
 import math
 import os
 
-from ..validate import InputError, check_keys, choice, number, positive, non_negative
-from ..validate import seed as seed_value
+from ..validate import InputError, check_keys, choice, no_text
+from ..validate import non_negative as _non_negative, number as _number, positive as _positive
+from ..validate import seed as _seed
+
+# a scene file's numbers are TOML numbers: text that spells one is refused (a quoted value is a slip)
+number, positive, non_negative, seed_value = (no_text(f) for f in (_number, _positive, _non_negative, _seed))
 from ..plausible import check_fe_modulus
 from .body import BBOX_FACES, FaceSelector
 from .csg import AXES, Box, Cylinder, Difference, Prism, Solid, Union, axis_index
@@ -568,8 +572,12 @@ def scene_from_dict(d: dict, source: str | None = None) -> Scene:
             if not (isinstance(v, list) and len(v) == 2):
                 raise InputError(f"{w}.within = {v!r} is invalid: [[x0, y0, z0], [x1, y1, z1]]")
             within = (_vec(f"{w}.within[0]", v[0]), _vec(f"{w}.within[1]", v[1]))
-        faces.append(FaceSelector(nm, choice(f"{w}.axis", f["axis"], list(AXES)),
-                                  number(f"{w}.value", f["value"], unit="mm"), within))
+        ax = choice(f"{w}.axis", f["axis"], list(AXES))
+        lo, hi = body.bounds()
+        a = axis_index(ax)
+        faces.append(FaceSelector(nm, ax, number(f"{w}.value", f["value"], lo=float(lo[a]), hi=float(hi[a]),
+                                                 unit=f"mm (the plane must cut the body: its extent along {ax})"),
+                                  within))
     z = d.get("zone", {})
     check_keys(z, ("lattice", "add", "cut", "E", "nu", "density", "mesh_size", "interface_mesh_size", "skin",
                    "threshold", "margin", "max_fraction", "islands", "merge_gap", "guard", "guard_band",
