@@ -303,7 +303,9 @@ def main(argv=None):
         print(f"csl-fem: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("csl-fem: interrupted", file=sys.stderr)
+        from . import parallel
+        if parallel.is_root():                   # once, not once per MPI rank
+            print("csl-fem: interrupted", file=sys.stderr)
         return 130
 
 

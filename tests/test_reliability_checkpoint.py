@@ -82,7 +82,7 @@ def test_last_two_checkpoints_kept(checkpoints):
 def test_case1_changed_parameters_are_refused_and_listed(cube, checkpoints, reference):
     with pytest.raises(ckpt.CheckpointMismatch, match=r"damping: 10000.0 in the checkpoint, 5000.0 now"):
         _solver(cube, damping=5e3).run(resume_from=str(checkpoints))
-    with pytest.raises(ckpt.CheckpointMismatch, match=r"rate: 80.0 in the checkpoint, 40.0 now.*history.values"):
+    with pytest.raises(ckpt.CheckpointMismatch, match=r"rate: 80.0 in the checkpoint, 40.0 now \(and 1 solver entries that follow from them\)"):
         _solver(cube, v=40.0).run(resume_from=str(checkpoints))
     with pytest.raises(ckpt.CheckpointMismatch, match=r"grip: <absent> in the checkpoint, 0 now"):
         _solver(cube, run_params={"rate": 80.0, "grip": 0}).run(resume_from=str(checkpoints))

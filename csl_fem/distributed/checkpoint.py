@@ -238,6 +238,9 @@ def load(path, solver) -> dict:
             keys = json.loads(h.attrs["keys"])
             cols = [h[k][()] for k in keys]
             out["history"] = [dict(zip(keys, vals)) for vals in zip(*cols)] if keys else []
+            import sys
+            print(f"csl-fem: resuming from checkpoint {file} and its other ranks' files (step {step}, "
+                  f"{comm.size} ranks)", file=sys.stderr, flush=True)
     return out
 
 
