@@ -281,6 +281,19 @@ def build_parser():
     return p
 
 
+def _resource_message(e: OSError, out) -> str:
+    """One line for an OSError of a run: what could not be written, why, and what the output directory kept."""
+    what = f"cannot write {e.filename}" if e.filename else "writing the outputs failed"
+    msg = f"{what}: {e.strerror or e}" + (f" (errno {e.errno})" if e.errno else "")
+    if out and os.path.isdir(out):
+        from .io.atomic import is_temporary
+        kept = sorted(f for f in os.listdir(out) if not f.startswith(".") and not is_temporary(f))
+        shown = ", ".join(kept[:6]) + (f" and {len(kept) - 6} more" if len(kept) > 6 else "")
+        msg += (f"; {out} keeps {len(kept)} complete entries written before the failure ({shown}); every file there "
+                "is complete or absent (atomic writes)" if kept else f"; nothing was kept in {out}")
+    return msg
+
+
 def _one_line_warnings():
     """Warnings of csl-fem (a unit slip, a coarse interface) as one line on stderr: ``csl-fem: warning: …``."""
     import warnings
@@ -302,6 +315,11 @@ def main(argv=None):
     except (ValueError, RuntimeError) as e:
         print(f"csl-fem: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:          # a full disk, a vanished directory: a resource failure (exit 3), no traceback
+        if os.environ.get("CSL_FEM_TRACEBACK"):
+            raise
+        print(f"csl-fem: error: {_resource_message(e, getattr(a, 'out', None))}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         from . import parallel
         if parallel.is_root():                   # once, not once per MPI rank

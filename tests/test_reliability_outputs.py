@@ -210,3 +210,19 @@ def test_a_refused_resume_names_the_scene_key_and_leaves_run_json_as_it_was(tmp_
     assert "scene.material.sigma_t: <absent> in the checkpoint, 2.5 now" in r.stderr
     assert "solver entries that follow from them" in r.stderr and "solver.material" not in r.stderr
     assert (out / "run.json").read_bytes() == before
+
+
+def test_a_full_disk_is_exit_3_with_one_line_naming_what_was_kept(tmp_path):
+    tiny = tmp_path / "tiny"
+    tiny.mkdir()
+    m = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(tiny)], capture_output=True)
+    if m.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here: {m.stderr.decode(errors='replace').strip()}")
+    try:
+        r = _cli("run", SCENE, "--smoke", "--out", str(tiny / "o"))
+        assert r.returncode == 3, r.stderr[-2000:]
+        err = r.stderr.strip().splitlines()
+        assert "Traceback" not in r.stderr and len(err) == 1, r.stderr
+        assert "No space left on device (errno 28)" in err[0] and "complete entries written before the failure" in err[0]
+    finally:
+        subprocess.run(["umount", str(tiny)], capture_output=True)
