@@ -322,8 +322,13 @@ def main(argv=None):
         return 3
     except KeyboardInterrupt:
         from . import parallel
+        from .threads import abandoned
         if parallel.is_root():                   # once, not once per MPI rank
             print("csl-fem: interrupted", file=sys.stderr)
+        if abandoned():        # a solve still runs in its worker: end now (run.json and the outputs are written)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(130)
         return 130
 
 

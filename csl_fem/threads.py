@@ -28,6 +28,7 @@ warning says that results may depend on the BLAS thread count.
 from __future__ import annotations
 
 import functools
+import threading
 import warnings
 
 _missing_warned = False
@@ -75,3 +76,45 @@ def one_blas_thread(fn):
         with tc.threadpool_limits(limits=1, user_api="blas"):
             return fn(*args, **kwargs)
     return wrapper
+
+
+_WORKER = "csl-fem worker"
+_running = set()          # ids of the interruptible() calls whose worker has not returned yet
+
+
+def abandoned() -> bool:
+    """Whether an interrupted :func:`interruptible` call is still running in its worker thread (then the process
+    should end with ``os._exit``: the interpreter's clean-up would free BLAS buffers the worker still uses)."""
+    return bool(_running)      # (not Thread.is_alive(): a join interrupted by Ctrl-C can leave it False)
+
+
+def interruptible(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` in a worker thread while the main thread waits in short joins, so that Ctrl-C and
+    SIGTERM — which Python delivers to the main thread between bytecodes — end the run within a fraction of a second
+    even during a long native call that releases the GIL (SciPy's SuperLU factorisation of a large elastic analysis
+    takes minutes). The same computation on the same data: the same bits. The worker inherits the caller's numpy
+    floating-point error settings; it is a daemon thread, abandoned if the main thread is interrupted."""
+    if threading.current_thread() is not threading.main_thread():
+        return fn(*args, **kwargs)
+    import numpy as np
+    err = np.geterr()
+    box = {}
+
+    def work():
+        try:
+            with np.errstate(**err):
+                box["value"] = fn(*args, **kwargs)
+        except BaseException as e:  # noqa: BLE001 - handed to the caller unchanged
+            box["error"] = e
+        finally:
+            _running.discard(id(box))
+
+    _running.add(id(box))
+
+    th = threading.Thread(target=work, daemon=True, name=f"{_WORKER} {getattr(fn, '__name__', 'call')}")
+    th.start()
+    while th.is_alive():
+        th.join(0.1)
+    if "error" in box:
+        raise box["error"]
+    return box["value"]

@@ -85,3 +85,28 @@ def test_the_fe_product_is_the_same_bits_for_any_block_of_rows():
     finally:
         numba.set_num_threads(n0)
     assert np.array_equal(out1, full)
+
+
+def test_a_long_native_call_is_interrupted_within_a_second():
+    """A solve that releases the GIL (SuperLU, here time.sleep) runs in a worker: Ctrl-C / SIGTERM reach the main
+    thread at once (they used to wait for the end of a minutes-long elastic analysis); the worker is reported as
+    abandoned so the command line can end with os._exit."""
+    import os
+    import signal
+    import threading
+    import time
+
+    import pytest
+
+    from csl_fem.threads import abandoned, interruptible
+    assert interruptible(sum, [1, 2, 3]) == 6 and not abandoned()
+    with pytest.raises(ZeroDivisionError):
+        interruptible(lambda: 1 / 0)
+    threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        interruptible(time.sleep, 2.0)
+    assert time.perf_counter() - t0 < 1.5
+    assert abandoned()
+    time.sleep(2.0)
+    assert not abandoned()

@@ -28,6 +28,7 @@ import textwrap
 
 import numpy as np
 
+from ..threads import interruptible
 from ..validate import InputError
 from .csg import Box, Union, axis_index
 
@@ -139,7 +140,7 @@ def elastic_body_analysis(scene, E, nu, lc):
     free = np.setdiff1d(np.arange(3 * n), fixed)
     f = _lever_forces(scene, x, n, lc)
     rhs = f[free] - (K[free][:, fixed] @ vals)
-    u[free] = spla.spsolve(K[free][:, free].tocsc(), rhs)
+    u[free] = interruptible(spla.spsolve, K[free][:, free].tocsc(), rhs)
     if not np.all(np.isfinite(u)) or np.abs(u).max() > 1e6:
         raise InputError("auto zone: the elastic analysis of the body is singular — the fixtures leave a rigid-body "
                          "motion free (add a pin line or a glued platen)")

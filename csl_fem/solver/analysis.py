@@ -26,7 +26,7 @@ import typing
 import numpy as np
 
 from csl_fem.lattice.matrices import lattice_stiffness, mass_inverse_sqrt
-from csl_fem.threads import one_blas_thread
+from csl_fem.threads import interruptible, one_blas_thread
 
 __all__ = ["ReducedSystem", "coupled_stiffness", "reduced_system", "coupled_static_solution", "coupled_omega_max",
            "frequency_range", "is_reverse_tie"]
@@ -169,7 +169,7 @@ def coupled_static_solution(model, providers=(), fixed=None, t: float = 0.0, val
         fx = np.unique(pos)
         free = np.setdiff1d(np.arange(n), fx)
         rhs = f[free] - K[free][:, fx] @ q[fx]
-        q[free] = spla.spsolve(K[free][:, free].tocsc(), rhs)
+        q[free] = interruptible(spla.spsolve, K[free][:, free].tocsc(), rhs)
         z = T @ q
         U = z[:6 * model.n_nodes].reshape(-1, 6)
         ufe = [None if o is None else z[o:o + pv.op.n3].reshape(-1, 3) for pv, o in zip(providers, offsets)]
@@ -189,7 +189,7 @@ def coupled_static_solution(model, providers=(), fixed=None, t: float = 0.0, val
     fixed = np.unique(fixed)
     free = np.setdiff1d(np.arange(n), fixed)
     rhs = f[free] - K[free][:, fixed] @ u[fixed]
-    u[free] = spla.spsolve(K[free][:, free].tocsc(), rhs)
+    u[free] = interruptible(spla.spsolve, K[free][:, free].tocsc(), rhs)
     if return_fe:
         return u.reshape(-1, 6), [None] * len(providers)
     return u.reshape(-1, 6)
