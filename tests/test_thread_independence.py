@@ -90,23 +90,28 @@ def test_the_fe_product_is_the_same_bits_for_any_block_of_rows():
 def test_a_long_native_call_is_interrupted_within_a_second():
     """A solve that releases the GIL (SuperLU, here time.sleep) runs in a worker: Ctrl-C / SIGTERM reach the main
     thread at once (they used to wait for the end of a minutes-long elastic analysis); the worker is reported as
-    abandoned so the command line can end with os._exit."""
-    import os
-    import signal
-    import threading
-    import time
-
-    import pytest
-
-    from csl_fem.threads import abandoned, interruptible
-    assert interruptible(sum, [1, 2, 3]) == 6 and not abandoned()
-    with pytest.raises(ZeroDivisionError):
-        interruptible(lambda: 1 / 0)
-    threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
-    t0 = time.perf_counter()
-    with pytest.raises(KeyboardInterrupt):
-        interruptible(time.sleep, 2.0)
-    assert time.perf_counter() - t0 < 1.5
-    assert abandoned()
-    time.sleep(2.0)
-    assert not abandoned()
+    abandoned so the command line can end with os._exit. Run in a fresh process: signals go to its main thread."""
+    code = """
+import os, signal, threading, time
+from csl_fem.threads import abandoned, interruptible
+assert interruptible(sum, [1, 2, 3]) == 6 and not abandoned()
+try:
+    interruptible(lambda: 1 / 0)
+    raise SystemExit("no ZeroDivisionError")
+except ZeroDivisionError:
+    pass
+threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+t0 = time.perf_counter()
+try:
+    interruptible(time.sleep, 3.0)
+    raise SystemExit("not interrupted")
+except KeyboardInterrupt:
+    pass
+print("interrupted after", time.perf_counter() - t0, "abandoned", abandoned())
+time.sleep(3.0)
+print("later abandoned", abandoned())
+"""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stdout + p.stderr
+    words = p.stdout.split()
+    assert float(words[2]) < 1.5 and words[4] == "True" and words[-1] == "False", p.stdout
