@@ -1,4 +1,5 @@
-"""One BLAS thread while csl-fem computes: results that do not depend on the machine's thread settings.
+"""Threads of a csl-fem process: one BLAS thread while it computes (results that do not depend on the machine's
+thread settings), and long native solves in a worker thread so that signals end a run at once (:func:`interruptible`).
 
 A threaded BLAS (OpenBLAS, MKL, BLIS) splits a dot product, a matrix product or a sparse direct solver's dense
 blocks over its threads and adds the partial sums in an order that depends on how many threads it uses. On the
@@ -6,7 +7,8 @@ paths of a run that happens in
 
 * the elastic analysis that derives the loading rate (``scipy.sparse.linalg.spsolve``: SuperLU's dense kernels),
 * the static condensation of the FE regions (MUMPS's frontal matrices),
-* the records (``vol @ w`` energy sums, platen moments) and small platen systems,
+* the small platen systems and moments (the records' energy sums and the condensed FE product are summed in a
+  fixed order by csl-fem's own kernels, ``integrator.dot`` and ``row_dots``, whatever the BLAS),
 
 so without a limit, ``OPENBLAS_NUM_THREADS=1`` and ``=2`` give results that differ in the last bits, and a run
 under ``mpirun`` (whose ranks use one BLAS thread each) or a resume in another environment does not reproduce the
