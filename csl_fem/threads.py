@@ -20,9 +20,9 @@ serial bits. csl-fem therefore limits every BLAS it finds loaded to **one thread
 
 The lattice kernels (Numba) are race-free gathers (every output is written by one thread, in a fixed order), so
 their result does not depend on ``NUMBA_NUM_THREADS`` either; the MPI reductions are done in rank order. The cost
-of one BLAS thread is small: no BLAS call is on the lattice step itself; the dense FE products the step does use
-are memory-bound (measured in docs/performance.md). OpenMP thread pools are left alone: Numba's ``omp`` threading
-layer runs the lattice kernels on one.
+of one BLAS thread is small: no BLAS call is on the step itself (its dense FE product is ``row_dots``, as fast as
+a one-thread ``dgemv``: docs/performance.md). OpenMP thread pools are left alone: Numba's ``omp`` threading layer,
+where it is the one in use, runs the lattice kernels on such a pool.
 
 Needs ``threadpoolctl`` (Debian's ``python3-threadpoolctl``, installed by ``scripts/setup.sh``); without it a
 warning says that results may depend on the BLAS thread count.
