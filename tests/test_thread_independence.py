@@ -94,6 +94,7 @@ def test_a_long_native_call_is_interrupted_within_a_second():
     code = """
 import os, signal, threading, time
 from csl_fem.threads import abandoned, interruptible
+signal.signal(signal.SIGINT, signal.default_int_handler)   # a background job inherits SIGINT ignored
 assert interruptible(sum, [1, 2, 3]) == 6 and not abandoned()
 try:
     interruptible(lambda: 1 / 0)
